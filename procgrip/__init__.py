@@ -1,0 +1,27 @@
+"""procgrip: procedural and imported robot grippers as MJCF with their swept-volume descriptor.
+
+Public surface:
+  Gripper, load               the gripper description and its folder format
+  generate, family_names      procedural grippers: `generate("revolute_2f", seed=3)`
+  real_gripper_names, real_gripper, import_urdf, import_mjcf
+                              the shipped real grippers and the importers behind them
+  GripperError                raised for bad input, with a message naming the problem
+  GRIPPER_CONTYPE, GRIPPER_CONAFFINITY
+                              contact bits of gripper collision geoms (objects should use
+                              contype=1, conaffinity=2 to collide with the hand)
+"""
+
+from procgrip._src.build import GRIPPER_CONAFFINITY, GRIPPER_CONTYPE
+from procgrip._src.errors import GripperError
+from procgrip._src.gripper import Gripper, load
+from procgrip._src.registry import family_names, generate
+
+__all__ = [
+    "GRIPPER_CONAFFINITY",
+    "GRIPPER_CONTYPE",
+    "Gripper",
+    "GripperError",
+    "family_names",
+    "generate",
+    "load",
+]

@@ -1,0 +1,3 @@
+NAME = "revolute_3f"
+def sample_params(rng): raise NotImplementedError
+def build_gripper(name, params, seed): raise NotImplementedError

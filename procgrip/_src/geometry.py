@@ -1,0 +1,162 @@
+"""Kinematic geometry of a compiled gripper: forward kinematics along q(s), geom point sets,
+the gripper's bounding box, and the swept-volume boxes.
+
+Everything here is in the gripper base frame, which is the world frame of the gripper's own
+model (its root body `base` sits at the origin with identity orientation).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import mujoco
+import numpy as np
+
+from procgrip._src.errors import GripperError
+
+# Pads whose inner surface lies within this distance of the side's innermost point form the
+# contact face of a two-finger gripper (the flat pad of a Franka finger, the whole inner face of a
+# straight parallel finger). 3 mm absorbs mesh facets without taking in recessed finger parts.
+PAD_FACE_TOLERANCE = 0.003
+RAY_GRID = 64  # rays per axis over each side's pads: about 1 mm resolution on a 6 cm finger
+
+
+def forward(model: mujoco.MjModel, qpos_index: np.ndarray, q: np.ndarray) -> mujoco.MjData:
+    """Kinematics at joint values `q` (J,) written at qpos addresses `qpos_index` (J,)."""
+    data = mujoco.MjData(model)
+    data.qpos[:] = model.qpos0
+    data.qpos[qpos_index] = q
+    mujoco.mj_kinematics(model, data)
+    return data
+
+
+def _unit_sphere(n_lat: int = 5, n_lon: int = 8) -> np.ndarray:
+    lat = np.linspace(-np.pi / 2, np.pi / 2, n_lat)
+    lon = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    la, lo = np.meshgrid(lat, lon, indexing="ij")
+    return np.stack([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)], -1).reshape(-1, 3)
+
+
+def geom_local_points(model: mujoco.MjModel, geom_id: int) -> np.ndarray:
+    """Points (N, 3) in the geom frame whose convex hull is (or tightly bounds) the geom."""
+    kind, size = model.geom_type[geom_id], model.geom_size[geom_id]
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
+        return corners * size
+    if kind == mujoco.mjtGeom.mjGEOM_MESH:
+        mesh = model.geom_dataid[geom_id]
+        start, count = model.mesh_vertadr[mesh], model.mesh_vertnum[mesh]
+        return np.asarray(model.mesh_vert[start : start + count], dtype=np.float64)
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return _unit_sphere() * size[0]
+    if kind == mujoco.mjtGeom.mjGEOM_ELLIPSOID:
+        return _unit_sphere() * size
+    if kind in (mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE):
+        angle = np.linspace(0, 2 * np.pi, 16, endpoint=False)
+        ring = np.stack([np.cos(angle), np.sin(angle), np.zeros_like(angle)], -1) * size[0]
+        pts = [ring + [0, 0, size[1]], ring - [0, 0, size[1]]]
+        if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            cap = _unit_sphere() * size[0]
+            pts += [cap + [0, 0, size[1]], cap - [0, 0, size[1]]]
+        return np.concatenate(pts)
+    raise GripperError(f"geom {model.geom(geom_id).name!r} has unsupported type {kind} for a gripper")
+
+
+def geom_points(model: mujoco.MjModel, data: mujoco.MjData, geom_id: int) -> np.ndarray:
+    """`geom_local_points` in the base frame, (N, 3)."""
+    local = geom_local_points(model, geom_id)
+    rot = data.geom_xmat[geom_id].reshape(3, 3)
+    return local @ rot.T + data.geom_xpos[geom_id]
+
+
+def geoms_aabb(model: mujoco.MjModel, data: mujoco.MjData, geom_ids) -> np.ndarray:
+    """(2, 3) axis-aligned box of the given geoms."""
+    pts = np.concatenate([geom_points(model, data, g) for g in geom_ids])
+    return np.stack([pts.min(0), pts.max(0)])
+
+
+def collision_geoms(model: mujoco.MjModel) -> np.ndarray:
+    """Ids of geoms that take part in contacts (contype or conaffinity set)."""
+    return np.flatnonzero((model.geom_contype != 0) | (model.geom_conaffinity != 0))
+
+
+def _inner_surface(model, data, pad_ids, side: int, x_centre: float, ys, zs) -> np.ndarray:
+    """Per (y, z) line, the x where a ray from the centre plane towards `side` first meets a pad
+    of that side; NaN where it meets none. Returns (len(ys), len(zs))."""
+    probe = copy.copy(model)
+    probe.geom_group[:] = 0
+    probe.geom_rgba[:, 3] = 1.0
+    probe.geom_group[pad_ids] = 5
+    groups = np.array([0, 0, 0, 0, 0, 1], dtype=np.uint8)
+    direction = np.array([float(side), 0.0, 0.0])
+    hit = np.full((len(ys), len(zs)), np.nan)
+    geom = np.zeros(1, np.int32)
+    for i, y in enumerate(ys):
+        for k, z in enumerate(zs):
+            dist = mujoco.mj_ray(probe, data, np.array([x_centre, y, z]), direction, groups, 1, -1, geom)
+            if dist >= 0:
+                hit[i, k] = x_centre + side * dist
+    return hit
+
+
+def swept_box(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    pad_ids: np.ndarray,
+    pad_sides: np.ndarray,
+    union_across: bool,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The axis-aligned box of free space between the two sides' pads at the posture in `data`.
+
+    X spans from the innermost pad surface of side -1 to that of side +1, found by casting rays
+    along X from the plane midway between them. Y and Z span the pad faces: for two-finger hands
+    (`union_across=False`) the part of each inner face within `PAD_FACE_TOLERANCE` of its innermost
+    point, intersected across the two sides (where the pads face each other); for three-finger
+    hands (`union_across=True`) the whole distal links, Y united over the fingers (the space they
+    sweep), Z intersected where both sides have material at that height.
+
+    Returns (extents (3,), centre (3,)) in metres.
+    """
+    pad_ids, pad_sides = np.asarray(pad_ids), np.asarray(pad_sides)
+    boxes = {s: geoms_aabb(model, data, pad_ids[pad_sides == s]) for s in (-1, 1)}
+    x_lo, x_hi = boxes[-1][1, 0], boxes[1][0, 0]
+    if x_hi <= x_lo:
+        raise GripperError("the finger pads overlap along X: the gripper is not open at this posture")
+    x_centre = 0.5 * (x_lo + x_hi)
+    rects, inner = {}, {}
+    for side in (-1, 1):
+        lo, hi = boxes[side][0], boxes[side][1]
+        ys = np.linspace(lo[1], hi[1], RAY_GRID)
+        zs = np.linspace(lo[2], hi[2], RAY_GRID)
+        surface = _inner_surface(model, data, pad_ids[pad_sides == side], side, x_centre, ys, zs)
+        if np.all(np.isnan(surface)):
+            raise GripperError(f"no pad surface of side {side:+d} faces the closing axis")
+        # The AABB face is the exact innermost point of convex pads; rays only find the face region.
+        inner[side] = hi[0] if side < 0 else lo[0]
+        if union_across:
+            face = ~np.isnan(surface)
+        else:
+            face = np.abs(surface - inner[side]) <= PAD_FACE_TOLERANCE
+        iy, iz = np.nonzero(face)
+        rects[side] = np.array([[ys[iy.min()], zs[iz.min()]], [ys[iy.max()], zs[iz.max()]]])
+    a, b = rects[-1], rects[1]
+    if union_across:
+        y_range = (min(a[0, 0], b[0, 0]), max(a[1, 0], b[1, 0]))
+    else:
+        y_range = (max(a[0, 0], b[0, 0]), min(a[1, 0], b[1, 0]))
+    z_range = (max(a[0, 1], b[0, 1]), min(a[1, 1], b[1, 1]))
+    if y_range[1] <= y_range[0] or z_range[1] <= z_range[0]:
+        if not union_across:
+            raise GripperError("the two fingers' pads do not face each other (no overlap in Y/Z)")
+        z_range = (min(a[0, 1], b[0, 1]), max(a[1, 1], b[1, 1]))
+    lo = np.array([inner[-1], y_range[0], z_range[0]])
+    hi = np.array([inner[1], y_range[1], z_range[1]])
+    return hi - lo, 0.5 * (hi + lo)
+
+
+def moving_bodies(model: mujoco.MjModel, qpos_index, q_open, q_closed, tol: float = 1e-6) -> list[int]:
+    """Ids of bodies whose pose differs between the open and closed configurations."""
+    d0, d1 = forward(model, qpos_index, q_open), forward(model, qpos_index, q_closed)
+    moved = np.linalg.norm(d0.xpos - d1.xpos, axis=1) > tol
+    moved |= np.abs(np.abs(np.sum(d0.xquat * d1.xquat, axis=1)) - 1.0) > tol
+    return [int(b) for b in np.flatnonzero(moved)]
