@@ -36,6 +36,7 @@ FINGER_FRICTION = (1.0, 5e-3, 1e-4)
 MIN_GRIPPER_SIZE = 0.01
 MAX_GRIPPER_SIZE = 1.0
 MIN_FINGER_TRAVEL = 1e-3
+MIN_ARC_RISE = 0.002  # m: revolute fingertips must visibly move along Z between open and half-open
 DIGITS = 7  # stored numbers are rounded to 0.1 micrometre so gripper.json reads cleanly
 
 
@@ -114,6 +115,11 @@ def couple_joints(spec, follower: str, leader: str, ratio: float, offset: float 
     eq.data[:5] = [offset, ratio, 0.0, 0.0, 0.0]
     eq.solref = [0.005, 1.0]
     return eq
+
+
+def arc_rise(gripper: Gripper) -> float:
+    """|Z shift| of the swept box between fully and half open, m (fingertips moving on arcs)."""
+    return float(abs(gripper.half_box[1][2] - gripper.open_box[1][2]))
 
 
 def _round(values) -> tuple[float, ...]:
@@ -205,12 +211,11 @@ def finalize(
     if size < MIN_GRIPPER_SIZE:
         raise GripperError(f"gripper {name!r} is {size:.3g} m across: too small; is the asset scaled wrongly?")
 
-    union = family == "revolute_3f"
-    ext_open, ctr_open = geometry.swept_box(model, d_open, pad_ids, pad_sides, union)
-    ext_half, ctr_half = geometry.swept_box(model, d_half, pad_ids, pad_sides, union)
-
     finger_bodies = geometry.moving_bodies(model, qpos_index, q_open, q_closed)
     finger_geoms = [g for g in geometry.collision_geoms(model) if model.geom_bodyid[g] in finger_bodies]
+    union = family == "revolute_3f"
+    ext_open, ctr_open = geometry.swept_box(model, d_open, pad_ids, pad_sides, union, finger_geoms)
+    ext_half, ctr_half = geometry.swept_box(model, d_half, pad_ids, pad_sides, union, finger_geoms)
     depth = float(geometry.geoms_aabb(model, d_open, finger_geoms or pad_ids)[1, 2])
     if depth <= 0:
         raise GripperError(f"gripper {name!r}: fingertips are not along +Z of the base (depth {depth:.3g} m)")

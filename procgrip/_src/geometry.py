@@ -105,6 +105,7 @@ def swept_box(
     pad_ids: np.ndarray,
     pad_sides: np.ndarray,
     union_across: bool,
+    finger_ids: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The axis-aligned box of free space between the two sides' pads at the posture in `data`.
 
@@ -113,7 +114,9 @@ def swept_box(
     (`union_across=False`) the part of each inner face within `PAD_FACE_TOLERANCE` of its innermost
     point, intersected across the two sides (where the pads face each other); for three-finger
     hands (`union_across=True`) the whole distal links, Y united over the fingers (the space they
-    sweep), Z intersected where both sides have material at that height.
+    sweep), Z intersected where both sides have material at that height. Other finger geoms
+    (`finger_ids`, e.g. a proximal link reaching further in than a tilted distal one) then shrink
+    the X span so that the box stays free of the whole hand.
 
     Returns (extents (3,), centre (3,)) in metres.
     """
@@ -151,7 +154,51 @@ def swept_box(
         z_range = (min(a[0, 1], b[0, 1]), max(a[1, 1], b[1, 1]))
     lo = np.array([inner[-1], y_range[0], z_range[0]])
     hi = np.array([inner[1], y_range[1], z_range[1]])
+    if finger_ids is not None and len(finger_ids):
+        lo, hi = _clear_of_fingers(model, data, np.asarray(finger_ids), x_centre, lo, hi)
     return hi - lo, 0.5 * (hi + lo)
+
+
+def _clear_of_fingers(model, data, finger_ids, x_centre, lo, hi, rounds: int = 6):
+    """Shrink the box (lo, hi) until no finger geom reaches into it. Each round finds, per side, the
+    finger surface inside the box by rays along X and cuts a slab off: the Z rows at the bottom or
+    top where the intrusion sits (a proximal link's corner at the foot of a tilted distal link costs
+    a few rows, not millimetres of opening), or the X side when that would halve the height."""
+    lo, hi = lo.copy(), hi.copy()
+    for _ in range(rounds):
+        changed = False
+        for side in (-1, 1):
+            ids = finger_ids[np.sign(data.geom_xpos[finger_ids, 0] - x_centre) == side]
+            if len(ids) == 0:
+                continue
+            ys, zs = np.linspace(lo[1], hi[1], RAY_GRID), np.linspace(lo[2], hi[2], RAY_GRID)
+            surface = _inner_surface(model, data, ids, side, x_centre, ys, zs)
+            face = lo[0] if side < 0 else hi[0]
+            inside = ~np.isnan(surface) & ((surface > face + 1e-7) if side < 0 else (surface < face - 1e-7))
+            if not inside.any():
+                continue
+            rows = np.flatnonzero(inside.any(axis=0))
+            step = zs[1] - zs[0]
+            x_cut = np.nanmax(surface[inside]) if side < 0 else np.nanmin(surface[inside])
+            # Keep the opening (the descriptor's key number, the stroke) unless cutting rows would
+            # take away more than half of the box's height.
+            keep_bottom = hi[2] - (zs[rows.max()] + step)
+            keep_top = (zs[rows.min()] - step) - lo[2]
+            best = "bottom" if keep_bottom >= keep_top else "top"
+            if max(keep_bottom, keep_top) < 0.5 * (hi[2] - lo[2]):
+                best = "x"
+            if best == "x" and ((hi[0] - x_cut) if side < 0 else (x_cut - lo[0])) <= 0:
+                raise GripperError("the fingers leave no free space between them at this posture")
+            if best == "x":
+                lo[0], hi[0] = (x_cut, hi[0]) if side < 0 else (lo[0], x_cut)
+            elif best == "bottom":
+                lo[2] = zs[rows.max()] + step
+            else:
+                hi[2] = zs[rows.min()] - step
+            changed = True
+        if not changed:
+            return lo, hi
+    return lo, hi
 
 
 def moving_bodies(model: mujoco.MjModel, qpos_index, q_open, q_closed, tol: float = 1e-6) -> list[int]:
@@ -160,3 +207,27 @@ def moving_bodies(model: mujoco.MjModel, qpos_index, q_open, q_closed, tol: floa
     moved = np.linalg.norm(d0.xpos - d1.xpos, axis=1) > tol
     moved |= np.abs(np.abs(np.sum(d0.xquat * d1.xquat, axis=1)) - 1.0) > tol
     return [int(b) for b in np.flatnonzero(moved)]
+
+
+def self_penetrations(model: mujoco.MjModel, data: mujoco.MjData, depth: float = 1e-4) -> list[tuple[str, str, float]]:
+    """Pairs of the gripper's own geoms that interpenetrate by more than `depth` m at the posture in
+    `data`. Links joined by a joint (parent and child body) are allowed to touch, as MuJoCo allows
+    once the base is free. The collision bits that normally switch self-contacts off are overridden
+    on a copy of the model."""
+    probe = copy.copy(model)
+    probe.geom_contype[:] = 1
+    probe.geom_conaffinity[:] = 1
+    probe.body_contype[:] = 1  # the broadphase filters on these per-body unions first
+    probe.body_conaffinity[:] = 1
+    probe.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    scratch = mujoco.MjData(probe)
+    scratch.qpos[:] = data.qpos
+    mujoco.mj_forward(probe, scratch)
+    pairs = []
+    for contact in scratch.contact[: scratch.ncon]:
+        b1, b2 = probe.geom_bodyid[contact.geom1], probe.geom_bodyid[contact.geom2]
+        if probe.body_parentid[b1] == b2 or probe.body_parentid[b2] == b1:
+            continue
+        if contact.dist < -depth:
+            pairs.append((probe.geom(contact.geom1).name, probe.geom(contact.geom2).name, float(contact.dist)))
+    return pairs

@@ -7,9 +7,12 @@ from typing import Callable
 
 import numpy as np
 
+from procgrip._src import geometry
 from procgrip._src.errors import GripperError
 from procgrip._src.families import parallel, revolute2f, revolute3f
 from procgrip._src.gripper import Gripper
+
+MAX_DRAWS = 50
 
 
 @dataclasses.dataclass(frozen=True)
@@ -18,10 +21,17 @@ class Family:
     sample_params: Callable[[np.random.Generator], dict]
     build: Callable[[str, dict, int | None], Gripper]
     doc: str
+    accept: Callable[[Gripper], bool] = lambda gripper: True
 
 
 FAMILIES: dict[str, Family] = {
-    module.NAME: Family(module.NAME, module.sample_params, module.build_gripper, (module.__doc__ or "").strip())
+    module.NAME: Family(
+        module.NAME,
+        module.sample_params,
+        module.build_gripper,
+        (module.__doc__ or "").strip(),
+        getattr(module, "accept", lambda gripper: True),
+    )
     for module in (parallel, revolute2f, revolute3f)
 }
 
@@ -51,5 +61,15 @@ def generate(family: str, seed: int) -> Gripper:
         raise GripperError(f"seed must be a non-negative integer, got {seed!r}")
     entry = FAMILIES[family]
     rng = np.random.default_rng([int(seed), sum(map(ord, family))])
-    params = _plain(entry.sample_params(rng))
-    return entry.build(f"{family}_{int(seed):04d}", params, int(seed))
+    name = f"{family}_{int(seed):04d}"
+    for _ in range(MAX_DRAWS):
+        # Rejection keeps the ranges simple: a draw whose links interpenetrate when open, or that the
+        # family rejects, is redrawn from the same stream, so the result stays a function of the seed.
+        gripper = entry.build(name, _plain(entry.sample_params(rng)), int(seed))
+        if not entry.accept(gripper):
+            continue
+        model = gripper.model()
+        open_pose = geometry.forward(model, gripper.joint_qpos_indices(model), gripper.q(0.0))
+        if not geometry.self_penetrations(model, open_pose):
+            return gripper
+    raise GripperError(f"{name}: no acceptable draw in {MAX_DRAWS} tries")

@@ -1,0 +1,1 @@
+"""Benchmarks and figures that wire the packages together (no logic worth testing on its own)."""

@@ -1,0 +1,66 @@
+"""procgrip command line.
+
+  python -m procgrip --family revolute_2f --seeds 0:10 --out DIR   procedural gripper folders
+  python -m procgrip --list                                        families and shipped real grippers
+  python -m procgrip --real franka_panda --out DIR                 a real gripper as a gripper folder
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import procgrip
+
+
+def _seeds(text: str) -> range:
+    if ":" in text:
+        start, stop = text.split(":")
+        return range(int(start), int(stop))
+    return range(int(text), int(text) + 1)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m procgrip", description=__doc__.splitlines()[0])
+    parser.add_argument("--family", choices=procgrip.family_names(), help="procedural family to generate")
+    parser.add_argument("--seeds", default="0:1", help="seed or half-open range START:STOP (default 0:1)")
+    parser.add_argument("--real", nargs="+", metavar="NAME", help="shipped real gripper(s) to write, or 'all'")
+    parser.add_argument("--list", action="store_true", help="list families and shipped real grippers")
+    parser.add_argument("--out", type=Path, help="output directory: one gripper folder per gripper")
+    args = parser.parse_args(argv)
+
+    if args.list:
+        print("procedural families:", ", ".join(procgrip.family_names()))
+        print("real grippers:", ", ".join(procgrip.real_gripper_names()))
+        return 0
+    if (args.family is None) == (args.real is None):
+        parser.error("give exactly one of --family, --real or --list")
+    if args.out is None:
+        parser.error("--out DIR is required")
+    from tqdm import tqdm
+
+    if args.family:
+        jobs = [(f"{args.family}_{s:04d}", lambda s=s: procgrip.generate(args.family, s)) for s in _seeds(args.seeds)]
+    else:
+        names = procgrip.real_gripper_names() if args.real == ["all"] else args.real
+        jobs = [(name, lambda name=name: procgrip.real_gripper(name)) for name in names]
+    start = time.perf_counter()
+    summary = []
+    for name, make in tqdm(jobs, desc="grippers", unit="gripper", disable=len(jobs) < 2):
+        try:
+            gripper = make()
+        except procgrip.GripperError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        gripper.save(args.out / gripper.name)
+        summary.append({"name": gripper.name, "swept_volume": list(gripper.swept_volume), "stroke": gripper.stroke})
+    wall = time.perf_counter() - start
+    print(json.dumps({"written": len(summary), "out": str(args.out), "wall_s": round(wall, 3)}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

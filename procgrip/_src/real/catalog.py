@@ -1,0 +1,172 @@
+"""The shipped real grippers: one `RealGripperConfig` each, and `real_gripper(name)`.
+
+Asset frames: every asset here closes along its own Y axis, so the asset -> base rotation is a
+-90 degree turn about Z (asset +Y becomes our +X); approach is already +Z and the root frame sits
+at the mount flange, so no translation is needed. The WSG-50 is assembled in our frame.
+
+Force limits are the squeeze the actuator can apply, from the makers' data sheets where known
+(Franka Hand 70 N continuous, WSG-50 80 N, Robotiq 2F-85 20-235 N, Rethink electric gripper
+about 35 N, xArm gripper about 30 N); revolute hands get a torque that gives about that force at
+the fingertip. Joint damping = force / closing speed (about 0.1-0.2 m/s, as the assets' velocity
+limits), so every hand closes fully in well under the 0.5 s ramp in free space.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from procgrip._src.errors import GripperError
+from procgrip._src.gripper import Gripper
+from procgrip._src.real import importers, wsg50
+from procgrip._src.real.config import RealGripperConfig
+
+Z_MINUS_90 = (float(np.cos(-np.pi / 4)), 0.0, 0.0, float(np.sin(-np.pi / 4)))  # asset +Y -> base +X
+
+CONFIGS: dict[str, RealGripperConfig] = {
+    c.name: c
+    for c in (
+        RealGripperConfig(
+            name="franka_panda",
+            asset=("pybullet_data", "franka_panda/panda.urdf"),
+            format="urdf",
+            root="panda_hand",
+            open={"panda_finger_joint1": 0.04},
+            closed={"panda_finger_joint1": 0.0},
+            quat=Z_MINUS_90,
+            pad_bodies=("panda_leftfinger", "panda_rightfinger"),
+            force_limit=70.0,
+            kp=7000.0,
+            damping=350.0,
+            follower_damping=350.0,
+            armature=0.01,
+            notes="panda_hand subtree of the pybullet Panda arm; panda_finger_joint2 mimics joint1 "
+            "(URDF mimic -> equality). Pads: the whole finger collision meshes.",
+        ),
+        RealGripperConfig(
+            name="wsg_50",
+            asset=("pybullet_data", "gripper"),
+            format="wsg50",
+            open={"left_jaw_joint": wsg50.STROKE / 2},
+            closed={"left_jaw_joint": 0.0},
+            couplings=(("right_jaw_joint", "left_jaw_joint", 1.0),),
+            pad_geoms=("left_finger_collision", "right_finger_collision"),
+            force_limit=80.0,
+            kp=8000.0,
+            damping=400.0,
+            follower_damping=400.0,
+            armature=0.01,
+            notes="Assembled in code from pybullet_data/gripper (base mesh WSG50_110.stl, jaw guide "
+            "and flange meshes, finger URDF boxes) with the real 110 mm stroke; see wsg50.py.",
+        ),
+        RealGripperConfig(
+            name="xarm_gripper",
+            asset=("pybullet_data", "xarm/xarm6_with_gripper.urdf"),
+            format="urdf",
+            root="xarm_gripper_base_link",
+            open={"drive_joint": 0.0},
+            closed={"drive_joint": 0.85},
+            quat=Z_MINUS_90,
+            pad_bodies=("left_finger", "right_finger"),
+            force_limit=2.0,
+            kp=60.0,
+            damping=1.0,
+            follower_damping=0.05,
+            armature=0.002,
+            notes="xarm_gripper_base_link subtree of the pybullet xArm6; one drive joint, the other "
+            "five joints are URDF mimics (equalities). Pads: the finger link meshes.",
+        ),
+        RealGripperConfig(
+            name="robosuite_panda",
+            asset=("robosuite", "models/assets/grippers/panda_gripper.xml"),
+            format="mjcf",
+            angle="radian",
+            open={"finger_joint1": 0.04, "finger_joint2": -0.04},
+            closed={"finger_joint1": 0.0, "finger_joint2": 0.0},
+            couplings=(("finger_joint2", "finger_joint1", -1.0),),
+            quat=Z_MINUS_90,
+            pad_geoms=("finger1_pad_collision", "finger2_pad_collision"),
+            force_limit=70.0,
+            kp=7000.0,
+            damping=350.0,
+            follower_damping=350.0,
+            armature=0.01,
+            notes="robosuite's Panda hand; its two position actuators become one closing actuator "
+            "with finger_joint2 = -finger_joint1. Pads: the fingertip pad boxes.",
+        ),
+        RealGripperConfig(
+            name="robosuite_rethink",
+            asset=("robosuite", "models/assets/grippers/rethink_gripper.xml"),
+            format="mjcf",
+            angle="radian",
+            open={"l_finger_joint": 0.020833, "r_finger_joint": -0.020833},
+            closed={"l_finger_joint": -0.0115, "r_finger_joint": 0.0115},
+            couplings=(("r_finger_joint", "l_finger_joint", -1.0),),
+            quat=Z_MINUS_90,
+            pad_geoms=("l_fingerpad_g0", "r_fingerpad_g0"),
+            force_limit=35.0,
+            kp=3500.0,
+            damping=200.0,
+            follower_damping=200.0,
+            armature=0.01,
+            notes="robosuite's Rethink electric gripper; the base cylinder becomes a 16-sided mesh "
+            "prism for MJX. Pads: the fingertip pad boxes.",
+        ),
+        RealGripperConfig(
+            name="robotiq_2f85",
+            asset=("robosuite", "models/assets/grippers/robotiq_gripper_85.xml"),
+            format="mjcf",
+            angle="radian",
+            drop_duplicate_meshes=True,
+            remove_tendons=True,
+            open={"finger_joint": 0.0},
+            closed={"finger_joint": 0.8},
+            couplings=(
+                ("right_outer_knuckle_joint", "finger_joint", 1.0),
+                ("left_inner_knuckle_joint", "finger_joint", 1.0),
+                ("right_inner_knuckle_joint", "finger_joint", 1.0),
+                ("left_inner_finger_joint", "finger_joint", -1.0),
+                ("right_inner_finger_joint", "finger_joint", -1.0),
+            ),
+            quat=Z_MINUS_90,
+            pad_geoms=("left_fingerpad_collision", "right_fingerpad_collision"),
+            force_limit=5.0,
+            kp=100.0,
+            damping=2.5,
+            follower_damping=0.05,
+            armature=0.002,
+            notes="robosuite's Robotiq 2F-85; the duplicate robotiq_arg2f_base_link mesh entry "
+            "(file missing from the wheel) is dropped, the soft tendon couplings are replaced by "
+            "exact parallel-linkage equalities (inner knuckles follow the drive, the inner fingers "
+            "counter-rotate so the pads stay parallel). Pads: the fingerpad boxes.",
+        ),
+    )
+}
+
+
+def real_gripper_names() -> tuple[str, ...]:
+    return tuple(CONFIGS)
+
+
+def real_gripper(name: str, **changes) -> Gripper:
+    """The shipped real gripper `name`; `changes` override config fields (e.g. mesh_scale)."""
+    if name not in CONFIGS:
+        raise GripperError(f"unknown real gripper {name!r}; choose from {sorted(CONFIGS)}")
+    config = CONFIGS[name].replace(**changes) if changes else CONFIGS[name]
+    return from_config(config)
+
+
+def from_config(config: RealGripperConfig) -> Gripper:
+    """Build a gripper from a config whose `asset` names a package file."""
+    if config.asset is None:
+        raise GripperError(f"{config.name}: the config names no asset; call import_urdf / import_mjcf with a path")
+    package, relative = config.asset
+    source = f"{package}:{relative}"
+    if config.format == "wsg50":
+        folder = importers.package_dir(package) / relative
+        spec, assets, root = wsg50.load(folder)
+        return importers.assemble(spec, assets, root, config, what=f"WSG-50 from {source}", source=source)
+    path = importers.package_file(package, relative)
+    kind = config.format if config.format != "auto" else ("urdf" if path.suffix.lower() == ".urdf" else "mjcf")
+    if kind == "urdf":
+        return importers.import_urdf(path, config, source=source)
+    return importers.import_mjcf(path, config, source=source)

@@ -1,0 +1,121 @@
+"""A Schunk WSG-50 assembled from pybullet_data's gripper/ files.
+
+pybullet_data ships the WSG-50 only as SDF worlds (which neither yourdfpy nor MuJoCo read) and two
+finger URDFs without joints. This module builds the hand with MjSpec from the same pieces, laid
+out as in `gripper/wsg50_one_motor_gripper_new.sdf` (the prismatic-jaw variant):
+- base: `meshes/WSG50_110.stl` (146 x 50 x 72.5 mm, in metres), collision and visual;
+- per jaw: the guide (`GUIDE_WSG50_110.stl`, millimetres, visual only), the finger mount flange
+  (`WSG-FMF.stl`, millimetres, collision and visual: it bridges the base and the finger) and the
+  finger of `wsg50_one_motor_gripper_{left,right}_finger.urdf`: its 20 x 20 x 150 mm collision box
+  (the pad) and its visual mesh `l_gripper_tip_scaled.stl`, with the URDF's origins;
+- two prismatic jaws on a shared axis with the real WSG-50 stroke of 110 mm (55 mm per jaw),
+  the right jaw coupled to the left one as the belt drive does (`couplings` in the config).
+  q = 0 puts the inner faces together at x = 0 (closed), q = 0.055 is fully open.
+The model's frame is already ours (+Z from the base to the fingertips, jaws along X).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import mujoco
+import numpy as np
+
+from procgrip._src.errors import GripperError
+
+ROOT = "wsg50_base"
+STROKE = 0.110  # m, Schunk WSG-50-110 data sheet
+SDF = "wsg50_one_motor_gripper_new.sdf"
+# Heights from the SDF (base link at the origin): jaw (gripper_left) link at z 0.06 with its guide
+# mesh at -0.06 and its flange mesh at -0.037; the finger link at z 0.145 and x -0.062 while the jaw
+# sits at x -0.055, so jaw and finger inner faces are flush at |x| = 0.052 there.
+JAW_Z = 0.06
+GUIDE_DZ = -0.06
+FLANGE_DZ = -0.037
+FINGER_Z = 0.145
+JAW_X, FINGER_X = 0.055, 0.062
+MM = 0.001
+
+
+def _finger_geometry(urdf_path: Path):
+    """(box size (3,), box origin xyz (3,), visual mesh file, visual origin xyz, visual rpy) of a finger URDF."""
+    import yourdfpy
+
+    try:
+        urdf = yourdfpy.URDF.load(
+            str(urdf_path), build_scene_graph=False, load_meshes=False, load_collision_meshes=False,
+            build_collision_scene_graph=False,
+        )
+    except Exception as err:
+        raise GripperError(f"URDF {urdf_path} does not parse: {err}") from err
+    link = next(iter(urdf.link_map.values()))
+    box = link.collisions[0].geometry.box
+    if box is None:
+        raise GripperError(f"URDF {urdf_path}: expected a box collision for the WSG-50 finger")
+    visual = link.visuals[0]
+    box_origin = np.asarray(link.collisions[0].origin)[:3, 3]
+    vis_tf = np.asarray(visual.origin)
+    return np.asarray(box.size), box_origin, visual.geometry.mesh.filename, vis_tf
+
+
+def _quat_from_matrix(rot: np.ndarray) -> list[float]:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot, dtype=np.float64).ravel())
+    return quat.tolist()
+
+
+def load(folder: Path) -> tuple[mujoco.MjSpec, dict[str, bytes], str]:
+    """The WSG-50 child spec (root body `wsg50_base`) and its mesh files by flat name."""
+    meshes = folder / "meshes"
+    files = {
+        "wsg50_110.stl": meshes / "WSG50_110.stl",
+        "guide_wsg50_110.stl": meshes / "GUIDE_WSG50_110.stl",
+        "wsg-fmf.stl": meshes / "WSG-FMF.stl",
+        "l_gripper_tip_scaled.stl": meshes / "l_gripper_tip_scaled.stl",
+    }
+    for path in files.values():
+        if not path.is_file():
+            raise GripperError(f"WSG-50: mesh file {path} not found")
+    assets = {name: path.read_bytes() for name, path in files.items()}
+
+    spec = mujoco.MjSpec()
+    spec.compiler.degree = False
+    spec.add_mesh(name="wsg50_base", file="wsg50_110.stl")
+    spec.add_mesh(name="wsg50_guide", file="guide_wsg50_110.stl", scale=[MM] * 3)
+    spec.add_mesh(name="wsg50_flange", file="wsg-fmf.stl", scale=[MM] * 3)
+    spec.add_mesh(name="wsg50_finger", file="l_gripper_tip_scaled.stl")
+    grey, dark = [0.6, 0.6, 0.62, 1.0], [0.2, 0.2, 0.22, 1.0]
+
+    base = spec.worldbody.add_body(name=ROOT)
+    base.add_geom(name="base_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_base",
+                  contype=0, conaffinity=0, group=1, rgba=grey)
+    base.add_geom(name="base_collision", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_base", rgba=grey)
+
+    half = STROKE / 2
+    for label, side in (("left", -1), ("right", 1)):
+        box_size, box_origin, _, vis_tf = _finger_geometry(folder / f"wsg50_one_motor_gripper_{label}_finger.urdf")
+        # The jaw body's frame is the SDF jaw link shifted so that its inner face is at x = 0.
+        inner = JAW_X - 0.003  # the flange mesh reaches 3 mm inwards of the jaw link origin
+        body = base.add_body(name=f"{label}_jaw", pos=[0.0, 0.0, 0.0])
+        body.add_joint(
+            name=f"{label}_jaw_joint", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[float(side), 0.0, 0.0],
+            range=[0.0, half], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        )
+        body.mass, body.inertia, body.explicitinertial = 0.2, [1e-4, 1e-4, 1e-4], True
+        body.ipos = [side * 0.01, 0.0, 0.15]
+        # Left jaw meshes are authored for x < 0; the right jaw is the SDF's yaw-pi copy.
+        quat = [1.0, 0.0, 0.0, 0.0] if side < 0 else [0.0, 0.0, 0.0, 1.0]
+        jaw_x = side * (JAW_X - inner)
+        body.add_geom(name=f"{label}_guide_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_guide",
+                      pos=[jaw_x, 0.0, JAW_Z + GUIDE_DZ], quat=quat, contype=0, conaffinity=0, group=1, rgba=grey)
+        for kind in ("visual", "collision"):
+            extra = dict(contype=0, conaffinity=0, group=1) if kind == "visual" else {}
+            body.add_geom(name=f"{label}_flange_{kind}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_flange",
+                          pos=[jaw_x, 0.0, JAW_Z + FLANGE_DZ], quat=quat, rgba=grey, **extra)
+        finger_x = side * (FINGER_X - inner)
+        body.add_geom(name=f"{label}_finger_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_finger",
+                      pos=(np.array([finger_x, 0.0, FINGER_Z]) + vis_tf[:3, 3]).tolist(),
+                      quat=_quat_from_matrix(vis_tf[:3, :3]), contype=0, conaffinity=0, group=1, rgba=dark)
+        body.add_geom(name=f"{label}_finger_collision", type=mujoco.mjtGeom.mjGEOM_BOX, size=(box_size / 2).tolist(),
+                      pos=(np.array([finger_x, 0.0, FINGER_Z]) + box_origin).tolist(), rgba=dark)
+    return spec, assets, ROOT

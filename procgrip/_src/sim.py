@@ -1,0 +1,44 @@
+"""Closing a gripper in free space with MuJoCo's C engine: the check that the actuation really closes."""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from procgrip._src.gripper import Gripper
+
+
+def close_in_free_space(
+    gripper: Gripper, duration: float = 1.0, ramp: float = 0.5, timestep: float = 0.002, every: int = 5
+) -> dict[str, np.ndarray]:
+    """Simulate closing with gravity off, base fixed, ctrl = s ramping 0 -> 1 over `ramp` seconds.
+
+    Returns `time` (T,), `s` (T,), `q` (T, J) trajectory joint values, `pads` (T, P, 3) pad geom
+    centres in the base frame and `gap` (T,): mean X of the +X pads minus mean X of the -X pads,
+    which shrinks as the hand closes. Sampled every `every` steps.
+    """
+    model = gripper.model()
+    model.opt.timestep = timestep
+    model.opt.gravity[:] = 0.0
+    model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    data = mujoco.MjData(model)
+    qpos_index = gripper.joint_qpos_indices(model)
+    data.qpos[qpos_index] = gripper.q(0.0)
+    mujoco.mj_forward(model, data)
+    pad_ids = np.array([model.geom(g).id for g in gripper.pad_geoms])
+    sides = np.asarray(gripper.pad_sides)
+    out = {"time": [], "s": [], "q": [], "pads": []}
+    steps = int(round(duration / timestep))
+    for step in range(steps + 1):
+        s = min(1.0, data.time / ramp) if ramp > 0 else 1.0
+        data.ctrl[:] = s
+        if step % every == 0:
+            out["time"].append(data.time)
+            out["s"].append(s)
+            out["q"].append(data.qpos[qpos_index].copy())
+            out["pads"].append(data.geom_xpos[pad_ids].copy())
+        mujoco.mj_step(model, data)
+    result = {k: np.asarray(v) for k, v in out.items()}
+    x = result["pads"][..., 0]
+    result["gap"] = x[:, sides > 0].mean(1) - x[:, sides < 0].mean(1)
+    return result
