@@ -13,7 +13,7 @@ from scipy.spatial import ConvexHull
 import procgrip
 from procgrip.__main__ import main as cli_main
 from procgrip._src import build, geometry
-from procgrip._src.sim import close_in_free_space
+from procgrip._src.sim import simulate_closing
 
 SEEDS = range(20)
 FAMILIES = procgrip.family_names()
@@ -56,13 +56,29 @@ def test_no_self_penetration_when_open(family, grippers):
 def test_closing_in_simulation_brings_fingertips_together_monotonically(family, grippers):
     for seed in SEEDS:
         gripper = grippers[family, seed]
-        run = close_in_free_space(gripper, duration=1.0, ramp=0.5)
+        run = simulate_closing(gripper, duration=1.5, ramp=0.5)
         gap = run["gap"]
         assert np.all(np.isfinite(gap))
         assert np.all(np.diff(gap) <= 1e-4), (family, seed, np.diff(gap).max())
         assert gap[-1] < gap[0] - 0.5 * gripper.stroke, (family, seed)
         # the hand reaches the closed configuration in free space
         assert np.max(np.abs(run["q"][-1] - gripper.q(1.0))) < 0.02, (family, seed)
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_fingers_stop_on_an_object_between_them(family, grippers):
+    for seed in range(0, 20, 4):
+        g = grippers[family, seed]
+        ext, ctr = g.open_box
+        half = np.array([0.25 * ext[0], 0.5 * ext[1], 0.5 * ext[2]])
+        free = simulate_closing(g, duration=1.5, ramp=0.5)
+        run = simulate_closing(g, duration=1.5, ramp=0.5, box=(half, ctr))
+        assert np.all(np.isfinite(run["gap"]))
+        # stopped by the box: short of the closed configuration (free space gets there), at rest
+        progress = lambda q: (q[0] - g.open[0]) / (g.closed[0] - g.open[0])  # noqa: E731
+        assert progress(free["q"][-1]) > 0.98 and progress(run["q"][-1]) < 0.95, (family, seed)
+        assert abs(run["gap"][-1] - run["gap"][-5]) < 1e-4, (family, seed)
+        assert run["penetration"] < 1.5e-3, (family, seed)
 
 
 def test_the_families_cover_both_revolute_closing_modes_and_both_3f_sizes(grippers):

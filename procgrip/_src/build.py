@@ -30,7 +30,15 @@ COLLISION_GROUP = 3
 # Finger pads: torsional friction (condim 4) keeps objects from pivoting about the closing axis.
 PAD_FRICTION = (1.5, 7.5e-3, 7.5e-4)
 PAD_CONDIM = 4
+# Stiffer than MuJoCo's default contact (0.02 s): light fingers squeezing with tens of newtons
+# otherwise sink several millimetres into the object.
+PAD_SOLREF = (0.004, 1.0)
+PAD_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 FINGER_FRICTION = (1.0, 5e-3, 1e-4)
+# Reflected inertia of the finger drives (geared motors are much heavier than the links look):
+# it keeps contacts and coupling constraints stiff for a given timestep.
+SLIDE_ARMATURE = 0.1  # kg
+HINGE_ARMATURE = 1e-3  # kg m^2
 
 # Plausible size of a robot hand in metres; outside it the asset is most likely in millimetres.
 MIN_GRIPPER_SIZE = 0.01
@@ -55,6 +63,9 @@ def set_collision(geom, pad: bool, group: int = 0) -> None:
     geom.group = group
     geom.condim = PAD_CONDIM if pad else 3
     geom.friction = PAD_FRICTION if pad else FINGER_FRICTION
+    if pad:
+        geom.solref = PAD_SOLREF
+        geom.solimp = PAD_SOLIMP
 
 
 def add_mesh_geom(spec, body, name: str, vertices: np.ndarray, pad: bool, rgba, pos=(0, 0, 0), quat=(1, 0, 0, 0)):
@@ -113,7 +124,8 @@ def couple_joints(spec, follower: str, leader: str, ratio: float, offset: float 
     eq = spec.add_equality(type=mujoco.mjtEq.mjEQ_JOINT, name1=follower, name2=leader)
     eq.name = f"couple_{follower}"
     eq.data[:5] = [offset, ratio, 0.0, 0.0, 0.0]
-    eq.solref = [0.005, 1.0]
+    eq.solref = [0.004, 1.0]
+    eq.solimp = [0.99, 0.999, 0.001, 0.5, 2.0]  # near-rigid: a linkage, not a spring
     return eq
 
 

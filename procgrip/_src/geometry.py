@@ -18,7 +18,8 @@ from procgrip._src.errors import GripperError
 # contact face of a two-finger gripper (the flat pad of a Franka finger, the whole inner face of a
 # straight parallel finger). 3 mm absorbs mesh facets without taking in recessed finger parts.
 PAD_FACE_TOLERANCE = 0.003
-RAY_GRID = 64  # rays per axis over each side's pads: about 1 mm resolution on a 6 cm finger
+RAY_GRID = 48  # rays per axis over each side's pads (a second, 24-ray pass refines the face edges)
+FINE_GRID = 24
 
 
 def forward(model: mujoco.MjModel, qpos_index: np.ndarray, q: np.ndarray) -> mujoco.MjData:
@@ -99,6 +100,18 @@ def _inner_surface(model, data, pad_ids, side: int, x_centre: float, ys, zs) -> 
     return hit
 
 
+def _face_rect(model, data, ids, side, x_centre, inner, tolerance, lo_yz, hi_yz, n=RAY_GRID):
+    """(2, 2) [min, max] of (y, z) over the rays of a grid on [lo_yz, hi_yz] that meet the side's
+    pads within `tolerance` of the innermost X; None when no ray does."""
+    ys, zs = np.linspace(lo_yz[0], hi_yz[0], n), np.linspace(lo_yz[1], hi_yz[1], n)
+    surface = _inner_surface(model, data, ids, side, x_centre, ys, zs)
+    face = ~np.isnan(surface) & (np.abs(surface - inner) <= tolerance)
+    if not face.any():
+        return None
+    iy, iz = np.nonzero(face)
+    return np.array([[ys[iy.min()], zs[iz.min()]], [ys[iy.max()], zs[iz.max()]]])
+
+
 def swept_box(
     model: mujoco.MjModel,
     data: mujoco.MjData,
@@ -129,19 +142,20 @@ def swept_box(
     rects, inner = {}, {}
     for side in (-1, 1):
         lo, hi = boxes[side][0], boxes[side][1]
-        ys = np.linspace(lo[1], hi[1], RAY_GRID)
-        zs = np.linspace(lo[2], hi[2], RAY_GRID)
-        surface = _inner_surface(model, data, pad_ids[pad_sides == side], side, x_centre, ys, zs)
-        if np.all(np.isnan(surface)):
-            raise GripperError(f"no pad surface of side {side:+d} faces the closing axis")
+        ids = pad_ids[pad_sides == side]
         # The AABB face is the exact innermost point of convex pads; rays only find the face region.
         inner[side] = hi[0] if side < 0 else lo[0]
-        if union_across:
-            face = ~np.isnan(surface)
-        else:
-            face = np.abs(surface - inner[side]) <= PAD_FACE_TOLERANCE
-        iy, iz = np.nonzero(face)
-        rects[side] = np.array([[ys[iy.min()], zs[iz.min()]], [ys[iy.max()], zs[iz.max()]]])
+        tolerance = np.inf if union_across else PAD_FACE_TOLERANCE
+        rect = _face_rect(model, data, ids, side, x_centre, inner[side], tolerance, lo[1:], hi[1:])
+        if rect is None:
+            raise GripperError(f"no pad surface of side {side:+d} faces the closing axis")
+        # second pass: a fine grid around the coarse edges (one coarse spacing either side)
+        spacing = (hi[1:] - lo[1:]) / (RAY_GRID - 1)
+        fine = _face_rect(
+            model, data, ids, side, x_centre, inner[side], tolerance,
+            np.maximum(rect[0] - spacing, lo[1:]), np.minimum(rect[1] + spacing, hi[1:]), FINE_GRID,
+        )
+        rects[side] = rect if fine is None else fine
     a, b = rects[-1], rects[1]
     if union_across:
         y_range = (min(a[0, 0], b[0, 0]), max(a[1, 0], b[1, 0]))

@@ -13,12 +13,14 @@ from procgrip._src.families import parallel, revolute2f, revolute3f
 from procgrip._src.gripper import Gripper
 
 MAX_DRAWS = 50
+# Fingers may touch when fully closed (that is where they stop in free space), not pass through.
+CLOSED_SLACK = 1e-3  # m
 
 
 @dataclasses.dataclass(frozen=True)
 class Family:
     name: str
-    sample_params: Callable[[np.random.Generator], dict]
+    sample_params: Callable[[np.random.Generator, np.random.Generator], dict]
     build: Callable[[str, dict, int | None], Gripper]
     doc: str
     accept: Callable[[Gripper], bool] = lambda gripper: True
@@ -60,16 +62,24 @@ def generate(family: str, seed: int) -> Gripper:
     if not isinstance(seed, (int, np.integer)) or seed < 0:
         raise GripperError(f"seed must be a non-negative integer, got {seed!r}")
     entry = FAMILIES[family]
-    rng = np.random.default_rng([int(seed), sum(map(ord, family))])
+    tag = sum(map(ord, family))
+    rng = np.random.default_rng([int(seed), tag])
     name = f"{family}_{int(seed):04d}"
     for _ in range(MAX_DRAWS):
-        # Rejection keeps the ranges simple: a draw whose links interpenetrate when open, or that the
-        # family rejects, is redrawn from the same stream, so the result stays a function of the seed.
-        gripper = entry.build(name, _plain(entry.sample_params(rng)), int(seed))
+        # Rejection keeps the ranges simple: a draw whose links interpenetrate open, half open or
+        # closed, or that the family rejects, is redrawn from the same stream, so the result stays
+        # a function of the seed.
+        # Structural choices (pads or not, closing mode, joints per finger) come from a stream that
+        # restarts on every redraw: rejection then cannot skew the mix of kinds across seeds.
+        structure = np.random.default_rng([int(seed), tag, 1])
+        gripper = entry.build(name, _plain(entry.sample_params(rng, structure)), int(seed))
         if not entry.accept(gripper):
             continue
         model = gripper.model()
-        open_pose = geometry.forward(model, gripper.joint_qpos_indices(model), gripper.q(0.0))
-        if not geometry.self_penetrations(model, open_pose):
+        qpos_index = gripper.joint_qpos_indices(model)
+        if not any(
+            geometry.self_penetrations(model, geometry.forward(model, qpos_index, gripper.q(s)), CLOSED_SLACK if s == 1 else 1e-4)
+            for s in (0.0, 0.5, 1.0)
+        ):
             return gripper
     raise GripperError(f"{name}: no acceptable draw in {MAX_DRAWS} tries")

@@ -8,16 +8,31 @@ import numpy as np
 from procgrip._src.gripper import Gripper
 
 
-def close_in_free_space(
-    gripper: Gripper, duration: float = 1.0, ramp: float = 0.5, timestep: float = 0.002, every: int = 5
+def simulate_closing(
+    gripper: Gripper,
+    duration: float = 1.0,
+    ramp: float = 0.5,
+    timestep: float = 0.002,
+    every: int = 5,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> dict[str, np.ndarray]:
     """Simulate closing with gravity off, base fixed, ctrl = s ramping 0 -> 1 over `ramp` seconds.
 
+    `box` = (half sizes (3,), centre (3,)) in the base frame adds a fixed box obstacle that the
+    fingers close on (contype 1, conaffinity 2, as objects use).
+
     Returns `time` (T,), `s` (T,), `q` (T, J) trajectory joint values, `pads` (T, P, 3) pad geom
-    centres in the base frame and `gap` (T,): mean X of the +X pads minus mean X of the -X pads,
+    centres in the base frame, `penetration` () the deepest contact at the end, and `gap` (T,): mean X of the +X pads minus mean X of the -X pads,
     which shrinks as the hand closes. Sampled every `every` steps.
     """
-    model = gripper.model()
+    spec = gripper.spec()
+    if box is not None:
+        half, centre = box
+        spec.worldbody.add_geom(
+            name="obstacle", type=mujoco.mjtGeom.mjGEOM_BOX, size=list(half), pos=list(centre), contype=1,
+            conaffinity=2, condim=4,
+        )
+    model = spec.compile()
     model.opt.timestep = timestep
     model.opt.gravity[:] = 0.0
     model.opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
@@ -39,6 +54,8 @@ def close_in_free_space(
             out["pads"].append(data.geom_xpos[pad_ids].copy())
         mujoco.mj_step(model, data)
     result = {k: np.asarray(v) for k, v in out.items()}
+    depths = [-c.dist for c in data.contact[: data.ncon]]
+    result["penetration"] = np.asarray(max(depths, default=0.0))  # deepest contact at the end, m
     x = result["pads"][..., 0]
     result["gap"] = x[:, sides > 0].mean(1) - x[:, sides < 0].mean(1)
     return result

@@ -18,19 +18,22 @@ RGBA_BASE, RGBA_FINGER, RGBA_PAD = (0.55, 0.55, 0.6, 1), (0.25, 0.45, 0.8, 1), (
 FINGER_FORCE = 40.0  # N per finger, between a WSG-50 (80 N) and small electric grippers (20 N)
 FINGER_SPEED = 0.15  # m/s, speed at full force: joint damping = force / speed
 FINGER_KP = 4000.0  # N/m: force saturates 1 cm before the target
+MIN_TIP_WIDTH = 0.008  # m: narrower fingertips (and their pads) give a sliver of a grasp box
 
 
-def sample_params(rng: np.random.Generator) -> dict:
+def sample_params(rng: np.random.Generator, structure: np.random.Generator) -> dict:
+    """Continuous parameters from `rng`; the pad choice from `structure` (fixed per seed)."""
     stroke = float(np.exp(rng.uniform(np.log(0.03), np.log(0.16))))
     length = rng.uniform(0.03, 0.10)
     thickness = rng.uniform(0.006, 0.018)
-    width = rng.uniform(0.008, 0.03)
+    width = rng.uniform(0.01, 0.03)
+    tip_ratio = rng.uniform(max(0.5, MIN_TIP_WIDTH / width), 1.0)
     params = {
         "stroke": stroke,
         "finger_length": length,
         "finger_thickness": thickness,
         "finger_width": width,
-        "tip_ratio": rng.uniform(0.5, 1.0),
+        "tip_ratio": tip_ratio,
         "tilt": rng.uniform(-0.06, 0.12),  # rad; positive leans the tips inwards
         "base_height": rng.uniform(0.02, 0.09),
         "base_margin": rng.uniform(0.0, 0.03),
@@ -38,12 +41,12 @@ def sample_params(rng: np.random.Generator) -> dict:
         "base_blend": rng.uniform(2.0, 10.0),  # superellipse exponent: 2 = cylinder, large = cube
         "pad": None,
     }
-    if rng.uniform() < 0.5:
-        shape = PAD_SHAPES[int(rng.integers(len(PAD_SHAPES)))]
+    if structure.uniform() < 0.5:
+        shape = PAD_SHAPES[int(structure.integers(len(PAD_SHAPES)))]
         params["pad"] = {
             "shape": shape,
             "length": rng.uniform(0.3, 0.6) * length,
-            "width": rng.uniform(0.6, 1.0) * width * params["tip_ratio"],
+            "width": rng.uniform(0.7, 1.0) * width * tip_ratio,
             "thickness": rng.uniform(0.002, 0.006),
         }
     return params
@@ -110,7 +113,7 @@ def build_gripper(name: str, params: dict, seed: int | None):
             axis=[float(side), 0, 0],
             range=[-1e-3, half_open + 1e-3],
             damping=FINGER_FORCE / FINGER_SPEED,
-            armature=0.01,
+            armature=build.SLIDE_ARMATURE,
         )
         joints.append(joint.name)
         build.add_mesh_geom(spec, body, f"{label}_finger_geom", finger * mirror, pad is None, RGBA_FINGER)

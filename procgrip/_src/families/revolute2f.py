@@ -25,30 +25,33 @@ RGBA_BASE, RGBA_MID, RGBA_TOP, RGBA_TIP = (
     (0.95, 0.55, 0.15, 1),
 )
 FINGER_FORCE = 30.0  # N at the fingertip
-TIP_SPEED = 0.15  # m/s at full torque
+TIP_SPEED = 0.25  # m/s at full torque
 CYLINDER_SIDES = 12  # fingertip cylinders are convex prisms: MJX has no cylinder-box/mesh collision
 
 
-def sample_params(rng: np.random.Generator) -> dict:
-    mode = ("parallel", "pinch")[int(rng.integers(2))]
+def sample_params(rng: np.random.Generator, structure: np.random.Generator) -> dict:
+    """Continuous parameters from `rng`; mode, outer link and tip cylinders from `structure`."""
+    mode = ("parallel", "pinch")[int(structure.integers(2))]
+    has_tip = structure.uniform() < 0.5
+    # the outer link makes a parallelogram with the mid link, which only holds the top link's
+    # orientation, i.e. the parallel mode
+    outer_link = mode == "parallel" and structure.uniform() < 0.5
     top_thickness = rng.uniform(0.006, 0.016)
-    tip_radius = rng.uniform(0.003, 0.008) if rng.uniform() < 0.5 else 0.0
-    mid_length = rng.uniform(0.04, 0.09)
-    params = {
+    tip_radius = rng.uniform(0.003, 0.008) if has_tip else 0.0
+    return {
         "mode": mode,
         "base_height": rng.uniform(0.03, 0.09),
         "base_depth": rng.uniform(0.035, 0.08),
         "pivot_offset": top_thickness / 2 + tip_radius + rng.uniform(0.004, 0.04),
-        "mid_length": mid_length,
+        "mid_length": rng.uniform(0.04, 0.09),
         "mid_thickness": rng.uniform(0.006, 0.016),
         "top_length": rng.uniform(0.025, 0.06),
         "top_thickness": top_thickness,
         "width": rng.uniform(0.012, 0.035),
         "tip_radius": tip_radius,
-        "outer_link": bool(rng.uniform() < 0.5),
+        "outer_link": outer_link,
         "opening": rng.uniform(0.5, 1.2) if mode == "parallel" else rng.uniform(0.35, 0.8),  # rad
     }
-    return params
 
 
 def _top_points(p: dict) -> np.ndarray:
@@ -60,18 +63,23 @@ def _top_points(p: dict) -> np.ndarray:
     return np.array(pts, dtype=np.float64)
 
 
+def _rotation(angle: float) -> np.ndarray:
+    """Rotation about +Y acting on (x, z) row vectors: +angle turns +Z towards +X."""
+    return np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
+
+
 def _innermost_x(p: dict, theta: float) -> float:
-    """X of the left top link's innermost point (world frame) at mid angle theta."""
+    """X of the left finger's innermost point (top link, tip, or mid link) at mid angle theta."""
     phi = theta * (1.0 + MODES[p["mode"]])  # absolute angle of the top link
-    pts = _top_points(p)
-    rot = np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])  # about +Y in (x, z)
     tip_of_mid = np.array([np.sin(theta), np.cos(theta)]) * p["mid_length"]
-    world = pts @ rot.T + tip_of_mid + [-p["pivot_offset"], 0.0]
-    return float(world[:, 0].max())
+    top = _top_points(p) @ _rotation(phi).T + tip_of_mid
+    t = p["mid_thickness"] / 2
+    mid = np.array([(-t, 0), (t, 0), (-t, p["mid_length"]), (t, p["mid_length"])]) @ _rotation(theta).T
+    return float(np.concatenate([top, mid])[:, 0].max() - p["pivot_offset"])
 
 
 def closing_angles(p: dict) -> tuple[float, float]:
-    """(open, closed) mid-joint angles: closed is where the two top links touch at X = 0."""
+    """(open, closed) mid-joint angles: closed is where the two fingers first touch at X = 0."""
     lo, hi = -0.2, 1.4
     if _innermost_x(p, lo) >= 0 or _innermost_x(p, hi) <= 0:
         raise GripperError(f"revolute_2f parameters give fingers that cannot meet: {p}")
@@ -109,9 +117,12 @@ def build_gripper(name: str, params: dict, seed: int | None):
     joints, opens, closeds, pads = [], [], [], []
 
     def add_joint(body, jname, axis, rng_, q_open, q_closed):
+        # The driven joint carries the damping that caps the tip speed; the followers, moved
+        # through the equality constraints, only a little (their damping would add up).
+        driven = jname == "left_mid_joint"
         body.add_joint(
-            name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis,
-            range=[rng_[0] - 0.05, rng_[1] + 0.05], damping=damping * 0.05, armature=1e-4,
+            name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=axis, range=[rng_[0] - 0.05, rng_[1] + 0.05],
+            damping=damping if driven else 0.02 * damping, armature=build.HINGE_ARMATURE,
         )
         joints.append(jname), opens.append(q_open), closeds.append(q_closed)
 
@@ -137,17 +148,23 @@ def build_gripper(name: str, params: dict, seed: int | None):
             build.add_mesh_geom(spec, top, f"{label}_tip", verts, True, RGBA_TIP)
             pads.append(f"{label}_tip")
         if p["outer_link"]:
-            # A second proximal link beside the mid link, parallel to it (the four-bar's outer bar).
-            outer = base.add_body(
-                name=f"{label}_outer", pos=[side * (p["pivot_offset"] + p["mid_thickness"] + 0.006), 0, height]
-            )
+            # The four-bar's outer bar: two plates beside the mid link, pivoting `offset` further out
+            # on the base, as long as the mid link and turning with it (coupled 1:1), so the top
+            # link, which carries a knuckle reaching out to the plates' ends, stays upright.
+            offset = p["mid_thickness"] + 0.006
+            outer = base.add_body(name=f"{label}_outer", pos=[side * (p["pivot_offset"] + offset), 0, height])
             add_joint(outer, f"{label}_outer_joint", axis, (lo_mid, hi_mid), theta_open, theta_closed)
             wo = 0.25 * w
             for k, y in enumerate((-(w / 2 + wo / 2 + 0.001), w / 2 + wo / 2 + 0.001)):
                 build.add_box_geom(
-                    outer, f"{label}_outer_geom{k}", [0.003, wo / 2, 0.45 * p["mid_length"]], False, RGBA_MID,
-                    pos=[0, y, 0.45 * p["mid_length"]],
+                    outer, f"{label}_outer_geom{k}", [0.003, wo / 2, p["mid_length"] / 2 - 0.002], False, RGBA_MID,
+                    pos=[0, y, p["mid_length"] / 2],
                 )
+            knuckle = offset + 0.003 - p["top_thickness"] / 2
+            build.add_box_geom(
+                top, f"{label}_knuckle", [knuckle / 2, w / 2, 0.003], False, RGBA_MID,
+                pos=[side * (p["top_thickness"] / 2 + knuckle / 2), 0, 0.003],
+            )
     for jname in joints[1:]:
         lead_ratio = ratio if "top" in jname else 1.0
         build.couple_joints(spec, jname, "left_mid_joint", lead_ratio)

@@ -39,15 +39,18 @@ def _closing_is_clean(lengths, q_open, q_closed, reach) -> bool:
     return bool(np.all(inward > -1e-6) and path[:, 1].min() > 0.2 * lengths.sum() and path[-1, 0] >= 0.8 * reach)
 
 
-def sample_params(rng: np.random.Generator) -> dict:
-    n_joints = int(rng.choice([2, 3]))
+def sample_params(rng: np.random.Generator, structure: np.random.Generator) -> dict:
+    """Continuous parameters from `rng`; joints per finger from `structure` (fixed per seed)."""
+    n_joints = int(structure.choice([2, 3]))
     palm = rng.uniform(0.05, 0.11)
+    thickness = rng.uniform(0.008, 0.016)
     for _ in range(MAX_TRIES):
         lengths = rng.uniform(0.02, 0.05, size=n_joints) * (1.0 if n_joints == 2 else 0.8)
         # distal joints open slightly curled in, so no proximal link pokes inside the distal ones
         q_open = np.concatenate([[rng.uniform(-0.9, -0.15)], rng.uniform(0.0, 0.3, n_joints - 1)])
         curl = np.concatenate([[rng.uniform(0.4, 1.0)], rng.uniform(0.4, 1.1, n_joints - 1)])
-        reach = palm / 2 * rng.uniform(0.8, 1.0)
+        # tips stop short of the centre line, so the thumb does not pass through the fingers
+        reach = (palm / 2 - thickness) * rng.uniform(0.75, 1.0)
         # scale the curl so the fingertip ends at the centre line: the first crossing, then bisection
         scales = np.linspace(0.0, 3.0, 301)
         tip_x = _tip_path(lengths, q_open + scales[:, None] * curl)[:, 0]
@@ -70,7 +73,7 @@ def sample_params(rng: np.random.Generator) -> dict:
         "wrist_ratio": rng.uniform(0.4, 1.0),
         "wrist_height": rng.uniform(0.01, 0.05),
         "link_lengths": lengths.tolist(),
-        "link_thickness": rng.uniform(0.008, 0.016),
+        "link_thickness": thickness,
         "link_width": rng.uniform(0.012, min(0.028, 0.3 * palm)),
         "finger_yaw": rng.uniform(-0.5, 0.5, size=2).tolist(),  # rad, the two top fingers
         "q_open": q_open.tolist(),
@@ -120,7 +123,7 @@ def build_gripper(name: str, params: dict, seed: int | None):
             lo, hi = sorted((p["q_open"][k], p["q_closed"][k]))
             body.add_joint(
                 name=jname, type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 1, 0], range=[lo - 0.05, hi + 0.05],
-                damping=torques[k] / (TIP_SPEED / reach), armature=1e-4,
+                damping=torques[k] / (TIP_SPEED / reach), armature=build.HINGE_ARMATURE,
             )
             joints.append(jname), opens.append(p["q_open"][k]), closeds.append(p["q_closed"][k])
             distal = k == len(lengths) - 1

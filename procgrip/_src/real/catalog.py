@@ -33,14 +33,20 @@ CONFIGS: dict[str, RealGripperConfig] = {
             open={"panda_finger_joint1": 0.04},
             closed={"panda_finger_joint1": 0.0},
             quat=Z_MINUS_90,
-            pad_bodies=("panda_leftfinger", "panda_rightfinger"),
+            pad_from_visual={
+                "panda_leftfinger_visual_part1": "panda_leftfinger_pad",
+                "panda_rightfinger_visual_part1": "panda_rightfinger_pad",
+            },
+            pad_geoms=("panda_leftfinger_pad", "panda_rightfinger_pad"),
             force_limit=70.0,
             kp=7000.0,
             damping=350.0,
             follower_damping=350.0,
             armature=0.01,
             notes="panda_hand subtree of the pybullet Panda arm; panda_finger_joint2 mimics joint1 "
-            "(URDF mimic -> equality). Pads: the whole finger collision meshes.",
+            "(URDF mimic -> equality). Pads: collision copies of the fingertip pad, the second object "
+            "of visual/finger.obj (17.8 x 17.8 mm); the finger collision mesh is one hull whose inner "
+            "face is flat over the whole 54 mm finger, so it cannot tell the pad apart.",
         ),
         RealGripperConfig(
             name="wsg_50",

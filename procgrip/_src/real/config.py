@@ -32,6 +32,10 @@ class RealGripperConfig:
         mount flange, +Z the approach (wrist -> fingertips), +X the closing direction.
       pad_bodies: bodies whose collision geoms are the finger pads (used for the swept volume).
       pad_geoms: explicit pad geom names (added to those of `pad_bodies`).
+      pad_from_visual: {visual geom: new geom}: collision copies of visual geoms, for pads that the
+        asset models only visually (the Franka fingertip pad is a separate object of the visual
+        finger mesh; its collision mesh is one hull over the whole finger). Name the copies in
+        `pad_geoms` to make them the pads.
       force_limit: actuator force (N) or torque (N m) clip: the squeeze on an object.
       kp: actuator stiffness (N/m or N m/rad) of the PD law towards q(s).
       damping: joint damping of the actuated joints (N s/m, N m s/rad); None keeps the asset's.
@@ -60,6 +64,7 @@ class RealGripperConfig:
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     pad_bodies: tuple[str, ...] = ()
     pad_geoms: tuple[str, ...] = ()
+    pad_from_visual: Mapping[str, str] = dataclasses.field(default_factory=dict)
     force_limit: float = 40.0
     kp: float = 4000.0
     damping: float | None = None
@@ -89,6 +94,7 @@ class RealGripperConfig:
         # Read-only views: the config is a value, not a place to stash state.
         object.__setattr__(self, "open", types.MappingProxyType({k: float(v) for k, v in self.open.items()}))
         object.__setattr__(self, "closed", types.MappingProxyType({k: float(v) for k, v in self.closed.items()}))
+        object.__setattr__(self, "pad_from_visual", types.MappingProxyType(dict(self.pad_from_visual)))
         object.__setattr__(self, "actuated", tuple(self.actuated) or (next(iter(self.open)),))
         object.__setattr__(self, "couplings", tuple(tuple(c) for c in self.couplings))
         for joint in self.actuated:

@@ -5,7 +5,9 @@ The pipeline, the same for every source:
    - URDF: parse and validate with yourdfpy (`package://` resolved against the URDF's folder), cut
      the subtree below `config.root` out with lxml, flatten the mesh files into the assets dict and
      let MuJoCo's URDF compiler build the spec (mimic joints become joint equality constraints);
-   - MJCF: read the file, collect its mesh/texture files into the assets dict, `MjSpec.from_string`.
+     (multi-object OBJ files are split into one mesh per object: MuJoCo reads only the first);
+   - MJCF: read the file, collect its mesh files into the assets dict (textures are dropped: they
+     are visual only), `MjSpec.from_string`.
 2. Attach the gripper's root body under a new spec's `base` body (`build.new_spec`) through a
    frame carrying the asset -> base transform. `attach_body` needs a name prefix (an empty one
    writes an unreadable default class); it is stripped again from the MJCF text, so the final
@@ -13,8 +15,10 @@ The pipeline, the same for every source:
 3. Apply procgrip's conventions: collision geoms contype 2 / conaffinity 1 in group 3 (no
    self-collision; pads get torsional friction), visual geoms group 1 and contype = conaffinity = 0,
    cylinders as 16-sided mesh prisms (MJX has no cylinder-box / cylinder-mesh collision), collision
-   meshes capped at `hull_vertices` hull vertices, the asset's actuators / sensors / sites replaced by
-   one closing actuator per `config.actuated` joint (ctrl = s), couplings as equality constraints.
+   meshes capped at `hull_vertices` hull vertices, one contact model (MuJoCo's default solref /
+   solimp, no margin), the asset's actuators / sensors / sites / keyframes dropped (their control
+   conventions conflict with ctrl = s) and one closing actuator per `config.actuated` joint added,
+   couplings as joint equality constraints (the asset's, else `config.couplings`).
 4. `build.finalize` measures the swept volume from the geometry and validates the gripper.
 """
 
@@ -77,6 +81,37 @@ def _flat_name(relative: str, taken: set[str]) -> str:
         name, k = f"{stem}_{k}{ext.lower()}", k + 1
     taken.add(name)
     return name
+
+
+def split_obj(data: bytes) -> list[bytes]:
+    """The objects (`o` / `g` sections) of an OBJ file as separate OBJ files holding only the
+    vertices their faces use (positions only; MuJoCo ignores materials). One part: `[data]`."""
+    lines = data.decode("utf-8", errors="replace").splitlines()
+    vertices, parts, current = [], [], []
+    for line in lines:
+        head = line.split(maxsplit=1)[0] if line.strip() else ""
+        if head == "v":
+            vertices.append(line)
+        elif head in ("o", "g"):
+            if current:
+                parts.append(current)
+            current = []
+        elif head == "f":
+            index = [int(tok.split("/")[0]) for tok in line.split()[1:]]
+            current.append([i - 1 if i > 0 else len(vertices) + i for i in index])  # 0-based
+        # vt / vn / usemtl / s / mtllib are dropped in split parts
+    if current:
+        parts.append(current)
+    if len(parts) <= 1:
+        return [data]
+    out = []
+    for faces in parts:
+        used = sorted({i for face in faces for i in face})
+        remap = {old: new + 1 for new, old in enumerate(used)}
+        text = [vertices[i] for i in used]
+        text += ["f " + " ".join(str(remap[i]) for i in face) for face in faces]
+        out.append(("\n".join(text) + "\n").encode())
+    return out
 
 
 def _spec_from_string(xml: str, assets: Mapping[str, bytes], what: str) -> mujoco.MjSpec:
@@ -194,23 +229,51 @@ def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, di
         if not keep:
             robot.remove(element)
 
+    # Name every visual/collision element (MuJoCo names the geoms after them), flatten the mesh
+    # files into the assets dict, and split multi-object OBJ files into one mesh per object:
+    # MuJoCo's OBJ decoder reads only the first object of a file (the Franka finger's rubber pad is
+    # the second object of visual/finger.obj, and hand.obj has five).
     assets: dict[str, bytes] = {}
     taken: set[str] = set()
-    by_file: dict[str, str] = {}
-    for mesh in robot.iter("mesh"):
-        original = mesh.get("filename", "")
-        resolved = Path(handler(original))
-        if not resolved.is_file():
-            raise GripperError(f"URDF {path}: mesh file {original!r} not found (looked at {resolved})")
-        key = str(resolved.resolve())
-        if key not in by_file:
-            try:
-                relative = resolved.resolve().relative_to(path.parent.resolve())
-            except ValueError:
-                relative = Path(resolved.name)
-            by_file[key] = _flat_name(str(relative), taken)
-            assets[by_file[key]] = resolved.read_bytes()
-        mesh.set("filename", by_file[key])
+    by_file: dict[str, list[str]] = {}
+    for link in robot.iter("link"):
+        for kind in ("visual", "collision"):
+            for k, element in enumerate(link.findall(kind)):
+                if not element.get("name"):
+                    element.set("name", f"{link.get('name')}_{kind}" + (f"_{k}" if k else ""))
+                mesh = element.find("geometry/mesh")
+                if mesh is None:
+                    continue
+                original = mesh.get("filename", "")
+                resolved = Path(handler(original))
+                if not resolved.is_file():
+                    raise GripperError(f"URDF {path}: mesh file {original!r} not found (looked at {resolved})")
+                key = str(resolved.resolve())
+                if key not in by_file:
+                    try:
+                        relative = str(resolved.resolve().relative_to(path.parent.resolve()))
+                    except ValueError:
+                        relative = resolved.name
+                    data = resolved.read_bytes()
+                    parts = split_obj(data) if resolved.suffix.lower() == ".obj" else [data]
+                    stem, ext = os.path.splitext(relative)
+                    names = []
+                    for i, part in enumerate(parts):
+                        names.append(_flat_name(f"{stem}_part{i}{ext}" if len(parts) > 1 else relative, taken))
+                        assets[names[-1]] = part
+                    by_file[key] = names
+                names = by_file[key]
+                mesh.set("filename", names[0])
+                last = element
+                for i, name in enumerate(names[1:], start=1):
+                    copy = etree.fromstring(etree.tostring(element))
+                    copy.tail = None
+                    copy.set("name", f"{element.get('name')}_part{i}")
+                    copy.find("geometry/mesh").set("filename", name)
+                    last.addnext(copy)
+                    last = copy
+                if len(names) > 1:
+                    element.set("name", f"{element.get('name')}_part0")
 
     for old in robot.findall("mujoco"):
         robot.remove(old)
@@ -454,6 +517,17 @@ def assemble(
     spec = _attach(child, root, config, files, what)
 
     # ---- geoms: our collision/visual conventions -------------------------------------------------
+    for visual_name, copy_name in config.pad_from_visual.items():
+        visual = spec.geom(visual_name)
+        if visual is None or visual.contype or visual.conaffinity:
+            visuals = sorted(g.name for g in spec.geoms if not (g.contype or g.conaffinity))
+            raise GripperError(f"{what}: pad_from_visual names no visual geom {visual_name!r}; visual geoms: {visuals}")
+        body = next(b for b in spec.bodies if any(g.name == visual_name for g in b.geoms))
+        copy = body.add_geom(
+            name=copy_name, type=visual.type, size=visual.size, pos=visual.pos, quat=visual.quat,
+            meshname=visual.meshname, rgba=visual.rgba,
+        )
+        copy.contype, copy.conaffinity = 1, 1  # made collision geometry just below
     pad_names = set(config.pad_geoms)
     for body_name in config.pad_bodies:
         body = spec.body(body_name)
@@ -492,6 +566,9 @@ def assemble(
 
     # ---- joints, couplings, actuators -------------------------------------------------------------
     joints, q_open, q_closed, couplings = _trajectory(spec, config, what)
+    for eq in spec.equalities:
+        if eq.type == mujoco.mjtEq.mjEQ_JOINT:
+            eq.solref = [0.005, 1.0]  # a rigid linkage, as build.couple_joints (URDF mimics get MuJoCo's 0.02)
     for j in joints:
         joint = spec.joint(j)
         actuated = j in config.actuated
@@ -500,6 +577,9 @@ def assemble(
             joint.damping = [float(damping), 0.0, 0.0]  # (linear, and two polynomial terms)
         if config.armature is not None:
             joint.armature = float(config.armature)
+        # The closing actuator's force limit is the hand's force: drop joint-level actuator force
+        # clips (MuJoCo turns a URDF <limit effort> into one, 20 N on the Panda fingers).
+        joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
     for j in config.actuated:
         if j in couplings:
             raise GripperError(f"{what}: actuated joint {j!r} is also coupled to {couplings[j][0]!r}")

@@ -16,6 +16,8 @@ The model's frame is already ours (+Z from the base to the fingertips, jaws alon
 
 from __future__ import annotations
 
+import io
+import re
 from pathlib import Path
 
 import mujoco
@@ -42,8 +44,11 @@ def _finger_geometry(urdf_path: Path):
     import yourdfpy
 
     try:
+        # The files declare XML version "0.0", which lxml rejects (yourdfpy then logs an error and
+        # re-parses): drop the declaration first.
+        text = re.sub(r"^\s*<\?xml[^>]*\?>", "", urdf_path.read_text())
         urdf = yourdfpy.URDF.load(
-            str(urdf_path), build_scene_graph=False, load_meshes=False, load_collision_meshes=False,
+            io.BytesIO(text.encode()), build_scene_graph=False, load_meshes=False, load_collision_meshes=False,
             build_collision_scene_graph=False,
         )
     except Exception as err:
