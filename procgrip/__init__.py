@@ -14,6 +14,7 @@ Public surface:
 from procgrip._src.build import GRIPPER_CONAFFINITY, GRIPPER_CONTYPE
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper, load
+from procgrip._src.real import RealGripperConfig, import_mjcf, import_urdf, real_gripper, real_gripper_names
 from procgrip._src.registry import family_names, generate
 
 __all__ = [
@@ -21,7 +22,12 @@ __all__ = [
     "GRIPPER_CONTYPE",
     "Gripper",
     "GripperError",
+    "RealGripperConfig",
     "family_names",
     "generate",
+    "import_mjcf",
+    "import_urdf",
     "load",
+    "real_gripper",
+    "real_gripper_names",
 ]

@@ -199,6 +199,16 @@ def finalize(
     d_half = geometry.forward(model, qpos_index, 0.5 * (q_open + q_closed))
     d_closed = geometry.forward(model, qpos_index, q_closed)
 
+    # size first: a model in millimetres fails every later check for the wrong reason
+    bbox = geometry.geoms_aabb(model, d_open, range(model.ngeom))
+    size = float(np.max(bbox[1] - bbox[0]))
+    if size > MAX_GRIPPER_SIZE:
+        raise GripperError(
+            f"gripper {name!r} is {size:.3g} m across: far beyond a robot hand; is the asset in millimetres?"
+        )
+    if size < MIN_GRIPPER_SIZE:
+        raise GripperError(f"gripper {name!r} is {size:.3g} m across: too small; is the asset scaled wrongly?")
+
     travel = np.linalg.norm(d_open.geom_xpos[pad_ids] - d_closed.geom_xpos[pad_ids], axis=1)
     if np.max(travel) < MIN_FINGER_TRAVEL:
         raise GripperError(
@@ -214,20 +224,15 @@ def finalize(
             f"sides {pad_sides.tolist()} (is the asset-to-base transform right?)"
         )
 
-    bbox = geometry.geoms_aabb(model, d_open, range(model.ngeom))
-    size = float(np.max(bbox[1] - bbox[0]))
-    if size > MAX_GRIPPER_SIZE:
-        raise GripperError(
-            f"gripper {name!r} is {size:.3g} m across: far beyond a robot hand; is the asset in millimetres?"
-        )
-    if size < MIN_GRIPPER_SIZE:
-        raise GripperError(f"gripper {name!r} is {size:.3g} m across: too small; is the asset scaled wrongly?")
 
     finger_bodies = geometry.moving_bodies(model, qpos_index, q_open, q_closed)
     finger_geoms = [g for g in geometry.collision_geoms(model) if model.geom_bodyid[g] in finger_bodies]
     union = family == "revolute_3f"
-    ext_open, ctr_open = geometry.swept_box(model, d_open, pad_ids, pad_sides, union, finger_geoms)
-    ext_half, ctr_half = geometry.swept_box(model, d_half, pad_ids, pad_sides, union, finger_geoms)
+    try:
+        ext_open, ctr_open = geometry.swept_box(model, d_open, pad_ids, pad_sides, union, finger_geoms)
+        ext_half, ctr_half = geometry.swept_box(model, d_half, pad_ids, pad_sides, union, finger_geoms)
+    except GripperError as err:
+        raise GripperError(f"gripper {name!r}: swept volume: {err}") from err
     depth = float(geometry.geoms_aabb(model, d_open, finger_geoms or pad_ids)[1, 2])
     if depth <= 0:
         raise GripperError(f"gripper {name!r}: fingertips are not along +Z of the base (depth {depth:.3g} m)")

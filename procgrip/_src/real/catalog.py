@@ -4,11 +4,13 @@ Asset frames: every asset here closes along its own Y axis, so the asset -> base
 -90 degree turn about Z (asset +Y becomes our +X); approach is already +Z and the root frame sits
 at the mount flange, so no translation is needed. The WSG-50 is assembled in our frame.
 
-Force limits are the squeeze the actuator can apply, from the makers' data sheets where known
-(Franka Hand 70 N continuous, WSG-50 80 N, Robotiq 2F-85 20-235 N, Rethink electric gripper
-about 35 N, xArm gripper about 30 N); revolute hands get a torque that gives about that force at
-the fingertip. Joint damping = force / closing speed (about 0.1-0.2 m/s, as the assets' velocity
-limits), so every hand closes fully in well under the 0.5 s ramp in free space.
+Force limits are the squeeze the actuator can apply: the makers' figures where we know them
+(Franka Hand 70 N continuous, WSG-50 80 N, Robotiq 2F-85 20-235 N: 5 N m on a 57 mm knuckle is
+about 90 N), assumed ones otherwise (Rethink electric gripper 35 N, xArm gripper 2 N m on a 55 mm
+knuckle, about 35 N). kp makes the force saturate about 1 cm (0.03 rad) before the target, as in
+the procedural families. Joint damping = force / closing speed (0.2 m/s for the slides, about 2
+rad/s for the linkages, like the assets' velocity limits); coupled linkage joints get about 2-5 %
+of it. Armature is procgrip's reflected drive inertia (build.SLIDE_ARMATURE / HINGE_ARMATURE).
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ CONFIGS: dict[str, RealGripperConfig] = {
     for c in (
         RealGripperConfig(
             name="franka_panda",
+            family="parallel_2f",
             asset=("pybullet_data", "franka_panda/panda.urdf"),
             format="urdf",
             root="panda_hand",
@@ -42,7 +45,6 @@ CONFIGS: dict[str, RealGripperConfig] = {
             kp=7000.0,
             damping=350.0,
             follower_damping=350.0,
-            armature=0.01,
             notes="panda_hand subtree of the pybullet Panda arm; panda_finger_joint2 mimics joint1 "
             "(URDF mimic -> equality). Pads: collision copies of the fingertip pad, the second object "
             "of visual/finger.obj (17.8 x 17.8 mm); the finger collision mesh is one hull whose inner "
@@ -50,6 +52,7 @@ CONFIGS: dict[str, RealGripperConfig] = {
         ),
         RealGripperConfig(
             name="wsg_50",
+            family="parallel_2f",
             asset=("pybullet_data", "gripper"),
             format="wsg50",
             open={"left_jaw_joint": wsg50.STROKE / 2},
@@ -60,12 +63,12 @@ CONFIGS: dict[str, RealGripperConfig] = {
             kp=8000.0,
             damping=400.0,
             follower_damping=400.0,
-            armature=0.01,
             notes="Assembled in code from pybullet_data/gripper (base mesh WSG50_110.stl, jaw guide "
             "and flange meshes, finger URDF boxes) with the real 110 mm stroke; see wsg50.py.",
         ),
         RealGripperConfig(
             name="xarm_gripper",
+            family="revolute_2f",
             asset=("pybullet_data", "xarm/xarm6_with_gripper.urdf"),
             format="urdf",
             root="xarm_gripper_base_link",
@@ -77,12 +80,12 @@ CONFIGS: dict[str, RealGripperConfig] = {
             kp=60.0,
             damping=1.0,
             follower_damping=0.05,
-            armature=0.002,
             notes="xarm_gripper_base_link subtree of the pybullet xArm6; one drive joint, the other "
             "five joints are URDF mimics (equalities). Pads: the finger link meshes.",
         ),
         RealGripperConfig(
             name="robosuite_panda",
+            family="parallel_2f",
             asset=("robosuite", "models/assets/grippers/panda_gripper.xml"),
             format="mjcf",
             angle="radian",
@@ -95,12 +98,12 @@ CONFIGS: dict[str, RealGripperConfig] = {
             kp=7000.0,
             damping=350.0,
             follower_damping=350.0,
-            armature=0.01,
             notes="robosuite's Panda hand; its two position actuators become one closing actuator "
             "with finger_joint2 = -finger_joint1. Pads: the fingertip pad boxes.",
         ),
         RealGripperConfig(
             name="robosuite_rethink",
+            family="parallel_2f",
             asset=("robosuite", "models/assets/grippers/rethink_gripper.xml"),
             format="mjcf",
             angle="radian",
@@ -113,12 +116,12 @@ CONFIGS: dict[str, RealGripperConfig] = {
             kp=3500.0,
             damping=200.0,
             follower_damping=200.0,
-            armature=0.01,
             notes="robosuite's Rethink electric gripper; the base cylinder becomes a 16-sided mesh "
             "prism for MJX. Pads: the fingertip pad boxes.",
         ),
         RealGripperConfig(
             name="robotiq_2f85",
+            family="revolute_2f",
             asset=("robosuite", "models/assets/grippers/robotiq_gripper_85.xml"),
             format="mjcf",
             angle="radian",
@@ -136,10 +139,9 @@ CONFIGS: dict[str, RealGripperConfig] = {
             quat=Z_MINUS_90,
             pad_geoms=("left_fingerpad_collision", "right_fingerpad_collision"),
             force_limit=5.0,
-            kp=100.0,
+            kp=150.0,
             damping=2.5,
             follower_damping=0.05,
-            armature=0.002,
             notes="robosuite's Robotiq 2F-85; the duplicate robotiq_arg2f_base_link mesh entry "
             "(file missing from the wheel) is dropped, the soft tendon couplings are replaced by "
             "exact parallel-linkage equalities (inner knuckles follow the drive, the inner fingers "
@@ -164,7 +166,9 @@ def real_gripper(name: str, **changes) -> Gripper:
 def from_config(config: RealGripperConfig) -> Gripper:
     """Build a gripper from a config whose `asset` names a package file."""
     if config.asset is None:
-        raise GripperError(f"{config.name}: the config names no asset; call import_urdf / import_mjcf with a path")
+        raise GripperError(
+            f"{config.name}: the config names no asset; call import_urdf / import_mjcf with a path"
+        )
     package, relative = config.asset
     source = f"{package}:{relative}"
     if config.format == "wsg50":
@@ -172,7 +176,9 @@ def from_config(config: RealGripperConfig) -> Gripper:
         spec, assets, root = wsg50.load(folder)
         return importers.assemble(spec, assets, root, config, what=f"WSG-50 from {source}", source=source)
     path = importers.package_file(package, relative)
-    kind = config.format if config.format != "auto" else ("urdf" if path.suffix.lower() == ".urdf" else "mjcf")
+    kind = config.format
+    if kind == "auto":
+        kind = "urdf" if path.suffix.lower() == ".urdf" else "mjcf"
     if kind == "urdf":
         return importers.import_urdf(path, config, source=source)
     return importers.import_mjcf(path, config, source=source)

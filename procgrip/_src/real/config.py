@@ -17,6 +17,9 @@ class RealGripperConfig:
 
     Attributes:
       name: the gripper's name (also its folder name).
+      family: the kinematic family it belongs to, for per-category results ("parallel_2f" for
+        slide jaws, "revolute_2f" for linkage fingers, "revolute_3f", or "other" for any hand
+        the procedural families do not describe, the default).
       asset: (package, path inside the package), e.g. ("pybullet_data", "franka_panda/panda.urdf").
         Only `real_gripper` uses it; `import_urdf` / `import_mjcf` take the path directly.
       format: "urdf", "mjcf", "wsg50" (assembled in code, see `wsg50.py`) or "auto" (by extension).
@@ -39,7 +42,8 @@ class RealGripperConfig:
       force_limit: actuator force (N) or torque (N m) clip: the squeeze on an object.
       kp: actuator stiffness (N/m or N m/rad) of the PD law towards q(s).
       damping: joint damping of the actuated joints (N s/m, N m s/rad); None keeps the asset's.
-      armature: armature of every closing joint; None keeps the asset's.
+      armature: armature of every closing joint; None: procgrip's reflected drive inertia
+        (`build.SLIDE_ARMATURE` / `build.HINGE_ARMATURE`, as the procedural families).
       follower_damping: joint damping of the coupled (non-actuated) joints; None keeps the asset's.
       mesh_scale: extra uniform scale on every mesh (0.001 for an asset authored in millimetres).
       angle: "radian" / "degree" to override the MJCF's compiler angle (robosuite's gripper files
@@ -55,6 +59,7 @@ class RealGripperConfig:
     name: str
     open: Mapping[str, float]
     closed: Mapping[str, float]
+    family: str = "other"
     asset: tuple[str, str] | None = None
     format: str = "auto"
     root: str | None = None
@@ -92,15 +97,17 @@ class RealGripperConfig:
         if not self.mesh_scale > 0:
             raise GripperError(f"{self.name}: mesh_scale must be positive, got {self.mesh_scale!r}")
         # Read-only views: the config is a value, not a place to stash state.
-        object.__setattr__(self, "open", types.MappingProxyType({k: float(v) for k, v in self.open.items()}))
-        object.__setattr__(self, "closed", types.MappingProxyType({k: float(v) for k, v in self.closed.items()}))
+        for field in ("open", "closed"):
+            values = {k: float(v) for k, v in getattr(self, field).items()}
+            object.__setattr__(self, field, types.MappingProxyType(values))
         object.__setattr__(self, "pad_from_visual", types.MappingProxyType(dict(self.pad_from_visual)))
         object.__setattr__(self, "actuated", tuple(self.actuated) or (next(iter(self.open)),))
         object.__setattr__(self, "couplings", tuple(tuple(c) for c in self.couplings))
         for joint in self.actuated:
             if joint not in self.open:
                 raise GripperError(
-                    f"{self.name}: actuated joint {joint!r} has no open/closed values (listed: {sorted(self.open)})"
+                    f"{self.name}: actuated joint {joint!r} has no open/closed values "
+                    f"(listed: {sorted(self.open)})"
                 )
 
     def __hash__(self) -> int:

@@ -35,7 +35,7 @@ import mujoco
 import numpy as np
 from lxml import etree
 
-from procgrip._src import build, geometry
+from procgrip._src import build
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper
 from procgrip._src.real.config import RealGripperConfig
@@ -208,7 +208,9 @@ def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, di
     roots = [link for link in urdf.link_map if link not in child_links]
     root = config.root or (roots[0] if roots else None)
     if root not in urdf.link_map:
-        raise GripperError(f"URDF {path}: no link named {root!r} to cut the gripper at; links: {sorted(urdf.link_map)}")
+        raise GripperError(
+            f"URDF {path}: no link named {root!r} to cut the gripper at; links: {sorted(urdf.link_map)}"
+        )
     links = _subtree_links(joints, root)
     movable = sorted(j.name for j in urdf.robot.joints if j.parent in links and j.type != "fixed")
     _check_joints(config, movable, f"URDF {path} (below link {root!r})")
@@ -221,9 +223,10 @@ def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, di
     robot = tree.getroot()
     for element in list(robot):
         tag = element.tag if isinstance(element.tag, str) else ""
+        parent = element.find("parent") if tag == "joint" else None
         keep = (
             (tag == "link" and element.get("name") in links)
-            or (tag == "joint" and element.find("parent") is not None and element.find("parent").get("link") in links)
+            or (parent is not None and parent.get("link") in links)
             or tag == "material"
         )
         if not keep:
@@ -247,7 +250,9 @@ def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, di
                 original = mesh.get("filename", "")
                 resolved = Path(handler(original))
                 if not resolved.is_file():
-                    raise GripperError(f"URDF {path}: mesh file {original!r} not found (looked at {resolved})")
+                    raise GripperError(
+                        f"URDF {path}: mesh file {original!r} not found (looked at {resolved})"
+                    )
                 key = str(resolved.resolve())
                 if key not in by_file:
                     try:
@@ -259,7 +264,8 @@ def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, di
                     stem, ext = os.path.splitext(relative)
                     names = []
                     for i, part in enumerate(parts):
-                        names.append(_flat_name(f"{stem}_part{i}{ext}" if len(parts) > 1 else relative, taken))
+                        part_path = f"{stem}_part{i}{ext}" if len(parts) > 1 else relative
+                        names.append(_flat_name(part_path, taken))
                         assets[names[-1]] = part
                     by_file[key] = names
                 names = by_file[key]
@@ -362,7 +368,9 @@ def import_mjcf(path: str | os.PathLike, config: RealGripperConfig, source: str 
     bodies = [b.name for b in spec.bodies if b.name and b.name != "world"]
     root = config.root or (spec.worldbody.first_body().name if spec.worldbody.first_body() else None)
     if root is None or spec.body(root) is None:
-        raise GripperError(f"MJCF {path}: no body named {root!r} to cut the gripper at; bodies: {sorted(bodies)}")
+        raise GripperError(
+            f"MJCF {path}: no body named {root!r} to cut the gripper at; bodies: {sorted(bodies)}"
+        )
     return assemble(spec, assets, root, config, what=f"MJCF {path}", source=source or str(path))
 
 
@@ -428,7 +436,8 @@ def _attach(child: mujoco.MjSpec, root: str, config: RealGripperConfig, assets: 
 def _prism_mesh(spec: mujoco.MjSpec, geom) -> None:
     """Turn a cylinder geom into a convex 16-sided prism mesh of the same radius and half-length."""
     radius, half = float(geom.size[0]), float(geom.size[1])
-    vertices = build.prism_vertices(build.regular_polygon(radius, PRISM_SIDES, np.pi / PRISM_SIDES), -half, half)
+    polygon = build.regular_polygon(radius, PRISM_SIDES, np.pi / PRISM_SIDES)
+    vertices = build.prism_vertices(polygon, -half, half)
     name = f"{geom.name}_prism"
     spec.add_mesh(name=name, uservert=vertices.ravel().tolist())
     geom.type = mujoco.mjtGeom.mjGEOM_MESH
@@ -436,11 +445,18 @@ def _prism_mesh(spec: mujoco.MjSpec, geom) -> None:
 
 
 def _joint_couplings(spec: mujoco.MjSpec) -> dict[str, tuple[str, np.ndarray]]:
-    """follower -> (leader, polycoef) of the joint equality constraints."""
+    """follower -> (leader, polycoef) of the asset's joint equality constraints. Linear ones are
+    re-made with `build.couple_joints`, so that every coupling is the same near-rigid linkage (URDF
+    mimics come with MuJoCo's soft default constraint parameters)."""
     out = {}
-    for eq in spec.equalities:
+    for eq in list(spec.equalities):
         if eq.type == mujoco.mjtEq.mjEQ_JOINT and eq.name2:
-            out[eq.name1] = (eq.name2, np.array(eq.data[:5], dtype=np.float64))
+            coef = np.array(eq.data[:5], dtype=np.float64)
+            out[eq.name1] = (eq.name2, coef)
+            if np.all(coef[2:] == 0) and eq.active:
+                follower, leader = eq.name1, eq.name2
+                spec.delete(eq)
+                build.couple_joints(spec, follower, leader, float(coef[1]), float(coef[0]))
     return out
 
 
@@ -469,9 +485,9 @@ def _trajectory(spec, config: RealGripperConfig, what: str):
                     q_open[follower], q_closed[follower] = o, c
                 elif abs(q_open[follower] - o) > COUPLING_TOL or abs(q_closed[follower] - c) > COUPLING_TOL:
                     raise GripperError(
-                        f"{what}: joint {follower!r} is coupled to {leader!r} (polycoef {coef.tolist()}), so it "
-                        f"should go from {o:.6g} to {c:.6g}, but the config says {q_open[follower]:.6g} to "
-                        f"{q_closed[follower]:.6g}"
+                        f"{what}: joint {follower!r} is coupled to {leader!r} (polycoef {coef.tolist()}), "
+                        f"so it should go from {o:.6g} to {c:.6g}, but the config says "
+                        f"{q_open[follower]:.6g} to {q_closed[follower]:.6g}"
                     )
     loose = [j for j in available if j not in q_open]
     if loose:
@@ -487,7 +503,10 @@ def _trajectory(spec, config: RealGripperConfig, what: str):
         )
         for label, value in (("open", q_open[j]), ("closed", q_closed[j])):
             if limited and not (lo - 1e-6 <= value <= hi + 1e-6):
-                raise GripperError(f"{what}: {label} value {value:.6g} of joint {j!r} is outside its range [{lo:.6g}, {hi:.6g}]")
+                raise GripperError(
+                    f"{what}: {label} value {value:.6g} of joint {j!r} is outside its range "
+                    f"[{lo:.6g}, {hi:.6g}]"
+                )
     joints = list(config.open) + [j for j in available if j not in config.open]
     return joints, [q_open[j] for j in joints], [q_closed[j] for j in joints], couplings
 
@@ -521,7 +540,9 @@ def assemble(
         visual = spec.geom(visual_name)
         if visual is None or visual.contype or visual.conaffinity:
             visuals = sorted(g.name for g in spec.geoms if not (g.contype or g.conaffinity))
-            raise GripperError(f"{what}: pad_from_visual names no visual geom {visual_name!r}; visual geoms: {visuals}")
+            raise GripperError(
+                f"{what}: pad_from_visual names no visual geom {visual_name!r}; visual geoms: {visuals}"
+            )
         body = next(b for b in spec.bodies if any(g.name == visual_name for g in b.geoms))
         copy = body.add_geom(
             name=copy_name, type=visual.type, size=visual.size, pos=visual.pos, quat=visual.quat,
@@ -543,18 +564,18 @@ def assemble(
         collision_names.add(geom.name)
         if geom.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
             _prism_mesh(spec, geom)
-        build.set_collision(geom, pad=geom.name in pad_names, group=build.COLLISION_GROUP)
-        # One contact model for every gripper: MuJoCo's default solver parameters, no margin (MJX
-        # supports no margin on meshes).
+        # One contact model for every gripper: MuJoCo's default solver parameters (set_collision then
+        # stiffens the pads), no margin (MJX supports none on meshes).
         geom.solref, geom.solimp = [0.02, 1.0], [0.9, 0.95, 0.001, 0.5, 2.0]
         geom.margin, geom.gap, geom.priority, geom.solmix = 0.0, 0.0, 0, 1.0
+        build.set_collision(geom, pad=geom.name in pad_names, group=build.COLLISION_GROUP)
         if geom.type == mujoco.mjtGeom.mjGEOM_MESH:
             collision_meshes.add(geom.meshname)
     bad_pads = sorted(pad_names - collision_names)
     if bad_pads or not pad_names:
         raise GripperError(
-            f"{what}: pad geoms {bad_pads or '[] (no pad_bodies / pad_geoms)'} are not collision geoms of the "
-            f"gripper; collision geoms: {sorted(collision_names)}"
+            f"{what}: pad geoms {bad_pads or '[] (no pad_bodies / pad_geoms)'} are not collision geoms "
+            f"of the gripper; collision geoms: {sorted(collision_names)}"
         )
     used_meshes = {g.meshname for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH}
     for mesh in list(spec.meshes):
@@ -566,9 +587,6 @@ def assemble(
 
     # ---- joints, couplings, actuators -------------------------------------------------------------
     joints, q_open, q_closed, couplings = _trajectory(spec, config, what)
-    for eq in spec.equalities:
-        if eq.type == mujoco.mjtEq.mjEQ_JOINT:
-            eq.solref = [0.005, 1.0]  # a rigid linkage, as build.couple_joints (URDF mimics get MuJoCo's 0.02)
     for j in joints:
         joint = spec.joint(j)
         actuated = j in config.actuated
@@ -577,6 +595,9 @@ def assemble(
             joint.damping = [float(damping), 0.0, 0.0]  # (linear, and two polynomial terms)
         if config.armature is not None:
             joint.armature = float(config.armature)
+        else:  # procgrip's reflected drive inertia, as the procedural families use
+            slide = joint.type == mujoco.mjtJoint.mjJNT_SLIDE
+            joint.armature = build.SLIDE_ARMATURE if slide else build.HINGE_ARMATURE
         # The closing actuator's force limit is the hand's force: drop joint-level actuator force
         # clips (MuJoCo turns a URDF <limit effort> into one, 20 N on the Panda fingers).
         joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
@@ -588,31 +609,20 @@ def assemble(
             spec, name, j, config.open[j], config.closed[j], config.kp, config.force_limit
         )
 
-    # ---- units: catch millimetre assets before the finer checks trip over them -------------------
-    model = _compile(spec, what)
-    index = np.array([model.jnt_qposadr[model.joint(j).id] for j in joints])
-    pose = geometry.forward(model, index, np.asarray(q_open))
-    box = geometry.geoms_aabb(model, pose, range(model.ngeom))
-    size = float(np.max(box[1] - box[0]))
-    if size > build.MAX_GRIPPER_SIZE:
-        raise GripperError(
-            f"{what}: the gripper is {size:.3g} m across, far beyond a robot hand: are its meshes in "
-            "millimetres? (set mesh_scale=0.001 in the config)"
-        )
-
     try:
         return build.finalize(
             spec=spec,
             assets=files,
             name=config.name,
-            family="other",
+            family=config.family,
             joints=joints,
             open=q_open,
             closed=q_closed,
             pad_geoms=sorted(pad_names),
-            symmetric=True,
+            symmetric=config.family != "revolute_3f",
             params=config.summary(),
             source=source,
         )
     except GripperError as err:
-        raise GripperError(f"{what}: {err}") from err
+        hint = " (for an asset in millimetres set mesh_scale=0.001 in its config)" if "millimetres" in str(err) else ""
+        raise GripperError(f"{what}: {err}{hint}") from err

@@ -39,8 +39,8 @@ JAW_X, FINGER_X = 0.055, 0.062
 MM = 0.001
 
 
-def _finger_geometry(urdf_path: Path):
-    """(box size (3,), box origin xyz (3,), visual mesh file, visual origin xyz, visual rpy) of a finger URDF."""
+def _finger_geometry(urdf_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(collision box size (3,), box origin (3,), visual origin (4, 4)) of a finger URDF's link."""
     import yourdfpy
 
     try:
@@ -48,8 +48,11 @@ def _finger_geometry(urdf_path: Path):
         # re-parses): drop the declaration first.
         text = re.sub(r"^\s*<\?xml[^>]*\?>", "", urdf_path.read_text())
         urdf = yourdfpy.URDF.load(
-            io.BytesIO(text.encode()), build_scene_graph=False, load_meshes=False, load_collision_meshes=False,
+            io.BytesIO(text.encode()),
+            build_scene_graph=False,
             build_collision_scene_graph=False,
+            load_meshes=False,
+            load_collision_meshes=False,
         )
     except Exception as err:
         raise GripperError(f"URDF {urdf_path} does not parse: {err}") from err
@@ -57,16 +60,21 @@ def _finger_geometry(urdf_path: Path):
     box = link.collisions[0].geometry.box
     if box is None:
         raise GripperError(f"URDF {urdf_path}: expected a box collision for the WSG-50 finger")
-    visual = link.visuals[0]
     box_origin = np.asarray(link.collisions[0].origin)[:3, 3]
-    vis_tf = np.asarray(visual.origin)
-    return np.asarray(box.size), box_origin, visual.geometry.mesh.filename, vis_tf
+    return np.asarray(box.size), box_origin, np.asarray(link.visuals[0].origin)
 
 
 def _quat_from_matrix(rot: np.ndarray) -> list[float]:
     quat = np.zeros(4)
     mujoco.mju_mat2Quat(quat, np.ascontiguousarray(rot, dtype=np.float64).ravel())
     return quat.tolist()
+
+
+def _geom(body, name: str, visual: bool, rgba, **kwargs):
+    """A geom; visual ones get contype = conaffinity = 0 and group 1 (the importer's test for visual)."""
+    if visual:
+        kwargs.update(contype=0, conaffinity=0, group=1)
+    return body.add_geom(name=name, rgba=rgba, **kwargs)
 
 
 def load(folder: Path) -> tuple[mujoco.MjSpec, dict[str, bytes], str]:
@@ -90,37 +98,39 @@ def load(folder: Path) -> tuple[mujoco.MjSpec, dict[str, bytes], str]:
     spec.add_mesh(name="wsg50_flange", file="wsg-fmf.stl", scale=[MM] * 3)
     spec.add_mesh(name="wsg50_finger", file="l_gripper_tip_scaled.stl")
     grey, dark = [0.6, 0.6, 0.62, 1.0], [0.2, 0.2, 0.22, 1.0]
+    mesh = mujoco.mjtGeom.mjGEOM_MESH
 
     base = spec.worldbody.add_body(name=ROOT)
-    base.add_geom(name="base_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_base",
-                  contype=0, conaffinity=0, group=1, rgba=grey)
-    base.add_geom(name="base_collision", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_base", rgba=grey)
+    for kind in ("visual", "collision"):
+        _geom(base, f"base_{kind}", kind == "visual", grey, type=mesh, meshname="wsg50_base")
 
-    half = STROKE / 2
+    # Jaw frames: the SDF's jaw links shifted along X so that the inner faces meet at x = 0.
+    inner = JAW_X - 0.003  # the flange mesh reaches 3 mm inwards of its jaw link's origin
     for label, side in (("left", -1), ("right", 1)):
-        box_size, box_origin, _, vis_tf = _finger_geometry(folder / f"wsg50_one_motor_gripper_{label}_finger.urdf")
-        # The jaw body's frame is the SDF jaw link shifted so that its inner face is at x = 0.
-        inner = JAW_X - 0.003  # the flange mesh reaches 3 mm inwards of the jaw link origin
-        body = base.add_body(name=f"{label}_jaw", pos=[0.0, 0.0, 0.0])
+        finger_urdf = folder / f"wsg50_one_motor_gripper_{label}_finger.urdf"
+        box_size, box_origin, vis_tf = _finger_geometry(finger_urdf)
+        body = base.add_body(name=f"{label}_jaw")
         body.add_joint(
-            name=f"{label}_jaw_joint", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[float(side), 0.0, 0.0],
-            range=[0.0, half], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            name=f"{label}_jaw_joint",
+            type=mujoco.mjtJoint.mjJNT_SLIDE,
+            axis=[float(side), 0.0, 0.0],
+            range=[0.0, STROKE / 2],
+            limited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
-        body.mass, body.inertia, body.explicitinertial = 0.2, [1e-4, 1e-4, 1e-4], True
-        body.ipos = [side * 0.01, 0.0, 0.15]
-        # Left jaw meshes are authored for x < 0; the right jaw is the SDF's yaw-pi copy.
+        body.explicitinertial, body.mass = True, 0.2  # the SDF's 0.2 kg per jaw
+        body.inertia, body.ipos = [1e-4, 1e-4, 1e-4], [side * 0.01, 0.0, 0.15]
+        # The left jaw's meshes are authored for x < 0; the right jaw is the SDF's yaw-pi copy.
         quat = [1.0, 0.0, 0.0, 0.0] if side < 0 else [0.0, 0.0, 0.0, 1.0]
-        jaw_x = side * (JAW_X - inner)
-        body.add_geom(name=f"{label}_guide_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_guide",
-                      pos=[jaw_x, 0.0, JAW_Z + GUIDE_DZ], quat=quat, contype=0, conaffinity=0, group=1, rgba=grey)
+        jaw_x, finger_x = side * (JAW_X - inner), side * (FINGER_X - inner)
+        guide_pos, flange_pos = [jaw_x, 0.0, JAW_Z + GUIDE_DZ], [jaw_x, 0.0, JAW_Z + FLANGE_DZ]
+        _geom(body, f"{label}_guide_visual", True, grey,
+              type=mesh, meshname="wsg50_guide", pos=guide_pos, quat=quat)  # fmt: skip
         for kind in ("visual", "collision"):
-            extra = dict(contype=0, conaffinity=0, group=1) if kind == "visual" else {}
-            body.add_geom(name=f"{label}_flange_{kind}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_flange",
-                          pos=[jaw_x, 0.0, JAW_Z + FLANGE_DZ], quat=quat, rgba=grey, **extra)
-        finger_x = side * (FINGER_X - inner)
-        body.add_geom(name=f"{label}_finger_visual", type=mujoco.mjtGeom.mjGEOM_MESH, meshname="wsg50_finger",
-                      pos=(np.array([finger_x, 0.0, FINGER_Z]) + vis_tf[:3, 3]).tolist(),
-                      quat=_quat_from_matrix(vis_tf[:3, :3]), contype=0, conaffinity=0, group=1, rgba=dark)
-        body.add_geom(name=f"{label}_finger_collision", type=mujoco.mjtGeom.mjGEOM_BOX, size=(box_size / 2).tolist(),
-                      pos=(np.array([finger_x, 0.0, FINGER_Z]) + box_origin).tolist(), rgba=dark)
+            _geom(body, f"{label}_flange_{kind}", kind == "visual", grey,
+                  type=mesh, meshname="wsg50_flange", pos=flange_pos, quat=quat)  # fmt: skip
+        finger = np.array([finger_x, 0.0, FINGER_Z])
+        _geom(body, f"{label}_finger_visual", True, dark, type=mesh, meshname="wsg50_finger",
+              pos=(finger + vis_tf[:3, 3]).tolist(), quat=_quat_from_matrix(vis_tf[:3, :3]))  # fmt: skip
+        _geom(body, f"{label}_finger_collision", False, dark, type=mujoco.mjtGeom.mjGEOM_BOX,
+              size=(box_size / 2).tolist(), pos=(finger + box_origin).tolist())  # fmt: skip
     return spec, assets, ROOT
