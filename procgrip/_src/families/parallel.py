@@ -18,15 +18,18 @@ RGBA_BASE, RGBA_FINGER, RGBA_PAD = (0.55, 0.55, 0.6, 1), (0.25, 0.45, 0.8, 1), (
 FINGER_FORCE = 40.0  # N per finger, between a WSG-50 (80 N) and small electric grippers (20 N)
 FINGER_SPEED = 0.15  # m/s, speed at full force: joint damping = force / speed
 FINGER_KP = 4000.0  # N/m: force saturates 1 cm before the target
-MIN_TIP_WIDTH = 0.008  # m: narrower fingertips (and their pads) give a sliver of a grasp box
+MIN_TIP_WIDTH = 0.006  # m: narrower fingertips (and their pads) give a sliver of a grasp box
 
 
 def sample_params(rng: np.random.Generator, structure: np.random.Generator) -> dict:
-    """Continuous parameters from `rng`; the pad choice from `structure` (fixed per seed)."""
+    """Continuous parameters from `rng`; straight fingers and the pad choice from `structure`
+    (fixed per seed)."""
+    straight_or_tilted = structure.uniform()
     stroke = float(np.exp(rng.uniform(np.log(0.03), np.log(0.16))))
-    length = rng.uniform(0.03, 0.10)
+    # log-uniform: mostly short fingers, a few as long as the WSG-50's in pybullet_data (15 cm)
+    length = float(np.exp(rng.uniform(np.log(0.02), np.log(0.16))))
     thickness = rng.uniform(0.006, 0.018)
-    width = rng.uniform(0.01, 0.03)
+    width = rng.uniform(0.006, 0.03)
     tip_ratio = rng.uniform(max(0.5, MIN_TIP_WIDTH / width), 1.0)
     params = {
         "stroke": stroke,
@@ -34,7 +37,8 @@ def sample_params(rng: np.random.Generator, structure: np.random.Generator) -> d
         "finger_thickness": thickness,
         "finger_width": width,
         "tip_ratio": tip_ratio,
-        "tilt": rng.uniform(-0.06, 0.12),  # rad; positive leans the tips inwards
+        # rad, positive leans the tips inwards; most real jaws are straight, so 40% of draws are
+        "tilt": rng.uniform(-0.06, 0.12) if straight_or_tilted >= 0.4 else 0.0,
         "base_height": rng.uniform(0.02, 0.09),
         "base_margin": rng.uniform(0.0, 0.03),
         "base_depth": rng.uniform(max(width, 0.03), 0.09),
