@@ -122,9 +122,11 @@ def test_points_in_the_open_box_are_free_and_between_the_fingers(family, gripper
     for seed in SEEDS:
         g = grippers[family, seed]
         model, data = _posture(g, 0.0)
-        finger_geoms = [
+        finger_geoms = [model.geom(name).id for name in g.finger_geoms]
+        assert set(finger_geoms) == {
             gid for gid in geometry.collision_geoms(model) if model.body(model.geom_bodyid[gid]).name in g.finger_bodies
-        ]
+        }
+        assert set(g.pad_geoms) <= set(g.finger_geoms)
         hulls = [ConvexHull(geometry.geom_points(model, data, gid)).equations for gid in finger_geoms]
         ext, ctr = g.open_box
         assert np.all(ext > 0)
@@ -147,10 +149,7 @@ def test_two_finger_open_box_spans_the_gap_between_the_fingers(grippers):
         for seed in SEEDS:
             g = grippers[family, seed]
             model, data = _posture(g, 0.0)
-            finger_geoms = np.array([
-                gid for gid in geometry.collision_geoms(model)
-                if model.body(model.geom_bodyid[gid]).name in g.finger_bodies
-            ])
+            finger_geoms = np.array([model.geom(name).id for name in g.finger_geoms])
             ext, ctr = g.open_box
             ys = np.linspace(ctr[1] - ext[1] / 2, ctr[1] + ext[1] / 2, 9)
             zs = np.linspace(ctr[2] - ext[2] / 2, ctr[2] + ext[2] / 2, 9)

@@ -227,6 +227,9 @@ def finalize(
 
     finger_bodies = geometry.moving_bodies(model, qpos_index, q_open, q_closed)
     finger_geoms = [g for g in geometry.collision_geoms(model) if model.geom_bodyid[g] in finger_bodies]
+    unnamed = [g for g in finger_geoms if not model.geom(g).name]
+    if unnamed:
+        raise GripperError(f"gripper {name!r}: {len(unnamed)} collision geoms on the fingers have no name")
     union = family == "revolute_3f"
     try:
         ext_open, ctr_open = geometry.swept_box(model, d_open, pad_ids, pad_sides, union, finger_geoms)
@@ -249,6 +252,7 @@ def finalize(
         closed=_round(q_closed),
         actuators=actuators,
         finger_bodies=tuple(model.body(b).name for b in finger_bodies),
+        finger_geoms=tuple(model.geom(g).name for g in finger_geoms),
         pad_geoms=tuple(pad_geoms),
         pad_sides=tuple(int(s) for s in pad_sides),
         stroke=_round(ext_open[0])[0],

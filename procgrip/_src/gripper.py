@@ -43,6 +43,7 @@ class Gripper:
       open, closed: joint values (m or rad) at s = 0 and s = 1, (J,).
       actuators: names of the actuators; each maps ctrl = s to its joint's target q(s).
       finger_bodies: bodies that move when closing.
+      finger_geoms: collision geoms on the finger bodies (what may touch the object).
       pad_geoms: contact geoms on the fingertips, used for the swept volume.
       pad_sides: per pad geom, -1 or +1: which side of the closing axis it faces from.
       stroke: widest opening between the pads along X at s = 0, m.
@@ -63,6 +64,7 @@ class Gripper:
     closed: tuple[float, ...]
     actuators: tuple[str, ...]
     finger_bodies: tuple[str, ...]
+    finger_geoms: tuple[str, ...]
     pad_geoms: tuple[str, ...]
     pad_sides: tuple[int, ...]
     stroke: float
@@ -125,6 +127,7 @@ class Gripper:
             "joints": list(self.joints),
             "actuators": list(self.actuators),
             "finger_bodies": list(self.finger_bodies),
+            "finger_geoms": list(self.finger_geoms),
             "pad_geoms": list(self.pad_geoms),
             "pad_sides": list(self.pad_sides),
             "bbox": [list(self.bbox[0]), list(self.bbox[1])],
@@ -201,6 +204,7 @@ def load(folder: str | os.PathLike) -> Gripper:
         closed=tuple(float(meta["closed"][j]) for j in joints),
         actuators=tuple(meta["actuators"]),
         finger_bodies=tuple(meta["finger_bodies"]),
+        finger_geoms=tuple(meta["finger_geoms"]),
         pad_geoms=tuple(meta["pad_geoms"]),
         pad_sides=tuple(int(v) for v in meta["pad_sides"]),
         stroke=float(meta["stroke"]),
