@@ -266,3 +266,17 @@ def test_cli_writes_gripper_folders(tmp_path, capsys):
         loaded = procgrip.load(tmp_path / f"revolute_3f_{seed:04d}")
         assert loaded == procgrip.generate("revolute_3f", seed)
     assert '"written": 2' in capsys.readouterr().out
+
+
+def test_cli_lists_families_and_real_grippers(capsys):
+    assert cli_main(["--list"]) == 0
+    out = capsys.readouterr().out
+    for name in procgrip.family_names() + procgrip.real_gripper_names():
+        assert name in out
+
+
+def test_cli_reports_bad_arguments(tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        cli_main(["--family", "parallel_2f"])  # no --out
+    assert cli_main(["--real", "no_such_hand", "--out", str(tmp_path)]) == 2
+    assert "no_such_hand" in capsys.readouterr().err
