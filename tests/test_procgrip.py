@@ -142,23 +142,25 @@ def test_points_in_the_open_box_are_free_and_between_the_fingers(family, gripper
 
 
 def test_two_finger_open_box_spans_the_gap_between_the_fingers(grippers):
-    """Rays along X over the box's side faces meet each side's finger right at the face somewhere:
-    the box is as wide as the free space between the fingers (bounded by a pad, or by a proximal
-    link where it reaches further in, e.g. a pinch hand's mid links when open)."""
+    """Rays along X over each side face of the box meet no finger inside the box, and meet the
+    finger right at the face somewhere (on the face or at its rim: a proximal link's corner may
+    touch the box along an edge): the box is as wide as the free space between the fingers."""
     for family in ("parallel_2f", "revolute_2f"):
         for seed in SEEDS:
             g = grippers[family, seed]
             model, data = _posture(g, 0.0)
             finger_geoms = np.array([model.geom(name).id for name in g.finger_geoms])
             ext, ctr = g.open_box
-            ys = np.linspace(ctr[1] - ext[1] / 2, ctr[1] + ext[1] / 2, 9)
-            zs = np.linspace(ctr[2] - ext[2] / 2, ctr[2] + ext[2] / 2, 9)
             for side in (-1, 1):
                 ids = finger_geoms[np.sign(data.geom_xpos[finger_geoms, 0] - ctr[0]) == side]
-                surface = geometry._inner_surface(model, data, ids, side, ctr[0], ys, zs)
-                gaps = side * (surface - ctr[0]) - ext[0] / 2
-                assert np.nanmin(gaps) == pytest.approx(0.0, abs=1e-3), (family, seed, side)
-                assert np.nanmin(gaps) > -1e-6
+                gaps = {}
+                for name, grow in (("face", -1e-6), ("rim", 5e-4)):  # rays just inside / past the rim
+                    ys = np.linspace(ctr[1] - ext[1] / 2 - grow, ctr[1] + ext[1] / 2 + grow, 17)
+                    zs = np.linspace(ctr[2] - ext[2] / 2 - grow, ctr[2] + ext[2] / 2 + grow, 33)
+                    surface = geometry._inner_surface(model, data, ids, side, ctr[0], ys, zs)
+                    gaps[name] = side * (surface - ctr[0]) - ext[0] / 2
+                assert np.nanmin(gaps["face"]) > -1e-5, (family, seed, side)
+                assert np.nanmin(gaps["rim"]) < 1e-3, (family, seed, side)
 
 
 def test_scalar_fields_are_consistent(grippers):

@@ -11,15 +11,14 @@ import copy
 
 import mujoco
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 
 from procgrip._src.errors import GripperError
 
-# Pads whose inner surface lies within this distance of the side's innermost point form the
-# contact face of a two-finger gripper (the flat pad of a Franka finger, the whole inner face of a
-# straight parallel finger). 3 mm absorbs mesh facets without taking in recessed finger parts.
-PAD_FACE_TOLERANCE = 0.003
-RAY_GRID = 48  # rays per axis over each side's pads (a second, 24-ray pass refines the face edges)
-FINE_GRID = 24
+FACE_SPACING = 5e-4  # m between the rays that map a pad face (up to MAX_FACE_RAYS per axis)
+MAX_FACE_RAYS = 96
+GRAZING_DEPTH = 1e-3  # m: a finger surface this close to the box face trims X, not Z
+INTRUSION_SLACK = 2e-5  # m: mesh vertices go through the MJCF text with 6 to 9 significant digits
 
 
 def forward(model: mujoco.MjModel, qpos_index: np.ndarray, q: np.ndarray) -> mujoco.MjData:
@@ -100,16 +99,23 @@ def _inner_surface(model, data, pad_ids, side: int, x_centre: float, ys, zs) -> 
     return hit
 
 
-def _face_rect(model, data, ids, side, x_centre, inner, tolerance, lo_yz, hi_yz, n=RAY_GRID):
-    """(2, 2) [min, max] of (y, z) over the rays of a grid on [lo_yz, hi_yz] that meet the side's
-    pads within `tolerance` of the innermost X; None when no ray does."""
-    ys, zs = np.linspace(lo_yz[0], hi_yz[0], n), np.linspace(lo_yz[1], hi_yz[1], n)
-    surface = _inner_surface(model, data, ids, side, x_centre, ys, zs)
-    face = ~np.isnan(surface) & (np.abs(surface - inner) <= tolerance)
+def _face_rect(model, data, ids, side, x_centre, lo_yz, hi_yz):
+    """(2, 2) [min, max] of (y, z) of the side's pads as seen along X from the centre plane, or
+    None when no ray meets them. Rays on a grid of about `FACE_SPACING` inset from the pads' AABB
+    (rays along an edge graze it, and hit or miss by rounding); the face edge lies between the
+    last ray that hits and the first that misses, so the rect reaches half a spacing past the hits."""
+    spans = hi_yz - lo_yz
+    counts = np.clip(np.ceil(spans / FACE_SPACING).astype(int) + 1, 8, MAX_FACE_RAYS)
+    inset = np.minimum(1e-6, spans / 4)
+    ys = np.linspace(lo_yz[0] + inset[0], hi_yz[0] - inset[0], counts[0])
+    zs = np.linspace(lo_yz[1] + inset[1], hi_yz[1] - inset[1], counts[1])
+    face = ~np.isnan(_inner_surface(model, data, ids, side, x_centre, ys, zs))
     if not face.any():
         return None
     iy, iz = np.nonzero(face)
-    return np.array([[ys[iy.min()], zs[iz.min()]], [ys[iy.max()], zs[iz.max()]]])
+    half = 0.5 * np.array([ys[1] - ys[0], zs[1] - zs[0]])
+    rect = np.array([[ys[iy.min()], zs[iz.min()]], [ys[iy.max()], zs[iz.max()]]]) + [[-1], [1]] * half
+    return np.clip(rect, lo_yz, hi_yz)
 
 
 def swept_box(
@@ -122,14 +128,13 @@ def swept_box(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The axis-aligned box of free space between the two sides' pads at the posture in `data`.
 
-    X spans from the innermost pad surface of side -1 to that of side +1, found by casting rays
-    along X from the plane midway between them. Y and Z span the pad faces: for two-finger hands
-    (`union_across=False`) the part of each inner face within `PAD_FACE_TOLERANCE` of its innermost
-    point, intersected across the two sides (where the pads face each other); for three-finger
-    hands (`union_across=True`) the whole distal links, Y united over the fingers (the space they
-    sweep), Z intersected where both sides have material at that height. Other finger geoms
-    (`finger_ids`, e.g. a proximal link reaching further in than a tilted distal one) then shrink
-    the X span so that the box stays free of the whole hand.
+    X spans from the innermost pad point of side -1 to that of side +1. Y and Z span the pad
+    faces seen from the plane midway between them (rays along X that meet a pad of that side):
+    for two-finger hands (`union_across=False`) intersected across the two sides, where the pads
+    face each other; for three-finger hands (`union_across=True`) Y united over the fingers (the
+    space they sweep) and Z intersected where both sides have distal-link material at that height.
+    Other finger geoms (`finger_ids`, e.g. a proximal link reaching further in than a tilted
+    distal one) then shrink the box so that it stays free of the whole hand.
 
     Returns (extents (3,), centre (3,)) in metres.
     """
@@ -145,17 +150,9 @@ def swept_box(
         ids = pad_ids[pad_sides == side]
         # The AABB face is the exact innermost point of convex pads; rays only find the face region.
         inner[side] = hi[0] if side < 0 else lo[0]
-        tolerance = np.inf if union_across else PAD_FACE_TOLERANCE
-        rect = _face_rect(model, data, ids, side, x_centre, inner[side], tolerance, lo[1:], hi[1:])
-        if rect is None:
+        rects[side] = _face_rect(model, data, ids, side, x_centre, lo[1:], hi[1:])
+        if rects[side] is None:
             raise GripperError(f"no pad surface of side {side:+d} faces the closing axis")
-        # second pass: a fine grid around the coarse edges (one coarse spacing either side)
-        spacing = (hi[1:] - lo[1:]) / (RAY_GRID - 1)
-        fine = _face_rect(
-            model, data, ids, side, x_centre, inner[side], tolerance,
-            np.maximum(rect[0] - spacing, lo[1:]), np.minimum(rect[1] + spacing, hi[1:]), FINE_GRID,
-        )
-        rects[side] = rect if fine is None else fine
     a, b = rects[-1], rects[1]
     if union_across:
         y_range = (min(a[0, 0], b[0, 0]), max(a[1, 0], b[1, 0]))
@@ -169,49 +166,152 @@ def swept_box(
     lo = np.array([inner[-1], y_range[0], z_range[0]])
     hi = np.array([inner[1], y_range[1], z_range[1]])
     if finger_ids is not None and len(finger_ids):
-        lo, hi = _clear_of_fingers(model, data, np.asarray(finger_ids), x_centre, lo, hi)
+        lo, hi = _clear_of_fingers(model, data, pad_ids, np.asarray(finger_ids), x_centre, lo, hi)
     return hi - lo, 0.5 * (hi + lo)
 
 
-def _clear_of_fingers(model, data, finger_ids, x_centre, lo, hi, rounds: int = 6):
-    """Shrink the box (lo, hi) until no finger geom reaches into it. Each round finds, per side, the
-    finger surface inside the box by rays along X and cuts a slab off: the Z rows at the bottom or
-    top where the intrusion sits (a proximal link's corner at the foot of a tilted distal link costs
-    a few rows, not millimetres of opening), or the X side when that would halve the height."""
+class _Hull:
+    """A convex geom as vertices, edges and half-spaces, for exact extremes within a box."""
+
+    def __init__(self, points: np.ndarray):
+        try:
+            hull = ConvexHull(points)
+        except QhullError:  # flat point sets: joggle them into a thin solid
+            hull = ConvexHull(points, qhull_options="QJ")
+        self.vertices = points[hull.vertices]
+        simplices = hull.simplices
+        edges = np.concatenate([simplices[:, [0, 1]], simplices[:, [1, 2]], simplices[:, [2, 0]]])
+        edges = np.unique(np.sort(edges, axis=1), axis=0)
+        self.edges = (points[edges[:, 0]], points[edges[:, 1]])
+        self.normals, self.offsets = hull.equations[:, :3], hull.equations[:, 3]  # n.x + d <= 0 inside
+
+    def extreme(self, axis: int, maximise: bool, limits: dict[int, tuple[float | None, float | None]]):
+        """Max (or min) of coordinate `axis` over the hull within the axis-aligned `limits`
+        {axis: (low, high)} (None: unbounded); None where the two do not meet. The extreme lies
+        at a vertex of the clipped solid: a hull vertex inside the box, a hull edge through a box
+        face, a box edge through the hull, or a box corner inside the hull."""
+        low = np.full(3, -np.inf)
+        high = np.full(3, np.inf)
+        for ax, (a, b) in limits.items():
+            low[ax] = -np.inf if a is None else a
+            high[ax] = np.inf if b is None else b
+        tol = 1e-9
+        inside_box = lambda p: np.all((p >= low - tol) & (p <= high + tol), axis=-1)  # noqa: E731
+        candidates = [self.vertices[inside_box(self.vertices)]]
+        start, stop = self.edges
+        for ax in range(3):
+            for plane in (low[ax], high[ax]):
+                if not np.isfinite(plane):
+                    continue
+                delta = stop[:, ax] - start[:, ax]
+                with np.errstate(divide="ignore", invalid="ignore"):
+                    t = (plane - start[:, ax]) / delta
+                hit = (t >= 0) & (t <= 1) & (np.abs(delta) > 1e-15)
+                p = start[hit] + t[hit, None] * (stop[hit] - start[hit])
+                candidates.append(p[inside_box(p)])
+        for free in range(3):  # box edges: lines along `free` with the two other coordinates fixed
+            a, b = [ax for ax in range(3) if ax != free]
+            for va in (low[a], high[a]):
+                for vb in (low[b], high[b]):
+                    if not (np.isfinite(va) and np.isfinite(vb)):
+                        continue
+                    base = np.zeros(3)
+                    base[a], base[b] = va, vb
+                    # n.(base + t e) + d <= 0 for every face: an interval of t
+                    rate = self.normals[:, free]
+                    rest = self.normals @ base + self.offsets
+                    t_lo, t_hi = low[free], high[free]
+                    up, down = rate > 1e-15, rate < -1e-15
+                    if np.any(~up & ~down & (rest > tol)):
+                        continue
+                    if up.any():
+                        t_hi = min(t_hi, np.min(-rest[up] / rate[up]))
+                    if down.any():
+                        t_lo = max(t_lo, np.max(-rest[down] / rate[down]))
+                    if t_lo <= t_hi + tol:
+                        for t in (t_lo, t_hi):
+                            if np.isfinite(t):
+                                point = base.copy()
+                                point[free] = t
+                                candidates.append(point[None])
+        points = np.concatenate(candidates)
+        if len(points) == 0:
+            return None
+        values = points[:, axis]
+        return float(values.max() if maximise else values.min())
+
+
+def _clear_of_fingers(model, data, pad_ids, finger_ids, x_centre, lo, hi, rounds: int = 8):
+    """Fit the box (lo, hi) between the pads and keep it free of every finger geom.
+
+    Each round, per side, the X face goes to the innermost pad surface within the box's Y-Z
+    slab, and any finger geom reaching past it is dealt with: one that only grazes the face
+    (<= `GRAZING_DEPTH`) trims X; a deeper one (a proximal link's corner at the foot of a tilted
+    distal link) costs the Z rows where it sits, unless that would halve the box, when X is
+    trimmed after all. Extremes within the slab are exact (from each geom's convex hull). At the
+    end each X face sits on the innermost finger surface over the final slab: the box is free
+    and touches the hand on both sides."""
     lo, hi = lo.copy(), hi.copy()
+    hulls, pads = {}, {}
+    pad_set = set(int(g) for g in pad_ids)
+    for gid in finger_ids:
+        side = int(np.sign(data.geom_xpos[gid, 0] - x_centre))
+        if side:
+            hull = _Hull(geom_points(model, data, gid))
+            hulls.setdefault(side, []).append(hull)
+            if int(gid) in pad_set:
+                pads.setdefault(side, []).append(hull)
+
+    def slab():
+        return {1: (lo[1], hi[1]), 2: (lo[2], hi[2])}
+
+    def innermost(side, among):
+        found = [hull.extreme(0, side < 0, slab()) for hull in among.get(side, [])]
+        found = [x for x in found if x is not None]
+        if not found:
+            return None
+        return max(found) if side < 0 else min(found)
+
+    def set_face(side, x):
+        if side < 0:
+            lo[0] = x
+        else:
+            hi[0] = x
+
     for _ in range(rounds):
-        changed = False
+        cut = False
         for side in (-1, 1):
-            ids = finger_ids[np.sign(data.geom_xpos[finger_ids, 0] - x_centre) == side]
-            if len(ids) == 0:
-                continue
-            ys, zs = np.linspace(lo[1], hi[1], RAY_GRID), np.linspace(lo[2], hi[2], RAY_GRID)
-            surface = _inner_surface(model, data, ids, side, x_centre, ys, zs)
+            target = innermost(side, pads)
+            if target is not None:
+                set_face(side, target)
             face = lo[0] if side < 0 else hi[0]
-            inside = ~np.isnan(surface) & ((surface > face + 1e-7) if side < 0 else (surface < face - 1e-7))
-            if not inside.any():
+            deepest = innermost(side, hulls)
+            if deepest is None or side * (face - deepest) <= INTRUSION_SLACK:
                 continue
-            rows = np.flatnonzero(inside.any(axis=0))
-            step = zs[1] - zs[0]
-            x_cut = np.nanmax(surface[inside]) if side < 0 else np.nanmin(surface[inside])
-            # Keep the opening (the descriptor's key number, the stroke) unless cutting rows would
-            # take away more than half of the box's height.
-            keep_bottom = hi[2] - (zs[rows.max()] + step)
-            keep_top = (zs[rows.min()] - step) - lo[2]
-            best = "bottom" if keep_bottom >= keep_top else "top"
-            if max(keep_bottom, keep_top) < 0.5 * (hi[2] - lo[2]):
-                best = "x"
-            if best == "x" and ((hi[0] - x_cut) if side < 0 else (x_cut - lo[0])) <= 0:
-                raise GripperError("the fingers leave no free space between them at this posture")
-            if best == "x":
-                lo[0], hi[0] = (x_cut, hi[0]) if side < 0 else (lo[0], x_cut)
-            elif best == "bottom":
-                lo[2] = zs[rows.max()] + step
+            if side * (face - deepest) <= GRAZING_DEPTH:
+                set_face(side, deepest)
+                continue
+            beyond = slab()
+            beyond[0] = (face + INTRUSION_SLACK, None) if side < 0 else (None, face - INTRUSION_SLACK)
+            z_low = min(z for z in (h.extreme(2, False, beyond) for h in hulls[side]) if z is not None)
+            z_high = max(z for z in (h.extreme(2, True, beyond) for h in hulls[side]) if z is not None)
+            keep_bottom, keep_top = hi[2] - z_high, z_low - lo[2]
+            if max(keep_bottom, keep_top) >= 0.5 * (hi[2] - lo[2]):
+                cut = True
+                if keep_bottom >= keep_top:
+                    lo[2] = z_high
+                else:
+                    hi[2] = z_low
             else:
-                hi[2] = zs[rows.min()] - step
-            changed = True
-        if not changed:
-            return lo, hi
+                set_face(side, deepest)
+        if not cut:
+            break
+    for side in (-1, 1):
+        deepest = innermost(side, hulls)
+        if deepest is not None:
+            set_face(side, deepest)
+    if hi[0] - lo[0] <= 0:
+        raise GripperError("the fingers leave no free space between them at this posture")
     return lo, hi
 
 

@@ -121,8 +121,9 @@ def build_gripper(name: str, params: dict, seed: int | None):
         )
         joints.append(joint.name)
         build.add_mesh_geom(spec, body, f"{label}_finger_geom", finger * mirror, pad is None, RGBA_FINGER)
-        pads.append(f"{label}_finger_geom")
-        if pad is not None:
+        if pad is None:
+            pads.append(f"{label}_finger_geom")
+        else:  # the pad is the grasping face; the finger behind it still collides
             build.add_mesh_geom(spec, body, f"{label}_pad", pad * mirror, True, RGBA_PAD)
             pads.append(f"{label}_pad")
     build.couple_joints(spec, "right_slide", "left_slide", 1.0)
