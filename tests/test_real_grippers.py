@@ -11,7 +11,7 @@ import pytest
 
 import procgrip
 from procgrip._src import build, geometry
-from procgrip._src.real import CONFIGS, importers
+from procgrip._src.real import CONFIGS, decompose, importers
 from procgrip._src.sim import simulate_closing
 
 HAS = {pkg: importlib.util.find_spec(pkg) is not None for pkg in ("pybullet_data", "robosuite")}
@@ -317,3 +317,184 @@ def test_robotiq_duplicate_mesh_needs_fix():
     """Without dropping the duplicate mesh entry the robosuite robotiq-85 file does not load."""
     with pytest.raises(procgrip.GripperError, match="robotiq_arg2f_base_link_vis.stl"):
         procgrip.real_gripper("robotiq_2f85", drop_duplicate_meshes=False)
+
+
+@pytest.mark.skipif(not HAS["pybullet_data"], reason="pybullet_data not installed")
+def test_cli_writes_a_real_gripper_folder(tmp_path):
+    from procgrip.__main__ import main as cli_main
+
+    assert cli_main(["--real", "franka_panda", "--out", str(tmp_path)]) == 0
+    assert procgrip.load(tmp_path / "franka_panda") == _gripper("franka_panda")
+
+
+# ---- convex decomposition of non-convex collision meshes ----------------------------------------
+def _mesh_files(g: procgrip.Gripper) -> dict[str, str]:
+    """mesh name -> asset file of a gripper's MJCF."""
+    return {m.name: m.file for m in g.spec().meshes if m.file}
+
+
+@pytest.mark.parametrize("name", PARAMS)
+def test_collision_meshes_convex_or_decomposed(name):
+    """No collision mesh of a shipped gripper is a closed volume far from its hull: the non-convex
+    ones were replaced by convex parts, each within the MJX vertex cap."""
+    g = _gripper(name)
+    config = CONFIGS[name]
+    model, files = g.model(), _mesh_files(g)
+    for g_id in geometry.collision_geoms(model):
+        if model.geom_type[g_id] != mujoco.mjtGeom.mjGEOM_MESH:
+            continue
+        mesh = model.geom_dataid[g_id]
+        assert model.mesh_graph[model.mesh_graphadr[mesh]] <= config.hull_vertices
+        file = files.get(model.mesh(mesh).name)
+        if file is None:
+            continue  # inline vertices (cylinder prisms)
+        ratio = decompose.convexity(g.assets[file], file.rsplit(".", 1)[1])
+        if config.convex_threshold:  # a config may opt out, saying why (the Franka pad)
+            assert ratio is None or ratio >= config.convex_threshold, (model.geom(g_id).name, file, ratio)
+        if "_cvx" in model.geom(g_id).name:
+            assert ratio is not None and ratio > 0.99  # a part is convex
+            assert model.mesh_vertnum[mesh] <= config.hull_vertices
+    decomposed = g.params.get("decomposed", {})
+    expected = {"xarm_gripper": 6, "wsg_50": 2}.get(name, 0)
+    assert len(decomposed) == expected, decomposed
+    for geom, n in decomposed.items():  # parts replace the geom, pads stay pads
+        names = [f"{geom}_cvx{k}" for k in range(n)]
+        assert all(model.geom(p).id >= 0 for p in names) and f'name="{geom}"' not in g.xml
+        pads = [p in g.pad_geoms for p in names]
+        assert all(pads) or not any(pads)
+        if all(pads):
+            assert all(model.geom_condim[model.geom(p).id] == build.PAD_CONDIM for p in names)
+
+
+@pytest.mark.parametrize("name", PARAMS)
+def test_decomposed_parts_cover_the_mesh(name):
+    """The union of a geom's parts spans the original geom (same pose, same mesh frame): their
+    AABBs agree within 2 mm at the open posture, and the parts stay inside the original's hull."""
+    g = _gripper(name)
+    decomposed = g.params.get("decomposed", {})
+    if not decomposed:
+        pytest.skip("no non-convex collision mesh")
+    whole = procgrip.real_gripper(name, convex_threshold=None)
+    assert "decomposed" not in whole.params and not any("_cvx" in k for k in whole.assets)
+    m_parts, m_whole = g.model(), whole.model()
+    d_parts = geometry.forward(m_parts, g.joint_qpos_indices(m_parts), np.asarray(g.open))
+    d_whole = geometry.forward(m_whole, whole.joint_qpos_indices(m_whole), np.asarray(whole.open))
+    for geom, n in decomposed.items():
+        ids = [m_parts.geom(f"{geom}_cvx{k}").id for k in range(n)]
+        union = geometry.geoms_aabb(m_parts, d_parts, ids)
+        original = geometry.geoms_aabb(m_whole, d_whole, [m_whole.geom(geom).id])
+        assert np.allclose(union, original, atol=2e-3), (geom, union - original)
+        assert np.all(union[0] >= original[0] - 1e-5) and np.all(union[1] <= original[1] + 1e-5), geom
+
+
+@pytest.mark.parametrize("name", PARAMS)
+def test_reimport_is_reproducible(name, monkeypatch):
+    """real_gripper(name) is reproducible: a fresh import (in-process memo cleared, parts read back
+    from the disk cache) gives an equal gripper."""
+    g = _gripper(name)
+    monkeypatch.setattr(decompose, "_MEMO", {})
+    assert procgrip.real_gripper(name) == g
+
+
+def _l_finger_stl() -> bytes:
+    """An L-shaped finger (a 10 mm plate on a foot reaching outwards), 20 mm deep in Y: volume /
+    hull volume 8/13. Left-finger frame: the flat inner face at x = -5 mm, the foot towards -X."""
+    import trimesh
+
+    outline = np.array([[-5, 20], [-5, 80], [-15, 80], [-15, 30], [-35, 30], [-35, 20]]) * 1e-3  # (x, z)
+    n = len(outline)
+    vertices = np.concatenate([np.insert(outline, 1, y, axis=1) for y in (-0.01, 0.01)])
+    faces = [[0, 1, 2], [0, 2, 3], [0, 3, 5], [3, 4, 5]]  # the L's two convex pieces, triangulated
+    faces += [[a + n, c + n, b + n] for a, b, c in faces]
+    for i in range(n):
+        j = (i + 1) % n
+        faces += [[i, j + n, j], [i, i + n, j + n]]
+    mesh = trimesh.Trimesh(vertices, faces)
+    mesh.fix_normals()
+    assert mesh.is_volume and abs(mesh.volume / mesh.convex_hull.volume - 8 / 13) < 1e-6
+    return mesh.export(file_type="stl")
+
+
+def _l_hand(folder) -> tuple:
+    """A two-finger URDF whose fingers (one mesh file, the right finger turned about Z) are Ls."""
+    (folder / "finger.stl").write_bytes(_l_finger_stl())
+    inertial = '<inertial><mass value="0.1"/><inertia ixx="1e-5" iyy="1e-5" izz="1e-5" ixy="0" ixz="0" iyz="0"/></inertial>'
+    finger = f'<collision><geometry><mesh filename="finger.stl"/></geometry></collision>{inertial}'
+    limit = '<limit lower="0" upper="0.02" effort="10" velocity="1"/>'
+    path = folder / "l_hand.urdf"
+    path.write_text(
+        f'<robot name="l_hand"><link name="palm"><collision><origin xyz="0 0 0.01"/><geometry>'
+        f'<box size="0.1 0.03 0.02"/></geometry></collision>{inertial}</link>'
+        f'<link name="left">{finger}</link><link name="right">{finger}</link>'
+        f'<joint name="left_joint" type="prismatic"><parent link="palm"/><child link="left"/>'
+        f'<axis xyz="-1 0 0"/>{limit}</joint>'
+        f'<joint name="right_joint" type="prismatic"><parent link="palm"/><child link="right"/>'
+        f'<origin rpy="0 0 3.141592653589793"/><axis xyz="-1 0 0"/>{limit}<mimic joint="left_joint"/></joint>'
+        "</robot>"
+    )
+    config = procgrip.RealGripperConfig(
+        name="l_hand", family="parallel_2f", open={"left_joint": 0.02}, closed={"left_joint": 0.0},
+        pad_bodies=("left", "right"),
+    )  # fmt: skip
+    return path, config
+
+
+def test_decomposition_cache(tmp_path, monkeypatch):
+    """CoACD runs once per mesh file: the second finger reuses the first's parts (in-process memo),
+    a second import reads them from the disk cache (CoACD made to fail proves it is not called)."""
+    import coacd
+
+    path, config = _l_hand(tmp_path)
+    monkeypatch.setenv("PROCGRIP_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(decompose, "_MEMO", {})
+    assert decompose.cache_dir() == tmp_path / "cache" / "coacd"
+    calls = []
+    run_coacd = coacd.run_coacd
+    monkeypatch.setattr(coacd, "run_coacd", lambda *a, **k: calls.append(1) or run_coacd(*a, **k))
+    g = procgrip.import_urdf(path, config)
+    assert len(calls) == 1  # two fingers, one mesh file
+    assert [p.suffix for p in (tmp_path / "cache" / "coacd").iterdir()] == [".npz"]  # no temp file left
+
+    def fail(*args, **kwargs):
+        raise AssertionError("CoACD called although the decomposition is cached")
+
+    monkeypatch.setattr(coacd, "run_coacd", fail)
+    monkeypatch.setattr(decompose, "_MEMO", {})
+    again = procgrip.import_urdf(path, config)
+    assert again == g  # same bytes -> same parts -> equal grippers
+
+    # the parts: convex, pads, inside the MJX cap, together the L's volume, in a saved folder
+    n = g.params["decomposed"]["left_collision"]
+    assert g.params["decomposed"] == {"left_collision": n, "right_collision": n}
+    assert 2 <= n <= config.convex_parts
+    assert g.params["coacd"]["max_convex_hull"] == config.convex_parts and g.params["coacd"]["seed"] == 0
+    assert set(g.pad_geoms) == {f"{side}_collision_cvx{k}" for side in ("left", "right") for k in range(n)}
+    assert sorted(g.assets) == [f"meshes/finger_cvx{k}.stl" for k in range(n)]  # the L file itself is gone
+    model = mujoco.MjModel.from_xml_path(str(g.save(tmp_path / "saved") / "gripper.xml"))
+    ids = [model.geom(f"left_collision_cvx{k}").id for k in range(n)]
+    volume = sum(decompose.load_mesh(g.assets[f"meshes/finger_cvx{k}.stl"], "stl").volume for k in range(n))
+    assert 0.9 < volume / (8e-4 * 0.02) < 1.2  # the L: 8 cm^2 cross-section, 2 cm deep
+    assert all(model.mesh_vertnum[model.geom_dataid[i]] <= 32 for i in ids)
+    d = geometry.forward(model, g.joint_qpos_indices(model), np.asarray(g.open))
+    union = geometry.geoms_aabb(model, d, ids)
+    assert np.allclose(union, [[-0.055, -0.01, 0.02], [-0.025, 0.01, 0.08]], atol=1e-4), union
+    # the swept box spans the plates' flat inner faces: 60 mm high, 50 mm apart
+    assert np.isclose(g.open_box[0][2], 0.06, atol=1e-3) and np.isclose(g.stroke, 0.05, atol=1e-4)
+
+    # switched off: one hull per finger, as before
+    whole = procgrip.import_urdf(path, config.replace(convex_threshold=None))
+    assert "decomposed" not in whole.params and sorted(whole.assets) == ["meshes/finger.stl"]
+
+
+def test_convex_decomposition_config():
+    with pytest.raises(procgrip.GripperError, match="convex_threshold"):
+        procgrip.RealGripperConfig(name="x", open={"a": 1.0}, closed={"a": 0.0}, convex_threshold=1.5)
+    with pytest.raises(procgrip.GripperError, match="convex_parts"):
+        procgrip.RealGripperConfig(name="x", open={"a": 1.0}, closed={"a": 0.0}, convex_parts=0)
+    config = procgrip.RealGripperConfig(name="x", open={"a": 1.0}, closed={"a": 0.0})
+    assert config.convex_threshold == 0.8 and config.convex_parts == 8
+    assert config.replace(convex_threshold=None).convex_threshold is None
+    # the cache key covers every CoACD setting: another part cap is another decomposition
+    assert decompose.cache_key(b"mesh", 32, 8) == decompose.cache_key(b"mesh", 32)
+    keys = {decompose.cache_key(b"mesh", *caps) for caps in ((32, 4), (16,), (32,))}
+    assert len(keys) == 3

@@ -41,6 +41,9 @@ CONFIGS: dict[str, RealGripperConfig] = {
                 "panda_rightfinger_visual_part1": "panda_rightfinger_pad",
             },
             pad_geoms=("panda_leftfinger_pad", "panda_rightfinger_pad"),
+            # The pad is T-shaped (vol/hull 0.52), but its stem hides inside the finger's hull:
+            # decomposing it adds 14 geoms (4x the MJX step time) and changes no contact.
+            convex_threshold=None,
             force_limit=70.0,
             kp=7000.0,
             damping=350.0,

@@ -52,7 +52,14 @@ class RealGripperConfig:
         (robosuite's robotiq_gripper_85.xml repeats one, and the second file is not in the wheel).
       remove_tendons: drop the asset's tendons (robotiq's soft tendon couplings fight the exact
         equality couplings that replace them).
-      hull_vertices: maxhullvert of collision meshes (MJX's convex collision cost grows with it).
+      hull_vertices: maxhullvert of collision meshes (MJX's convex collision cost grows with it);
+        also the vertex cap of each convex part of a decomposed mesh.
+      convex_threshold: collision meshes that are closed volumes with volume / convex-hull volume
+        below this are replaced by convex parts (CoACD, cached on disk; see `decompose.py`):
+        MuJoCo collides a mesh as its hull, which fills concavities. None or 0 keeps every mesh as
+        one hull.
+      convex_parts: at most this many convex parts per decomposed mesh (CoACD's max_convex_hull).
+        Each part is one more convex geom for MJX to collide with every object.
       notes: why the config is what it is (also written to the gripper's `params`).
     """
 
@@ -80,6 +87,8 @@ class RealGripperConfig:
     drop_duplicate_meshes: bool = False
     remove_tendons: bool = False
     hull_vertices: int = 32
+    convex_threshold: float | None = 0.8
+    convex_parts: int = 8
     notes: str = ""
 
     def __post_init__(self):
@@ -94,6 +103,14 @@ class RealGripperConfig:
             )
         if self.angle not in (None, "radian", "degree"):
             raise GripperError(f"{self.name}: angle must be 'radian', 'degree' or None, got {self.angle!r}")
+        if self.convex_threshold is not None and not 0.0 <= self.convex_threshold <= 1.0:
+            raise GripperError(
+                f"{self.name}: convex_threshold must be in [0, 1] or None, got {self.convex_threshold!r}"
+            )
+        if int(self.convex_parts) != self.convex_parts or self.convex_parts < 1:
+            raise GripperError(
+                f"{self.name}: convex_parts must be a positive integer, got {self.convex_parts!r}"
+            )
         if not self.mesh_scale > 0:
             raise GripperError(f"{self.name}: mesh_scale must be positive, got {self.mesh_scale!r}")
         # Read-only views: the config is a value, not a place to stash state.

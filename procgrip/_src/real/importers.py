@@ -14,8 +14,10 @@ The pipeline, the same for every source:
    model keeps the asset's own names.
 3. Apply procgrip's conventions: collision geoms contype 2 / conaffinity 1 in group 3 (no
    self-collision; pads get torsional friction), visual geoms group 1 and contype = conaffinity = 0,
-   cylinders as 16-sided mesh prisms (MJX has no cylinder-box / cylinder-mesh collision), collision
-   meshes capped at `hull_vertices` hull vertices, one contact model (MuJoCo's default solref /
+   cylinders as 16-sided mesh prisms (MJX has no cylinder-box / cylinder-mesh collision),
+   non-convex collision meshes (closed, volume < `convex_threshold` x hull volume) replaced by
+   their CoACD convex parts (`decompose.py`, cached on disk), collision meshes capped at
+   `hull_vertices` hull vertices, one contact model (MuJoCo's default solref /
    solimp, no margin), the asset's actuators / sensors / sites / keyframes dropped (their control
    conventions conflict with ctrl = s) and one closing actuator per `config.actuated` joint added,
    couplings as joint equality constraints (the asset's, else `config.couplings`).
@@ -38,6 +40,7 @@ from lxml import etree
 from procgrip._src import build
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper
+from procgrip._src.real import decompose
 from procgrip._src.real.config import RealGripperConfig
 
 PREFIX = "procgrip_asset__"  # attach prefix, stripped from the MJCF text afterwards
@@ -511,6 +514,127 @@ def _trajectory(spec, config: RealGripperConfig, what: str):
     return joints, [q_open[j] for j in joints], [q_closed[j] for j in joints], couplings
 
 
+def _collision_conventions(geom, pad: bool) -> None:
+    """One contact model for every gripper: MuJoCo's default solver parameters (set_collision then
+    stiffens the pads), no margin (MJX supports none on meshes); procgrip's contact bits and group."""
+    geom.solref, geom.solimp = [0.02, 1.0], [0.9, 0.95, 0.001, 0.5, 2.0]
+    geom.margin, geom.gap, geom.priority, geom.solmix = 0.0, 0.0, 0, 1.0
+    build.set_collision(geom, pad=pad, group=build.COLLISION_GROUP)
+
+
+# geom attributes a convex part inherits from the geom it replaces (contact ones are then re-set by
+# `_collision_conventions`; mass is shared out by part volume)
+_GEOM_COPY = (
+    "pos", "quat", "rgba", "material", "group", "contype", "conaffinity", "condim", "friction",
+    "solref", "solimp", "solmix", "margin", "gap", "priority", "density", "typeinertia",
+    "fluid_ellipsoid", "fluid_coefs", "fitscale",
+)  # fmt: skip
+_ORIENTATION_COPY = ("type", "axisangle", "xyaxes", "zaxis", "euler")
+
+
+def _part_meshes(spec, mesh, files, config, part_files, new_files, what) -> list[tuple[str, float]]:
+    """(part mesh name, volume share) of a collision mesh's convex parts, added to the spec; [] when
+    the mesh is convex enough or not a closed volume. Part files are made once per mesh file and
+    written in the file's own coordinates; the part meshes copy the mesh's scale, refpos, refquat
+    and inertia mode, so MuJoCo maps them exactly as it maps the original (it recentres every mesh
+    on its own and shifts the geom frame to match, so the geom pose needs no change)."""
+    ext = Path(mesh.file).suffix
+    data = files[mesh.file]
+    ratio = decompose.convexity(data, ext)
+    if ratio is None or ratio >= config.convex_threshold:
+        return []
+    if mesh.file not in part_files:
+        parts = decompose.convex_parts(data, ext, config.hull_vertices, config.convex_parts)
+        stem = mesh.file[: -len(ext)] if ext else mesh.file
+        entries = []
+        for k, (vertices, faces) in enumerate(parts):
+            name = f"{stem}_cvx{k}.stl"
+            if name in files or name in new_files:
+                raise GripperError(f"{what}: convex part file {name!r} clashes with a mesh file of the asset")
+            new_files[name] = decompose.stl_bytes(vertices, faces)
+            tri = vertices[faces]
+            volume = abs(float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum())) / 6
+            entries.append((name, volume))
+        part_files[mesh.file] = entries
+    entries = part_files[mesh.file]
+    total = sum(v for _, v in entries) or 1.0
+    out = []
+    for k, (file, volume) in enumerate(entries):
+        name = f"{mesh.name}_cvx{k}"
+        if spec.mesh(name) is not None:
+            raise GripperError(f"{what}: convex part mesh {name!r} clashes with a mesh of the asset")
+        part = spec.add_mesh(name=name, file=file)
+        part.scale, part.refpos, part.refquat = list(mesh.scale), list(mesh.refpos), list(mesh.refquat)
+        part.inertia = mesh.inertia
+        out.append((name, volume / total))
+    return out
+
+
+def _replace_by_parts(geom, parts: list[tuple[str, float]], pad_names: set[str], taken: set[str], what: str):
+    """Swap a collision mesh geom for one geom per convex part mesh: same body, frame, pose, class,
+    material and contact settings (pads stay pads), names `<geom>_cvx<k>`."""
+    body, pad = geom.parent, geom.name in pad_names
+    names = []
+    for k, (mesh_name, share) in enumerate(parts):
+        name = f"{geom.name}_cvx{k}"
+        if name in taken:
+            raise GripperError(f"{what}: convex part geom {name!r} clashes with a geom of the asset")
+        part = body.add_geom(default=geom.classname, name=name)
+        for attr in _GEOM_COPY:
+            setattr(part, attr, getattr(geom, attr))
+        for attr in _ORIENTATION_COPY:
+            setattr(part.alt, attr, getattr(geom.alt, attr))
+        if geom.frame is not None:
+            part.set_frame(geom.frame)
+        if not np.isnan(geom.mass):  # an explicit mass is shared out by volume
+            part.mass = geom.mass * share
+        part.type, part.meshname = mujoco.mjtGeom.mjGEOM_MESH, mesh_name
+        _collision_conventions(part, pad=pad)
+        names.append(name)
+        taken.add(name)
+    if pad:
+        pad_names.discard(geom.name)
+        pad_names.update(names)
+    return names
+
+
+def _convex_decomposition(spec, files, config, pad_names: set[str], what: str):
+    """Replace every collision mesh geom whose mesh file is a closed volume with volume / hull
+    volume below `config.convex_threshold` by its CoACD convex parts (see decompose.py). Returns
+    the new mesh files {meshes/<stem>_cvx<k>.stl: bytes} and {geom: number of parts}."""
+    if not config.convex_threshold:
+        return {}, {}
+    meshes = {m.name: m for m in spec.meshes}
+    part_files: dict[str, list[tuple[str, float]]] = {}
+    new_files: dict[str, bytes] = {}
+    by_mesh: dict[str, list[tuple[str, float]]] = {}
+    taken = {g.name for g in spec.geoms}
+    decomposed = {}
+    collision = [
+        g for g in spec.geoms
+        if (g.contype or g.conaffinity) and g.type == mujoco.mjtGeom.mjGEOM_MESH
+    ]  # fmt: skip
+    for geom in collision:
+        mesh = meshes.get(geom.meshname)
+        if mesh is None or not mesh.file or mesh.file not in files:
+            continue  # inline vertices (cylinder prisms): convex by construction
+        if mesh.name not in by_mesh:
+            by_mesh[mesh.name] = _part_meshes(spec, mesh, files, config, part_files, new_files, what)
+        if by_mesh[mesh.name]:
+            decomposed[geom.name] = len(_replace_by_parts(geom, by_mesh[mesh.name], pad_names, taken, what))
+            spec.delete(geom)
+    return new_files, decomposed
+
+
+def _params(config: RealGripperConfig, decomposed: Mapping[str, int]) -> dict:
+    """The gripper's `params`: the config, plus how its non-convex collision meshes were split."""
+    params = config.summary()
+    if decomposed:
+        params["decomposed"] = dict(sorted(decomposed.items()))  # geom -> number of convex parts
+        params["coacd"] = decompose.coacd_params(config.hull_vertices, config.convex_parts)
+    return params
+
+
 def assemble(
     child: mujoco.MjSpec,
     assets: dict[str, bytes],
@@ -556,7 +680,7 @@ def assemble(
             bodies = sorted(b.name for b in spec.bodies if b.name != "world")
             raise GripperError(f"{what}: pad body {body_name!r} is not in the gripper; bodies: {bodies}")
         pad_names |= {g.name for g in body.geoms if g.contype or g.conaffinity}
-    collision_meshes, collision_names = set(), set()
+    collision_names = set()
     for geom in spec.geoms:
         if geom.contype == 0 and geom.conaffinity == 0:
             geom.group = build.VISUAL_GROUP
@@ -564,19 +688,23 @@ def assemble(
         collision_names.add(geom.name)
         if geom.type == mujoco.mjtGeom.mjGEOM_CYLINDER:
             _prism_mesh(spec, geom)
-        # One contact model for every gripper: MuJoCo's default solver parameters (set_collision then
-        # stiffens the pads), no margin (MJX supports none on meshes).
-        geom.solref, geom.solimp = [0.02, 1.0], [0.9, 0.95, 0.001, 0.5, 2.0]
-        geom.margin, geom.gap, geom.priority, geom.solmix = 0.0, 0.0, 0, 1.0
-        build.set_collision(geom, pad=geom.name in pad_names, group=build.COLLISION_GROUP)
-        if geom.type == mujoco.mjtGeom.mjGEOM_MESH:
-            collision_meshes.add(geom.meshname)
+        _collision_conventions(geom, pad=geom.name in pad_names)
     bad_pads = sorted(pad_names - collision_names)
     if bad_pads or not pad_names:
         raise GripperError(
             f"{what}: pad geoms {bad_pads or '[] (no pad_bodies / pad_geoms)'} are not collision geoms "
             f"of the gripper; collision geoms: {sorted(collision_names)}"
         )
+    # Non-convex collision meshes -> convex parts (MuJoCo would collide their hulls).
+    part_files, decomposed = _convex_decomposition(spec, files, config, pad_names, what)
+    if part_files:
+        files.update(part_files)
+        spec.assets = {**spec.assets, **part_files}  # to_xml compiles, and needs the part files
+    collision_meshes = {
+        g.meshname
+        for g in spec.geoms
+        if g.type == mujoco.mjtGeom.mjGEOM_MESH and (g.contype or g.conaffinity)
+    }
     used_meshes = {g.meshname for g in spec.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH}
     for mesh in list(spec.meshes):
         if mesh.name not in used_meshes:
@@ -620,7 +748,7 @@ def assemble(
             closed=q_closed,
             pad_geoms=sorted(pad_names),
             symmetric=config.family != "revolute_3f",
-            params=config.summary(),
+            params=_params(config, decomposed),
             source=source,
         )
     except GripperError as err:
