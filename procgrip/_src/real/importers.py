@@ -183,23 +183,29 @@ def _subtree_links(joints: list[tuple[str, str, str]], root: str) -> set[str]:
     return links
 
 
-def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, dict[str, bytes], str]:
-    import yourdfpy  # imported here: only the URDF path needs it
+def parse_urdf(source, what, filename_handler=None):
+    """A yourdfpy URDF (kinematics only: no meshes loaded) from a path or file object; a URDF that
+    does not parse raises GripperError naming `what` and the parser's complaint."""
+    import yourdfpy  # imported here: only the URDF paths need it
 
-    if not path.is_file():
-        raise GripperError(f"URDF file {path} does not exist")
-    handler = _urdf_filename_handler(path.parent)
     try:
-        urdf = yourdfpy.URDF.load(
-            str(path),
+        return yourdfpy.URDF.load(
+            source,
             build_scene_graph=False,
             build_collision_scene_graph=False,
             load_meshes=False,
             load_collision_meshes=False,
-            filename_handler=handler,
+            filename_handler=filename_handler,
         )
     except Exception as err:
-        raise GripperError(f"URDF {path} does not parse: {type(err).__name__}: {err}") from err
+        raise GripperError(f"URDF {what} does not parse: {type(err).__name__}: {err}") from err
+
+
+def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, dict[str, bytes], str]:
+    if not path.is_file():
+        raise GripperError(f"URDF file {path} does not exist")
+    handler = _urdf_filename_handler(path.parent)
+    urdf = parse_urdf(str(path), path, handler)
     if urdf is None or urdf.robot is None:
         raise GripperError(f"URDF {path} does not parse: no <robot> element")
     if not urdf.validate():

@@ -24,6 +24,7 @@ import mujoco
 import numpy as np
 
 from procgrip._src.errors import GripperError
+from procgrip._src.real.importers import parse_urdf
 
 ROOT = "wsg50_base"
 STROKE = 0.110  # m, Schunk WSG-50-110 data sheet
@@ -41,21 +42,10 @@ MM = 0.001
 
 def _finger_geometry(urdf_path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(collision box size (3,), box origin (3,), visual origin (4, 4)) of a finger URDF's link."""
-    import yourdfpy
-
-    try:
-        # The files declare XML version "0.0", which lxml rejects (yourdfpy then logs an error and
-        # re-parses): drop the declaration first.
-        text = re.sub(r"^\s*<\?xml[^>]*\?>", "", urdf_path.read_text())
-        urdf = yourdfpy.URDF.load(
-            io.BytesIO(text.encode()),
-            build_scene_graph=False,
-            build_collision_scene_graph=False,
-            load_meshes=False,
-            load_collision_meshes=False,
-        )
-    except Exception as err:
-        raise GripperError(f"URDF {urdf_path} does not parse: {err}") from err
+    # The files declare XML version "0.0", which lxml rejects (yourdfpy then logs an error and
+    # re-parses): drop the declaration first.
+    text = re.sub(r"^\s*<\?xml[^>]*\?>", "", urdf_path.read_text())
+    urdf = parse_urdf(io.BytesIO(text.encode()), urdf_path)
     link = next(iter(urdf.link_map.values()))
     box = link.collisions[0].geometry.box
     if box is None:
