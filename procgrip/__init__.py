@@ -5,6 +5,8 @@ Public surface:
   generate, family_names      procedural grippers: `generate("revolute_2f", seed=3)`
   real_gripper_names, real_gripper, import_urdf, import_mjcf
                               the shipped real grippers and the importers behind them
+  convex_parts, stl_bytes     CoACD convex parts of a mesh file, cached on disk by content
+                              (also used by mjx_label for objects)
   GripperError                raised for bad input, with a message naming the problem
   GRIPPER_CONTYPE, GRIPPER_CONAFFINITY
                               contact bits of gripper collision geoms (objects should use
@@ -12,6 +14,7 @@ Public surface:
 """
 
 from procgrip._src.build import GRIPPER_CONAFFINITY, GRIPPER_CONTYPE
+from procgrip._src.decompose import convex_parts, stl_bytes
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper, load
 from procgrip._src.real import RealGripperConfig, import_mjcf, import_urdf, real_gripper, real_gripper_names
@@ -23,6 +26,7 @@ __all__ = [
     "Gripper",
     "GripperError",
     "RealGripperConfig",
+    "convex_parts",
     "family_names",
     "generate",
     "import_mjcf",
@@ -30,4 +34,5 @@ __all__ = [
     "load",
     "real_gripper",
     "real_gripper_names",
+    "stl_bytes",
 ]

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 import procgrip
-from procgrip._src import build, geometry
-from procgrip._src.real import CONFIGS, decompose, importers
+from procgrip._src import build, decompose, geometry
+from procgrip._src.real import CONFIGS, importers
 from procgrip._src.sim import simulate_closing
 
 HAS = {pkg: importlib.util.find_spec(pkg) is not None for pkg in ("pybullet_data", "robosuite")}

@@ -37,10 +37,9 @@ import mujoco
 import numpy as np
 from lxml import etree
 
-from procgrip._src import build
+from procgrip._src import build, decompose
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper
-from procgrip._src.real import decompose
 from procgrip._src.real.config import RealGripperConfig
 
 PREFIX = "procgrip_asset__"  # attach prefix, stripped from the MJCF text afterwards
