@@ -1,4 +1,65 @@
 """mjx_label: objects, antipodal grasp candidates and simulated grasp labels (MJX and MuJoCo C).
 
 Lands with issue 3; it builds its scenes from `procgrip.Gripper` folders.
+
+Public surface (objects; metres, kilograms, object frame = the mesh origin):
+  Object                    a rigid object: mesh, content hash, mass/COM/inertia from a density,
+                            convex collision pieces (`parts` for MuJoCo C; a padded template
+                            `pieces (K, V, 3)` + `piece_mask (K,)` + `vertex_mask (K, V)` for MJX),
+                            surface samples with normals, `split` ("train"/"test" by hash)
+  Object.from_mesh(path, scale=1.0, density=150.0, name=None)
+                            a user's obj/stl/ply mesh (CoACD for non-convex meshes, cached on disk)
+  load_object(source="procedural", index=0)
+                            object `index` of a registered source (deterministic)
+  object_sources(), source_size(source)
+                            "procedural" (default, unbounded, index = seed) and "pybullet_random"
+                            (1000 objects from the pybullet wheel: pip install -e .[objects])
+  split_of(obj)             "train" or "test" (80/20, fixed by the content hash)
+  procedural_kinds()        the procedural kinds; seed % len(kinds) picks one
+  ObjectError               raised for bad object input, with a message naming the problem
+  MAX_PIECES, MAX_PIECE_VERTICES, NUM_SURFACE_POINTS, DEFAULT_DENSITY,
+  LONGEST_EXTENT_MIN, LONGEST_EXTENT_MAX, SHORTEST_EXTENT_MIN
+                            template sizes (K = 8, V = 32), samples (N = 2048), 150 kg/m^3 and the
+                            graspable size range: longest extent 0.05-0.20 m, shortest >= 0.01 m
+
+Free bodies must be simulated with their frame at the COM: put the body at `obj.com` and offset
+the piece geoms by `-obj.com`; grasps stay in the object frame.
 """
+
+from mjx_label._src.errors import ObjectError
+from mjx_label._src.objects import (
+    DEFAULT_DENSITY,
+    LONGEST_EXTENT_MAX,
+    LONGEST_EXTENT_MIN,
+    MAX_PIECE_VERTICES,
+    MAX_PIECES,
+    NUM_SURFACE_POINTS,
+    SHORTEST_EXTENT_MIN,
+    Object,
+    split_of,
+)
+from mjx_label._src.procedural import KINDS as _KINDS
+from mjx_label._src.sources import load_object, object_sources, source_size
+
+
+def procedural_kinds() -> tuple[str, ...]:
+    """The procedural object kinds, in seed order (`load_object("procedural", s)` builds `kinds[s % n]`)."""
+    return _KINDS
+
+
+__all__ = [
+    "DEFAULT_DENSITY",
+    "LONGEST_EXTENT_MAX",
+    "LONGEST_EXTENT_MIN",
+    "MAX_PIECES",
+    "MAX_PIECE_VERTICES",
+    "NUM_SURFACE_POINTS",
+    "SHORTEST_EXTENT_MIN",
+    "Object",
+    "ObjectError",
+    "load_object",
+    "object_sources",
+    "procedural_kinds",
+    "source_size",
+    "split_of",
+]
