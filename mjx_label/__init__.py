@@ -1,6 +1,7 @@
 """mjx_label: objects, antipodal grasp candidates and simulated grasp labels (MJX and MuJoCo C).
 
-Lands with issue 3; it builds its scenes from `procgrip.Gripper` folders.
+Issue 3 lands in parts: the objects are here; candidates, the close-and-shake protocol on the MJX
+and C backends, and shards follow. Scenes are built from `procgrip.Gripper` folders.
 
 Public surface (objects; metres, kilograms, object frame = the mesh origin):
   Object                    a rigid object: mesh, content hash, mass/COM/inertia from a density,
