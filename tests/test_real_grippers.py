@@ -498,3 +498,27 @@ def test_convex_decomposition_config():
     assert decompose.cache_key(b"mesh", 32, 8) == decompose.cache_key(b"mesh", 32)
     keys = {decompose.cache_key(b"mesh", *caps) for caps in ((32, 4), (16,), (32,))}
     assert len(keys) == 3
+
+
+@pytest.mark.parametrize("name", PARAMS)
+def test_points_in_the_open_box_are_free_and_between_the_fingers(name):
+    """The issue's check on every real hand: points inside the open box collide with no finger
+    (the convex hull MuJoCo collides each finger geom as) and lie between the two sides' pads."""
+    from scipy.spatial import ConvexHull
+
+    g = _gripper(name)
+    model = g.model()
+    data = geometry.forward(model, g.joint_qpos_indices(model), g.q(0.0))
+    ext, ctr = g.open_box
+    points = ctr + (np.random.default_rng(0).uniform(size=(2000, 3)) - 0.5) * ext * 0.999
+    for geom in g.finger_geoms:
+        eq = ConvexHull(geometry.geom_points(model, data, model.geom(geom).id)).equations
+        inside = np.all(points @ eq[:, :3].T + eq[:, 3] < -1e-6, axis=1)
+        assert not inside.any(), (geom, int(inside.sum()))
+    pads = np.array([model.geom(p).id for p in g.pad_geoms])
+    sides = np.asarray(g.pad_sides)
+    left = geometry.geoms_aabb(model, data, pads[sides < 0])
+    right = geometry.geoms_aabb(model, data, pads[sides > 0])
+    assert np.all(points[:, 0] > left[1, 0] - 1e-6) and np.all(points[:, 0] < right[0, 0] + 1e-6)
+    span = geometry.geoms_aabb(model, data, pads)
+    assert np.all(points[:, 1:] >= span[0, 1:] - 1e-6) and np.all(points[:, 1:] <= span[1, 1:] + 1e-6)
