@@ -23,10 +23,19 @@ Public surface (objects; metres, kilograms, object frame = the mesh origin):
                             template sizes (K = 8, V = 32), samples (N = 2048), 150 kg/m^3 and the
                             graspable size range: longest extent 0.05-0.20 m, shortest >= 0.01 m
 
+Candidates and scenes (grasps are T_obj_grasp: the gripper base frame in the object frame):
+  build_scene(gripper, obj, options=None) -> Scene
+                            gripper (attached as `gripper/`, dynamic base welded to a mocap) + free
+                            object (frame at its COM); `SceneOptions` holds the sim/contact settings
+  place(scene, data, grasp) put the object at inverse(grasp), the hand open at the origin
+  sample_candidates(gripper, obj, n, key) -> Candidates
+                            antipodal (2F) or thumb-on-normal (3F) poses, open-gripper collision flags
+
 Free bodies must be simulated with their frame at the COM: put the body at `obj.com` and offset
 the piece geoms by `-obj.com`; grasps stay in the object frame.
 """
 
+from mjx_label._src.candidates import Candidates, sample_candidates
 from mjx_label._src.errors import ObjectError
 from mjx_label._src.objects import (
     DEFAULT_DENSITY,
@@ -40,6 +49,7 @@ from mjx_label._src.objects import (
     split_of,
 )
 from mjx_label._src.procedural import KINDS as _KINDS
+from mjx_label._src.scene import Scene, SceneOptions, build_scene, place
 from mjx_label._src.sources import load_object, object_sources, source_size
 
 
@@ -56,11 +66,17 @@ __all__ = [
     "MAX_PIECE_VERTICES",
     "NUM_SURFACE_POINTS",
     "SHORTEST_EXTENT_MIN",
+    "Candidates",
     "Object",
     "ObjectError",
+    "Scene",
+    "SceneOptions",
+    "build_scene",
     "load_object",
     "object_sources",
+    "place",
     "procedural_kinds",
+    "sample_candidates",
     "source_size",
     "split_of",
 ]
