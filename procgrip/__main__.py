@@ -14,19 +14,13 @@ import time
 from pathlib import Path
 
 import procgrip
-
-
-def _seeds(text: str) -> range:
-    if ":" in text:
-        start, stop = text.split(":")
-        return range(int(start), int(stop))
-    return range(int(text), int(text) + 1)
+from procgrip._src.registry import parse_seeds
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m procgrip", description=__doc__.splitlines()[0])
     parser.add_argument("--family", choices=procgrip.family_names(), help="procedural family to generate")
-    parser.add_argument("--seeds", default="0:1", help="seed or half-open range START:STOP (default 0:1)")
+    parser.add_argument("--seeds", default="0:1", help="seeds: N, START:STOP (STOP excluded) or N,M,... (default 0:1)")
     parser.add_argument("--real", nargs="+", metavar="NAME", help="shipped real gripper(s) to write, or 'all'")
     parser.add_argument("--list", action="store_true", help="list families and shipped real grippers")
     parser.add_argument("--out", type=Path, help="output directory: one gripper folder per gripper")
@@ -43,7 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     from tqdm import tqdm
 
     if args.family:
-        jobs = [(f"{args.family}_{s:04d}", lambda s=s: procgrip.generate(args.family, s)) for s in _seeds(args.seeds)]
+        jobs = [(f"{args.family}_{s:04d}", lambda s=s: procgrip.generate(args.family, s)) for s in parse_seeds(args.seeds)]
     else:
         names = procgrip.real_gripper_names() if args.real == ["all"] else args.real
         jobs = [(name, lambda name=name: procgrip.real_gripper(name)) for name in names]

@@ -18,7 +18,7 @@ import sys  # noqa: E402
 
 from procgrip._src import render  # noqa: E402
 from procgrip._src.errors import GripperError  # noqa: E402
-from procgrip._src.registry import family_names  # noqa: E402
+from procgrip._src.registry import family_names, parse_seeds  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -38,7 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--backend", choices=("auto", "mujoco", "matplotlib"), default="auto")
     args = parser.parse_args(argv)
     try:
-        grippers, notes = render.select_grippers(args.families, render.parse_seeds(args.seeds), args.real)
+        grippers, notes = render.select_grippers(args.families, parse_seeds(args.seeds), args.real)
         for note in notes:
             print(f"note: {note}", file=sys.stderr)
         result = render.render_sheet(

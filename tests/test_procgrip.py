@@ -282,3 +282,13 @@ def test_cli_reports_bad_arguments(tmp_path, capsys):
         cli_main(["--family", "parallel_2f"])  # no --out
     assert cli_main(["--real", "no_such_hand", "--out", str(tmp_path)]) == 2
     assert "no_such_hand" in capsys.readouterr().err
+
+
+def test_seed_lists_for_the_command_lines():
+    from procgrip._src.registry import parse_seeds
+
+    assert parse_seeds("3") == [3]
+    assert parse_seeds("0:3") == [0, 1, 2]
+    assert parse_seeds("1,4, 7") == [1, 4, 7]
+    with pytest.raises(procgrip.GripperError, match="bad seed list"):
+        parse_seeds("a:b")

@@ -83,3 +83,19 @@ def generate(family: str, seed: int) -> Gripper:
         ):
             return gripper
     raise GripperError(f"{name}: no acceptable draw in {MAX_DRAWS} tries")
+
+
+def parse_seeds(text: str) -> list[int]:
+    """`3` -> [3]; `0:3` -> [0, 1, 2] (end excluded, like range); `1,4,7` -> [1, 4, 7]."""
+    seeds: list[int] = []
+    try:
+        for part in text.split(","):
+            part = part.strip()
+            if ":" in part:
+                a, b = part.split(":")
+                seeds.extend(range(int(a), int(b)))
+            elif part:
+                seeds.append(int(part))
+    except ValueError as err:
+        raise GripperError(f"bad seed list {text!r}: use N, A:B (B excluded) or N,M,...") from err
+    return seeds

@@ -426,22 +426,6 @@ def render_sheet(
 
 
 # ---- gripper selection for the CLI -----------------------------------------------------------
-def parse_seeds(text: str) -> list[int]:
-    """`3` -> [3]; `0:3` -> [0, 1, 2] (end excluded, like range); `1,4,7` -> [1, 4, 7]."""
-    seeds: list[int] = []
-    try:
-        for part in text.split(","):
-            part = part.strip()
-            if ":" in part:
-                a, b = part.split(":")
-                seeds.extend(range(int(a), int(b)))
-            elif part:
-                seeds.append(int(part))
-    except ValueError as err:
-        raise GripperError(f"bad seed list {text!r}: use N, A:B (B excluded) or N,M,...") from err
-    return seeds
-
-
 def real_api():
     """(names function, loader) of the shipped real grippers, or None when procgrip has none yet."""
     import procgrip
