@@ -31,6 +31,11 @@ Candidates and scenes (grasps are T_obj_grasp: the gripper base frame in the obj
   sample_candidates(gripper, obj, n, key) -> Candidates
                             antipodal (2F) or thumb-on-normal (3F) poses, open-gripper collision flags
 
+Labels (the close / tug / shake protocol, `Protocol`, version `PROTOCOL_VERSION`):
+  label_grasps(gripper, obj, poses, backend="c", protocol=None, key=None, threads=None) -> Labels
+                            success bits and graded outcomes (initial collision, contacts per finger
+                            side, slip, time held, final relative pose); MuJoCo C via mujoco.rollout
+
 Free bodies must be simulated with their frame at the COM: put the body at `obj.com` and offset
 the piece geoms by `-obj.com`; grasps stay in the object frame.
 """
@@ -49,6 +54,7 @@ from mjx_label._src.objects import (
     split_of,
 )
 from mjx_label._src.procedural import KINDS as _KINDS
+from mjx_label._src.protocol import PROTOCOL_VERSION, Labels, Protocol, label_grasps
 from mjx_label._src.scene import Scene, SceneOptions, build_scene, place
 from mjx_label._src.sources import load_object, object_sources, source_size
 
@@ -67,11 +73,15 @@ __all__ = [
     "NUM_SURFACE_POINTS",
     "SHORTEST_EXTENT_MIN",
     "Candidates",
+    "Labels",
     "Object",
     "ObjectError",
+    "PROTOCOL_VERSION",
+    "Protocol",
     "Scene",
     "SceneOptions",
     "build_scene",
+    "label_grasps",
     "load_object",
     "object_sources",
     "place",

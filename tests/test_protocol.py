@@ -1,0 +1,160 @@
+"""The grasp protocol and its MuJoCo C backend: schedule, sanity cases with known answers, outcomes."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+import mjx_label
+import procgrip
+from mjx_label import Labels, Protocol, label_grasps
+from mjx_label._src import c_backend
+from mjx_label._src.protocol import PROTOCOL_VERSION
+from mjx_label._src.scene import build_scene
+
+BOX = (0.05, 0.04, 0.04)  # m: x (closing) narrower than the 10 cm stroke
+
+
+@pytest.fixture(scope="module")
+def gripper():
+    g = procgrip.generate("parallel_2f", 1)
+    assert 0.09 < g.stroke < 0.11
+    return g
+
+
+@pytest.fixture(scope="module")
+def box_factory(tmp_path_factory):
+    import trimesh
+
+    folder = tmp_path_factory.mktemp("boxes")
+
+    def make(extents, density=150.0, name="box"):
+        path = folder / f"{name}.stl"
+        trimesh.creation.box(extents=extents).export(path)
+        return mjx_label.Object.from_mesh(path, density=density, name=name)
+
+    return make
+
+
+def centred(gripper) -> np.ndarray:
+    """T_obj_grasp putting the box centre (its frame origin) at the open box centre, faces on the pads."""
+    pose = np.eye(4)
+    pose[:3, 3] = -np.asarray(gripper.open_box[1])
+    return pose[None]
+
+
+# ---- the schedule --------------------------------------------------------------------------------
+def test_schedule_phases():
+    p = Protocol()
+    assert p.version == PROTOCOL_VERSION
+    assert Protocol(shake_angle=0.3).version.startswith(PROTOCOL_VERSION + "+custom-")
+    assert p.nstep == round(4.5 / 0.004) and p.close_steps == 250
+    t = p.step_times()
+    ctrl, pos, quat, force, grav = p.schedule(t)
+    assert ctrl[0] == 0.0 and np.isclose(ctrl[t.searchsorted(0.25)], 0.5, atol=0.01) and np.all(ctrl[t >= 0.5] == 1.0)
+    closing = np.arange(p.nstep) < p.close_steps
+    assert np.all(force[closing] == 0) and not grav[closing].any() and np.all(pos[closing] == 0)
+    tugs = ~closing & (np.arange(p.nstep) < round(p.tug_time / p.timestep))
+    assert np.allclose(np.linalg.norm(force[tugs], axis=1), p.tug_g) and not grav[tugs].any()
+    assert np.allclose(force[t.searchsorted(1.25)], [0, 0, 1])
+    assert np.allclose(force[t.searchsorted(1.75)], np.array([0, 2, 1]) / np.sqrt(5))
+    shake = np.arange(p.nstep) >= round(p.tug_time / p.timestep)
+    assert tugs.sum() == 625 and shake.sum() == 250
+    assert grav[shake].all() and np.all(force[shake] == 0)
+    angle = 2 * np.arctan2(quat[:, 2], quat[:, 0])
+    assert np.isclose(np.abs(angle).max(), p.shake_angle, rtol=0.05)
+    assert np.isclose(np.abs(pos[:, 2]).max(), p.shake_translation, rtol=0.05)
+    # smooth: the target starts and ends the shake at rest, no jumps
+    assert abs(angle[shake][0]) < 1e-3 and abs(angle[-1]) < 1e-2
+    assert np.abs(np.diff(angle)).max() < 2 * np.pi * p.shake_frequency * p.shake_angle * p.timestep * 2.0
+    # scalar input
+    s, mp, mq, f, g = p.schedule(1.3)
+    assert s == 1.0 and mp.shape == (3,) and mq.shape == (4,) and f.shape == (3,) and g == False  # noqa: E712
+
+
+# ---- sanity cases with known answers ----------------------------------------------------------
+def test_centred_box_is_held(gripper, box_factory):
+    labels = label_grasps(gripper, box_factory(BOX), centred(gripper), threads=1)
+    assert isinstance(labels, Labels)
+    assert labels.success.tolist() == [True]
+    assert not labels.initial_collision[0]
+    assert np.all(labels.contacts_per_side > 0)
+    assert labels.slip_translation[0] < 0.01 and labels.slip_rotation[0] < 0.1
+    assert labels.time_held[0] == pytest.approx(Protocol().duration - Protocol().close_time)
+    assert labels.protocol_version == PROTOCOL_VERSION and labels.backend == "c"
+
+
+def test_closing_on_air_fails(gripper, box_factory):
+    far = np.eye(4)
+    far[:3, 3] = (0.0, 0.0, 0.5)  # the object 0.5 m behind the palm
+    labels = label_grasps(gripper, box_factory(BOX), far[None], threads=1)
+    assert labels.success.tolist() == [False]
+    assert not labels.initial_collision[0]
+    assert np.all(labels.contacts_per_side == 0)
+
+
+def test_wider_than_stroke_collides_or_fails(gripper, box_factory):
+    wide = box_factory((gripper.stroke + 0.02, 0.04, 0.04), name="wide")
+    labels = label_grasps(gripper, wide, centred(gripper), threads=1)
+    assert labels.success.tolist() == [False]
+    assert labels.initial_collision[0] or np.any(labels.contacts_per_side == 0)
+
+
+def test_too_heavy_slips(gripper, box_factory):
+    # 2000 x ACRONYM's density: 24 kg, a weight (235 N) above what 40 N drives can hold by friction
+    heavy = box_factory(BOX, density=150.0 * 2000, name="heavy")
+    labels = label_grasps(gripper, heavy, centred(gripper), threads=1)
+    assert labels.success.tolist() == [False]
+    assert labels.slip_translation[0] > Protocol().max_slip_translation
+    assert labels.time_held[0] < Protocol().duration - Protocol().close_time
+
+
+def test_mjx_backend_is_explicitly_missing(gripper, box_factory):
+    with pytest.raises(ValueError, match="later change"):
+        label_grasps(gripper, box_factory(BOX), centred(gripper), backend="mjx")
+    with pytest.raises(ValueError, match="unknown backend"):
+        label_grasps(gripper, box_factory(BOX), centred(gripper), backend="isaac")
+
+
+# ---- sampled candidates: shapes, determinism, throughput ----------------------------------------
+@pytest.fixture(scope="module")
+def sampled(gripper):
+    obj = mjx_label.load_object("procedural", 0)
+    scene = build_scene(gripper, obj, Protocol().scene_options())
+    cands = mjx_label.sample_candidates(gripper, obj, 64, 0, scene=scene)
+    return obj, scene, cands
+
+
+def test_outcome_shapes_and_determinism(gripper, sampled):
+    obj, scene, cands = sampled
+    start = time.perf_counter()
+    a = label_grasps(gripper, obj, cands, threads=2, scene=scene)
+    seconds = time.perf_counter() - start
+    n = len(cands)
+    assert a.success.shape == (n,) and a.success.dtype == bool
+    assert a.contacts_per_side.shape == (n, len(scene.finger_geoms)) == (n, 2)
+    assert a.slip_translation.shape == a.slip_rotation.shape == a.time_held.shape == (n,)
+    assert a.final_relative_pose.shape == (n, 4, 4)
+    assert np.array_equal(a.initial_collision, cands.collides)
+    assert not a.success[a.initial_collision].any()
+    assert np.all(a.simulated == ~a.initial_collision)
+    assert np.all(np.isfinite(a.slip_translation[a.simulated]))
+    print(f"\n64 candidates, 2 threads: {n / seconds:.0f} labelled grasps/s "
+          f"({a.simulated.sum() / a.sim_seconds:.0f} simulated grasps/s), positives {a.success.mean():.2f}")
+    # same inputs, same labels; and independent of threads / batch order
+    b = label_grasps(gripper, obj, cands.poses, collides=cands.collides, threads=1, scene=scene)
+    for field in ("success", "contacts_per_side", "slip_translation", "slip_rotation", "time_held"):
+        assert np.array_equal(getattr(a, field), getattr(b, field), equal_nan=True), field
+    sim = np.flatnonzero(a.simulated)[::-1][:8]
+    c = c_backend.simulate(scene, cands.poses[sim], Protocol(), threads=2)
+    assert np.array_equal(c["success"], a.success[sim])
+    assert np.array_equal(c["slip_translation"], a.slip_translation[sim])
+
+
+def test_recomputed_collision_flags_match(gripper, sampled):
+    obj, scene, cands = sampled
+    few = cands.poses[:6]
+    labels = label_grasps(gripper, obj, few, threads=2, scene=scene)
+    assert np.array_equal(labels.initial_collision, cands.collides[:6])
