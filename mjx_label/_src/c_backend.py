@@ -63,6 +63,18 @@ def _qpos_offset(model: mujoco.MjModel) -> int:
     return mujoco.mj_stateSize(model, int(mujoco.mjtState.mjSTATE_TIME))
 
 
+def _empty_outcomes(n: int, n_sides: int) -> dict[str, np.ndarray]:
+    """Graded outcomes of n grasps before simulation: failures, no contacts, unknown slip."""
+    return {
+        "success": np.zeros(n, dtype=bool),
+        "contacts_per_side": np.zeros((n, n_sides), dtype=np.int64),
+        "slip_translation": np.full(n, np.nan),
+        "slip_rotation": np.full(n, np.nan),
+        "time_held": np.zeros(n),
+        "final_relative_pose": np.full((n, 4, 4), np.nan),
+    }
+
+
 def simulate(
     scene: Scene,
     poses: np.ndarray,
@@ -86,14 +98,7 @@ def simulate(
     n = len(poses)
     threads = max(1, int(threads or os.cpu_count() or 1))
     sides = tuple(scene.finger_geoms)
-    out = {
-        "success": np.zeros(n, dtype=bool),
-        "contacts_per_side": np.zeros((n, len(sides)), dtype=np.int64),
-        "slip_translation": np.full(n, np.nan),
-        "slip_rotation": np.full(n, np.nan),
-        "time_held": np.zeros(n),
-        "final_relative_pose": np.full((n, 4, 4), np.nan),
-    }
+    out = _empty_outcomes(n, len(sides))
     if n == 0:
         return out
 
@@ -177,14 +182,7 @@ def label_c(
     res = simulate(scene, poses[sim], protocol, threads=threads)
     seconds = time.perf_counter() - start
     sides = tuple(int(s) for s in scene.finger_geoms)
-    full = {
-        "success": np.zeros(n, dtype=bool),
-        "contacts_per_side": np.zeros((n, len(sides)), dtype=np.int64),
-        "slip_translation": np.full(n, np.nan),
-        "slip_rotation": np.full(n, np.nan),
-        "time_held": np.zeros(n),
-        "final_relative_pose": np.full((n, 4, 4), np.nan),
-    }
+    full = _empty_outcomes(n, len(sides))
     for k, v in res.items():
         full[k][sim] = v
     return Labels(
