@@ -36,6 +36,13 @@ Labels (the close / tug / shake protocol, `Protocol`, version `PROTOCOL_VERSION`
                             success bits and graded outcomes (initial collision, contacts per finger
                             side, slip, time held, final relative pose); MuJoCo C via mujoco.rollout
 
+Shards and the labelling job (`shards`, `run` module docstrings: format, hash, resume):
+  write_shard(path, payload) -> sha256, read_shard(path, verify=True) -> dict
+                            one .npz per (gripper, object chunk), payload sha256 inside, atomic
+  ShardError                a shard is missing, truncated or corrupted (the message names the file)
+  label_run(out_dir, grippers, objects, grasps_per_pair, seed, backend="c", objects_per_shard=10)
+                            the resumable job: shards + manifest.json + summary.json
+
 Free bodies must be simulated with their frame at the COM: put the body at `obj.com` and offset
 the piece geoms by `-obj.com`; grasps stay in the object frame.
 """
@@ -55,7 +62,9 @@ from mjx_label._src.objects import (
 )
 from mjx_label._src.procedural import KINDS as _KINDS
 from mjx_label._src.protocol import PROTOCOL_VERSION, Labels, Protocol, label_grasps
+from mjx_label._src.run import label_run
 from mjx_label._src.scene import Scene, SceneOptions, build_scene, place
+from mjx_label._src.shards import ShardError, read_shard, write_shard
 from mjx_label._src.sources import load_object, object_sources, source_size
 
 
@@ -80,13 +89,17 @@ __all__ = [
     "Protocol",
     "Scene",
     "SceneOptions",
+    "ShardError",
     "build_scene",
     "label_grasps",
+    "label_run",
     "load_object",
     "object_sources",
     "place",
     "procedural_kinds",
+    "read_shard",
     "sample_candidates",
     "source_size",
     "split_of",
+    "write_shard",
 ]

@@ -1,0 +1,119 @@
+"""Label grasps of procedural grippers on objects into resumable shards (issue 3, "CLI and scale").
+
+  python -m experiments.label --grippers 25 --objects 20 --grasps 200 --out data/labels
+
+Grippers: N procedural grippers in the paper's mix, 40% parallel_2f, 40% revolute_2f, 20%
+revolute_3f (25 -> 10/10/5; other N by largest remainders), procgrip seeds 0.. in each family.
+Objects: `--objects` objects of `--object-source` (default "procedural", indices 0..M-1).
+Backend: `auto` is MJX on a GPU once the MJX backend exists, else the MuJoCo C backend; `mjx`
+reports the error `label_grasps` raises while it is not implemented. Re-running the same command
+resumes (finished shards are skipped). The summary is printed and written to <out>/summary.json.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+import mjx_label
+import procgrip
+from experiments.gripper_coverage import family_counts
+from mjx_label._src.run import DEFAULT_OBJECTS_PER_SHARD
+
+
+def make_grippers(n: int) -> list:
+    """N procedural grippers in the 40/40/20 mix, seeds 0.. per family, family-major."""
+    return [procgrip.generate(family, seed) for family, k in family_counts(n).items() for seed in range(k)]
+
+
+def _mjx_error() -> str | None:
+    """`label_grasps`'s error for backend "mjx", or None when it accepts the backend."""
+    try:
+        mjx_label.label_grasps(None, None, np.zeros((0, 4, 4)), backend="mjx")
+    except ValueError as e:
+        return str(e)
+    except Exception:  # got past the backend check: the backend exists
+        return None
+    return None
+
+
+def resolve_backend(name: str) -> str:
+    """"c" or "mjx"; raises ValueError with `label_grasps`'s message when mjx is asked for but missing."""
+    if name == "c":
+        return "c"
+    import jax
+
+    if name == "auto":
+        if jax.default_backend() == "cpu":
+            return "c"
+        if _mjx_error() is not None:
+            print("backend auto: a GPU is present but the MJX backend is not implemented yet; using c",
+                  file=sys.stderr)
+            return "c"
+        return "mjx"
+    if name == "mjx":
+        err = _mjx_error()
+        if err is not None:
+            raise ValueError(err)
+        return "mjx"
+    raise ValueError(f"unknown backend {name!r}")
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.label", description=__doc__.split("\n")[0])
+    p.add_argument("--grippers", type=int, default=25, help="procedural grippers, 40/40/20 mix (default 25)")
+    p.add_argument("--objects", type=int, default=20, help="objects, indices 0..M-1 of the source (default 20)")
+    p.add_argument("--object-source", default="procedural", help="object source (default procedural)")
+    p.add_argument("--grasps", type=int, default=200, help="candidates per (gripper, object) pair (default 200)")
+    p.add_argument("--out", default="data/labels", help="output folder (default data/labels)")
+    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--objects-per-shard", type=int, default=DEFAULT_OBJECTS_PER_SHARD,
+                   help=f"objects per shard (default {DEFAULT_OBJECTS_PER_SHARD})")
+    p.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+    p.add_argument("--distributed", action="store_true",
+                   help="call jax.distributed.initialize() and split the work list over processes")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    args = p.parse_args(argv)
+    for name in ("grippers", "objects", "grasps", "objects_per_shard"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    return args
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    if args.distributed:
+        import jax
+
+        jax.distributed.initialize()
+    try:
+        backend = resolve_backend(args.backend)
+    except ValueError as e:
+        raise SystemExit(f"error: --backend {args.backend}: {e}") from None
+    grippers = make_grippers(args.grippers)
+    objects = [mjx_label.load_object(args.object_source, i) for i in range(args.objects)]
+    config = {"cli": vars(args), "backend_requested": args.backend, "object_source": args.object_source}
+    summary = mjx_label.label_run(
+        args.out,
+        grippers,
+        objects,
+        grasps_per_pair=args.grasps,
+        seed=args.seed,
+        backend=backend,
+        objects_per_shard=args.objects_per_shard,
+        threads=args.threads,
+        progress=not args.no_progress,
+        config=config,
+    )
+    brief = {k: v for k, v in summary.items() if k not in ("config", "argv")}
+    print(json.dumps(brief, indent=1, default=str))
+    print(f"summary: {args.out}/{summary['manifest'].replace('manifest', 'summary')}")
+    return summary
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,347 @@
+"""The labelling job: (gripper x object chunk) work items -> shards, a manifest and a summary.
+
+Work list: for gripper g (index gi in `grippers`) and the object chunk [start, end) of `objects`
+(chunks of `objects_per_shard`), one item, one shard `g{gi:04d}_{name}_o{start:05d}-{end:05d}.npz`.
+Each (gripper, object) pair is sampled with the key `fold_in(fold_in(key(seed), gi), oi)`, so a
+pair's grasps depend only on the seed and the two indices (not on chunking, order or resumption).
+
+Resume: an item whose shard exists, verifies (`read_shard`) and matches the item (protocol
+version, seed, backend, grasps per pair, gripper name, object hashes) is skipped without sampling
+or simulating; a corrupted or truncated shard is redone; a valid shard from a different config is
+redone too (counted as `stale` and warned about). Stray temp files of this process's items (from
+a killed run) are removed.
+
+Scale-out: the work list is split round-robin by `jax.process_index()` / `jax.process_count()`
+(call `jax.distributed.initialize()` first for several hosts; one process needs nothing). With one
+process the job writes `manifest.json` and `summary.json`; with several, each process writes
+`manifest-<i>-of-<n>.json` and `summary-<i>-of-<n>.json` (no collectives, no shared file).
+The manifest is rewritten (atomically) after every shard, with `complete` false until the end.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import platform
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+from mjx_label._src.candidates import sample_candidates
+from mjx_label._src.protocol import PROTOCOL_VERSION, Protocol, label_grasps
+from mjx_label._src.scene import build_scene
+from mjx_label._src.shards import SHARD_FORMAT, ShardError, atomic_write_text, read_shard, write_shard
+
+DEFAULT_OBJECTS_PER_SHARD = 10
+
+
+@dataclasses.dataclass(frozen=True)
+class WorkItem:
+    gripper_index: int
+    object_start: int
+    object_end: int
+    file: str
+
+
+def work_list(grippers, num_objects: int, objects_per_shard: int) -> list[WorkItem]:
+    """All (gripper, object chunk) items, gripper-major, in a fixed order."""
+    if objects_per_shard < 1:
+        raise ValueError(f"objects_per_shard must be >= 1, got {objects_per_shard}")
+    items = []
+    for gi, g in enumerate(grippers):
+        for start in range(0, num_objects, objects_per_shard):
+            end = min(start + objects_per_shard, num_objects)
+            items.append(WorkItem(gi, start, end, f"g{gi:04d}_{g.name}_o{start:05d}-{end:05d}.npz"))
+    return items
+
+
+def pair_key(seed: int, gripper_index: int, object_index: int):
+    """The JAX key of one (gripper, object) pair."""
+    import jax
+
+    key = jax.random.key(int(seed))
+    return jax.random.fold_in(jax.random.fold_in(key, int(gripper_index)), int(object_index))
+
+
+def versions() -> dict:
+    import jax
+    import mujoco
+
+    out = {
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "mujoco": mujoco.__version__,
+        "jax": jax.__version__,
+        "protocol": PROTOCOL_VERSION,
+        "shard_format": SHARD_FORMAT,
+    }
+    try:
+        from importlib.metadata import version
+
+        out["gxjax"] = version("gxjax")
+    except Exception:  # not installed as a distribution
+        pass
+    return out
+
+
+def _item_meta(item, gripper, objects, grasps_per_pair, seed, backend, protocol) -> dict:
+    return {
+        "format": SHARD_FORMAT,
+        "protocol_version": protocol.version,
+        "seed": int(seed),
+        "backend": backend,
+        "grasps_per_pair": int(grasps_per_pair),
+        "gripper_index": item.gripper_index,
+        "gripper_name": gripper.name,
+        "gripper_family": gripper.family,
+        "gripper_seed": gripper.seed,
+        "object_start": item.object_start,
+        "object_end": item.object_end,
+        "object_names": [o.name for o in objects],
+        "object_hashes": [o.hash for o in objects],
+        "object_sources": [o.source for o in objects],
+    }
+
+
+_MATCH_KEYS = ("format", "protocol_version", "seed", "backend", "grasps_per_pair", "gripper_name",
+               "gripper_index", "object_start", "object_end", "object_hashes")
+
+
+def _label_item(item, gripper, objects, grasps_per_pair, seed, backend, protocol, threads, on_pair):
+    """Sample and label every pair of one item; returns (payload, timings)."""
+    import jax
+
+    parts = []
+    keys = []
+    t_sample = t_sim = 0.0
+    sides = None
+    for j, obj in enumerate(objects):
+        oi = item.object_start + j
+        key = pair_key(seed, item.gripper_index, oi)
+        keys.append(np.asarray(jax.random.key_data(key), dtype=np.uint32).reshape(-1)[:2])
+        start = time.perf_counter()
+        scene = build_scene(gripper, obj, protocol.scene_options())
+        cands = sample_candidates(gripper, obj, grasps_per_pair, key, scene=scene)
+        t_sample += time.perf_counter() - start
+        start = time.perf_counter()
+        labels = label_grasps(gripper, obj, cands, backend=backend, protocol=protocol, key=key,
+                              threads=threads, scene=scene)
+        t_sim += time.perf_counter() - start
+        sides = np.asarray(labels.sides, dtype=np.int8)
+        parts.append((j, cands, labels))
+        on_pair(len(cands))
+
+    def cat(fn, dtype, shape):
+        arrays = [np.asarray(fn(c, lab)).astype(dtype) for _, c, lab in parts]
+        arrays = [a for a in arrays if len(a)]
+        return np.concatenate(arrays) if arrays else np.zeros((0,) + shape, dtype)
+
+    n_sides = 0 if sides is None else len(sides)
+    payload = {
+        "poses": cat(lambda c, lab: c.poses, np.float32, (4, 4)),
+        "success": cat(lambda c, lab: lab.success, bool, ()),
+        "initial_collision": cat(lambda c, lab: lab.initial_collision, bool, ()),
+        "simulated": cat(lambda c, lab: lab.simulated, bool, ()),
+        "contacts_per_side": cat(lambda c, lab: lab.contacts_per_side, np.int16, (n_sides,)),
+        "sides": sides if sides is not None else np.zeros(0, np.int8),
+        "slip_translation": cat(lambda c, lab: lab.slip_translation, np.float32, ()),
+        "slip_rotation": cat(lambda c, lab: lab.slip_rotation, np.float32, ()),
+        "time_held": cat(lambda c, lab: lab.time_held, np.float32, ()),
+        "final_relative_pose": cat(lambda c, lab: lab.final_relative_pose, np.float32, (4, 4)),
+        "contact_points": cat(lambda c, lab: c.contact_points, np.float32, (2, 3)),
+        "object_index": np.concatenate(
+            [np.full(len(c), j, np.int32) for j, c, _ in parts] or [np.zeros(0, np.int32)]
+        ),
+        "gripper_descriptor": np.asarray(gripper.descriptor, np.float32),
+        "object_names": np.asarray([o.name for o in objects]),
+        "object_hashes": np.asarray([o.hash for o in objects]),
+        "object_ids": np.arange(item.object_start, item.object_end, dtype=np.int64),
+        "object_mass": np.asarray([o.mass for o in objects], np.float32),
+        "object_com": np.asarray([o.com for o in objects], np.float32).reshape(-1, 3),
+        "surface_points": np.stack([np.asarray(o.surface_points, np.float32) for o in objects]),
+        "surface_normals": np.stack([np.asarray(o.surface_normals, np.float32) for o in objects]),
+        "pair_keys": np.stack(keys).astype(np.uint32),
+    }
+    return payload, {"sample_seconds": t_sample, "sim_seconds": t_sim}
+
+
+def _shard_record(item, gripper, shard_or_payload, digest, status) -> dict:
+    success = np.asarray(shard_or_payload["success"])
+    return {
+        "file": item.file,
+        "gripper_index": item.gripper_index,
+        "gripper": gripper.name,
+        "family": gripper.family,
+        "objects": [item.object_start, item.object_end],
+        "grasps": int(len(success)),
+        "positives": int(success.sum()),
+        "initial_collisions": int(np.asarray(shard_or_payload["initial_collision"]).sum()),
+        "sha256": digest,
+        "status": status,
+    }
+
+
+def label_run(
+    out_dir,
+    grippers,
+    objects,
+    grasps_per_pair: int,
+    seed: int = 0,
+    backend: str = "c",
+    objects_per_shard: int = DEFAULT_OBJECTS_PER_SHARD,
+    protocol: Protocol | None = None,
+    threads: int | None = None,
+    progress: bool = True,
+    config: dict | None = None,
+) -> dict:
+    """Label `grasps_per_pair` candidates of every (gripper, object) pair into shards in `out_dir`.
+
+    grippers: `procgrip.Gripper`s; objects: `mjx_label.Object`s (their list index is the object id);
+    backend: "c" ("mjx" raises `label_grasps`'s error until it lands); config: extra entries for the
+    summary (the CLI's arguments). Returns the summary dict (also written to summary.json).
+    """
+    import jax
+    from tqdm import tqdm
+
+    wall_start = time.perf_counter()
+    protocol = protocol or Protocol()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    grippers, objects = list(grippers), list(objects)
+    items = work_list(grippers, len(objects), int(objects_per_shard))
+    pid, nproc = jax.process_index(), jax.process_count()
+    mine = items[pid::nproc]
+    suffix = "" if nproc == 1 else f"-{pid:03d}-of-{nproc:03d}"
+    manifest_path, summary_path = out / f"manifest{suffix}.json", out / f"summary{suffix}.json"
+
+    for item in mine:  # temp files a killed run of this process left behind
+        for stray in out.glob(f".{item.file}.*.tmp"):
+            stray.unlink()
+
+    run_config = {
+        "grippers": [g.name for g in grippers],
+        "num_objects": len(objects),
+        "objects": [o.name for o in objects],
+        "grasps_per_pair": int(grasps_per_pair),
+        "seed": int(seed),
+        "backend": backend,
+        "objects_per_shard": int(objects_per_shard),
+        "protocol_version": protocol.version,
+        "protocol": dataclasses.asdict(protocol),
+        "threads": threads,
+        "process_index": pid,
+        "process_count": nproc,
+        **(config or {}),
+    }
+
+    # resume: which items are done already
+    records: dict[str, dict] = {}
+    todo = []
+    counts = {"skipped": 0, "corrupted": 0, "stale": 0, "labelled": 0}
+    for item in mine:
+        g = grippers[item.gripper_index]
+        chunk = objects[item.object_start:item.object_end]
+        path = out / item.file
+        if not path.exists():
+            todo.append(item)
+            continue
+        try:
+            shard = read_shard(path)
+        except ShardError as e:
+            warnings.warn(f"redoing corrupted shard: {e}", stacklevel=2)
+            counts["corrupted"] += 1
+            todo.append(item)
+            continue
+        want = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
+        if any(shard["meta"].get(k) != want[k] for k in _MATCH_KEYS):
+            warnings.warn(f"redoing {path}: it was labelled with a different config", stacklevel=2)
+            counts["stale"] += 1
+            todo.append(item)
+            continue
+        counts["skipped"] += 1
+        records[item.file] = _shard_record(item, g, shard, shard["sha256"], "resumed")
+
+    def write_manifest(complete: bool) -> None:
+        shards = [records[i.file] for i in mine if i.file in records]
+        manifest = {
+            "format": SHARD_FORMAT,
+            "protocol_version": protocol.version,
+            "seed": int(seed),
+            "backend": backend,
+            "complete": complete,
+            "process_index": pid,
+            "process_count": nproc,
+            "counts": {
+                "items": len(mine),
+                "shards_done": len(shards),
+                "grasps": sum(s["grasps"] for s in shards),
+                "positives": sum(s["positives"] for s in shards),
+                **counts,
+            },
+            "shards": shards,
+        }
+        atomic_write_text(manifest_path, json.dumps(manifest, indent=1) + "\n")
+
+    write_manifest(complete=not todo)
+    total_todo = sum(len(range(i.object_start, i.object_end)) for i in todo) * int(grasps_per_pair)
+    timings = {"sample_seconds": 0.0, "sim_seconds": 0.0, "write_seconds": 0.0}
+    labelled = 0
+    with tqdm(total=total_todo, unit="grasp", unit_scale=True, disable=not progress or not todo,
+              desc="labelling", dynamic_ncols=True) as bar:
+        for item in todo:
+            g = grippers[item.gripper_index]
+            chunk = objects[item.object_start:item.object_end]
+
+            def on_pair(n, bar=bar):
+                # a pair with fewer valid candidates still advances by the requested count
+                bar.update(int(grasps_per_pair))
+
+            payload, t = _label_item(item, g, chunk, grasps_per_pair, seed, backend, protocol, threads, on_pair)
+            payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
+            start = time.perf_counter()
+            digest = write_shard(out / item.file, payload)
+            timings["write_seconds"] += time.perf_counter() - start
+            timings["sample_seconds"] += t["sample_seconds"]
+            timings["sim_seconds"] += t["sim_seconds"]
+            labelled += len(payload["success"])
+            counts["labelled"] += 1
+            records[item.file] = _shard_record(item, g, payload, digest, "labelled")
+            write_manifest(complete=False)
+    write_manifest(complete=True)
+    wall = time.perf_counter() - wall_start
+
+    per_family: dict[str, dict] = {}
+    for rec in records.values():
+        f = per_family.setdefault(rec["family"], {"grasps": 0, "positives": 0, "initial_collisions": 0})
+        f["grasps"] += rec["grasps"]
+        f["positives"] += rec["positives"]
+        f["initial_collisions"] += rec["initial_collisions"]
+    for f in per_family.values():
+        f["positive_rate"] = f["positives"] / f["grasps"] if f["grasps"] else None
+    total = sum(r["grasps"] for r in records.values())
+    positives = sum(r["positives"] for r in records.values())
+    device = jax.devices()[0]
+    summary = {
+        "wall_seconds": wall,
+        "compile_seconds": 0.0,  # the C backend compiles nothing
+        "compiles": 0,
+        **timings,
+        "labelled_grasps": labelled,
+        "grasps_per_second": labelled / wall if labelled else 0.0,
+        "total_grasps": total,
+        "positive_rate": positives / total if total else None,
+        "per_family": per_family,
+        "shards": {"items": len(mine), **counts},
+        "backend": backend,
+        "device": f"{device.platform}:{getattr(device, 'device_kind', '')}",
+        "host": platform.node(),
+        "argv": sys.argv,
+        "versions": versions(),
+        "config": run_config,
+        "manifest": manifest_path.name,
+    }
+    atomic_write_text(summary_path, json.dumps(summary, indent=1, default=str) + "\n")
+    return summary

@@ -1,0 +1,233 @@
+"""Shards (round trip, corruption, truncation) and the resumable labelling job + its CLI."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import mjx_label
+import procgrip
+from mjx_label import ShardError, label_run, read_shard, write_shard
+from mjx_label._src import run as run_mod
+
+
+def _payload(n=5, m=2, rng=None):
+    rng = rng or np.random.default_rng(0)
+    return {
+        "poses": rng.normal(size=(n, 4, 4)).astype(np.float32),
+        "success": rng.random(n) > 0.5,
+        "initial_collision": np.zeros(n, bool),
+        "simulated": np.ones(n, bool),
+        "contacts_per_side": rng.integers(0, 4, size=(n, 2)).astype(np.int16),
+        "sides": np.array([-1, 1], np.int8),
+        "slip_translation": rng.random(n).astype(np.float32),
+        "slip_rotation": rng.random(n).astype(np.float32),
+        "time_held": rng.random(n).astype(np.float32),
+        "final_relative_pose": rng.normal(size=(n, 4, 4)).astype(np.float32),
+        "object_index": rng.integers(0, m, size=n).astype(np.int32),
+        "gripper_descriptor": rng.random(12).astype(np.float32),
+        "object_names": np.array([f"obj{i}" for i in range(m)]),
+        "object_hashes": np.array([f"{i:064x}" for i in range(m)]),
+        "surface_points": rng.normal(size=(m, 2048, 3)).astype(np.float32),
+        "surface_normals": rng.normal(size=(m, 2048, 3)).astype(np.float32),
+        "meta": {"seed": 3, "protocol_version": "gx-1"},
+    }
+
+
+def test_round_trip(tmp_path):
+    payload = _payload()
+    path = tmp_path / "a.npz"
+    digest = write_shard(path, payload)
+    shard = read_shard(path)
+    assert shard["sha256"] == digest
+    assert shard["meta"] == payload["meta"]
+    for k, v in payload.items():
+        if k != "meta":
+            np.testing.assert_array_equal(shard[k], v)
+            assert shard[k].dtype == v.dtype
+    assert [p.name for p in tmp_path.iterdir()] == ["a.npz"]  # no temp file left behind
+
+
+def test_missing_member_is_refused(tmp_path):
+    payload = _payload()
+    del payload["success"]
+    with pytest.raises(ShardError, match="success"):
+        write_shard(tmp_path / "a.npz", payload)
+
+
+@pytest.mark.parametrize("where", [0.3, 0.5, 0.9])
+def test_corrupted_shard_is_detected(tmp_path, where):
+    path = tmp_path / "a.npz"
+    write_shard(path, _payload())
+    data = bytearray(path.read_bytes())
+    i = int(len(data) * where)
+    data[i : i + 4] = bytes(b ^ 0xFF for b in data[i : i + 4])
+    path.write_bytes(bytes(data))
+    with pytest.raises(ShardError, match="a.npz"):
+        read_shard(path)
+
+
+@pytest.mark.parametrize("keep", [0.0, 0.5, 0.99])
+def test_truncated_shard_is_detected(tmp_path, keep):
+    path = tmp_path / "a.npz"
+    write_shard(path, _payload())
+    data = path.read_bytes()
+    path.write_bytes(data[: int(len(data) * keep)])
+    with pytest.raises(ShardError, match="a.npz"):
+        read_shard(path)
+
+
+def test_missing_shard(tmp_path):
+    with pytest.raises(ShardError, match="nope.npz"):
+        read_shard(tmp_path / "nope.npz")
+
+
+# ---- the job --------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def grippers():
+    return [procgrip.generate("parallel_2f", 1), procgrip.generate("revolute_3f", 0)]
+
+
+@pytest.fixture(scope="module")
+def objects():
+    return [mjx_label.load_object("procedural", i) for i in range(2)]
+
+
+def _run(out, grippers, objects, **kw):
+    kw = {"grasps_per_pair": 8, "seed": 0, "objects_per_shard": 1, "progress": False, **kw}
+    return label_run(out, grippers, objects, **kw)
+
+
+def _count_calls(monkeypatch):
+    calls = []
+    real = run_mod.label_grasps
+
+    def counting(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(run_mod, "label_grasps", counting)
+    return calls
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory, grippers, objects):
+    out = tmp_path_factory.mktemp("run")
+    summary = _run(out, grippers, objects)
+    return out, summary
+
+
+def test_run_writes_shards_manifest_summary(first_run, grippers, objects):
+    out, summary = first_run
+    shards = sorted(out.glob("*.npz"))
+    assert len(shards) == 4
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] and manifest["protocol_version"] == mjx_label.PROTOCOL_VERSION
+    assert sorted(s["file"] for s in manifest["shards"]) == [p.name for p in shards]
+    on_disk = json.loads((out / "summary.json").read_text())
+    assert on_disk["labelled_grasps"] == summary["labelled_grasps"] == manifest["counts"]["grasps"]
+    assert summary["labelled_grasps"] > 0 and summary["grasps_per_second"] > 0 and summary["backend"] == "c"
+    assert set(summary["per_family"]) == {"parallel_2f", "revolute_3f"}
+    for p in shards:
+        s = read_shard(p)
+        n = len(s["success"])
+        assert s["poses"].shape == (n, 4, 4) and s["object_index"].shape == (n,)
+        assert s["surface_points"].shape == (1, mjx_label.NUM_SURFACE_POINTS, 3)
+        assert s["meta"]["backend"] == "c" and s["meta"]["protocol_version"] == mjx_label.PROTOCOL_VERSION
+        g = grippers[s["meta"]["gripper_index"]]
+        np.testing.assert_array_equal(s["gripper_descriptor"], g.descriptor)
+        assert s["object_hashes"][0] == objects[s["object_ids"][0]].hash
+    assert not list(out.glob(".*.tmp"))
+
+
+def test_rerun_skips_everything(first_run, grippers, objects, monkeypatch):
+    out, _ = first_run
+    calls = _count_calls(monkeypatch)
+    summary = _run(out, grippers, objects)
+    assert calls == []
+    assert summary["shards"]["skipped"] == 4 and summary["labelled_grasps"] == 0
+    assert json.loads((out / "manifest.json").read_text())["counts"]["shards_done"] == 4
+
+
+def test_deleted_and_corrupted_shards_are_redone(tmp_path, first_run, grippers, objects, monkeypatch):
+    src, _ = first_run
+    out = tmp_path / "copy"
+    out.mkdir()
+    for p in src.glob("*.npz"):
+        (out / p.name).write_bytes(p.read_bytes())
+    shards = sorted(out.glob("*.npz"))
+    shards[0].unlink()
+    data = bytearray(shards[1].read_bytes())
+    data[len(data) // 2] ^= 0xFF
+    shards[1].write_bytes(bytes(data))
+    calls = _count_calls(monkeypatch)
+    with pytest.warns(UserWarning, match="corrupted"):
+        summary = _run(out, grippers, objects)
+    assert len(calls) == 2  # one object per shard: one label_grasps call per redone shard
+    assert summary["shards"] == {"items": 4, "skipped": 2, "corrupted": 1, "stale": 0, "labelled": 2}
+    for p in sorted(src.glob("*.npz")):  # redone shards equal the originals (determinism)
+        assert read_shard(out / p.name)["sha256"] == read_shard(p)["sha256"]
+
+
+def test_same_seed_same_labels_other_seed_differs(tmp_path, first_run, grippers, objects):
+    src, _ = first_run
+    _run(tmp_path / "again", grippers, objects)
+    for p in sorted(src.glob("*.npz")):
+        a, b = read_shard(p), read_shard(tmp_path / "again" / p.name)
+        for k in ("poses", "success", "slip_translation", "final_relative_pose"):
+            np.testing.assert_array_equal(a[k], b[k])
+    _run(tmp_path / "other", grippers, objects, seed=1)
+    differ = [
+        not np.array_equal(read_shard(p)["poses"], read_shard(tmp_path / "other" / p.name)["poses"])
+        for p in sorted(src.glob("*.npz"))
+    ]
+    assert any(differ)
+
+
+def test_changed_config_is_redone(tmp_path, grippers, objects):
+    out = tmp_path / "r"
+    _run(out, grippers[:1], objects[:1])
+    with pytest.warns(UserWarning, match="different config"):
+        summary = _run(out, grippers[:1], objects[:1], seed=5)
+    assert summary["shards"]["stale"] == 1 and summary["shards"]["labelled"] == 1
+    assert read_shard(next(out.glob("*.npz")))["meta"]["seed"] == 5
+
+
+def test_work_list_split_by_process(monkeypatch, tmp_path, grippers, objects):
+    import jax
+
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    monkeypatch.setattr(jax, "process_index", lambda: 1)
+    summary = _run(tmp_path, grippers, objects, grasps_per_pair=2)
+    assert summary["shards"]["items"] == 2
+    assert (tmp_path / "manifest-001-of-002.json").exists() and (tmp_path / "summary-001-of-002.json").exists()
+    items = run_mod.work_list(grippers, len(objects), 1)
+    assert sorted(p.name for p in tmp_path.glob("*.npz")) == sorted(i.file for i in items[1::2])
+
+
+# ---- CLI ------------------------------------------------------------------------------------
+def test_cli_tiny_run(tmp_path, capsys):
+    from experiments import label
+
+    out = tmp_path / "labels"
+    argv = ["--grippers", "2", "--objects", "1", "--grasps", "4", "--out", str(out), "--backend", "auto",
+            "--no-progress"]
+    summary = label.main(argv)
+    assert summary["backend"] == "c"
+    assert len(list(out.glob("*.npz"))) == 2
+    assert json.loads((out / "summary.json").read_text())["config"]["cli"]["grasps"] == 4
+    assert "grasps_per_second" in capsys.readouterr().out
+    assert label.main(argv)["shards"]["skipped"] == 2
+
+
+def test_cli_mix_and_mjx_error(tmp_path):
+    from experiments import label
+
+    from experiments.gripper_coverage import family_counts
+
+    assert family_counts(25) == {"parallel_2f": 10, "revolute_2f": 10, "revolute_3f": 5}
+    assert [g.family for g in label.make_grippers(5)] == ["parallel_2f"] * 2 + ["revolute_2f"] * 2 + ["revolute_3f"]
+    with pytest.raises(SystemExit, match="mjx"):
+        label.main(["--grippers", "1", "--objects", "1", "--grasps", "2", "--out", str(tmp_path), "--backend", "mjx"])
