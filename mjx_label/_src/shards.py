@@ -124,19 +124,7 @@ def write_shard(path, payload: dict) -> str:
     arrays.pop(HASH_KEY, None)
     digest = payload_hash(arrays)
     arrays[HASH_KEY] = np.asarray(digest)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            np.savez(f, **arrays)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, _file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    _atomic_write(path, "wb", lambda f: np.savez(f, **arrays))
     return digest
 
 
@@ -172,14 +160,14 @@ def read_shard(path, verify: bool = True) -> dict:
     return arrays
 
 
-def atomic_write_text(path, text: str) -> None:
-    """Write a text file atomically (temp file in the same folder, fsync, `os.replace`)."""
-    path = Path(path)
+def _atomic_write(path: Path, mode: str, write) -> None:
+    """Write `path` through `write(file)` into a temp file in the same folder, fsync, then
+    `os.replace`: readers see the old file or the whole new one, never a part."""
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
-        with os.fdopen(fd, "w") as f:
-            f.write(text)
+        with os.fdopen(fd, mode) as f:
+            write(f)
             f.flush()
             os.fsync(f.fileno())
         os.chmod(tmp, _file_mode())
@@ -188,3 +176,8 @@ def atomic_write_text(path, text: str) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+def atomic_write_text(path, text: str) -> None:
+    """Write a text file atomically (temp file in the same folder, fsync, `os.replace`)."""
+    _atomic_write(Path(path), "w", lambda f: f.write(text))
