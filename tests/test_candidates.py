@@ -8,7 +8,7 @@ import trimesh
 
 import mjx_label
 import procgrip
-from mjx_label._src.candidates import MU, THUMB_GAP, THUMB_JITTER, collision_flags
+from mjx_label._src.candidates import MU, THUMB_JITTER, THUMB_SHIFT, collision_flags
 from mjx_label._src.scene import object_world_pose, place
 
 N = 300
@@ -163,14 +163,19 @@ def test_three_finger_thumb_outside(grippers, kind):
     cand = mjx_label.sample_candidates(g, obj, N, 2)
     assert len(cand) == N and set(cand.kind) == {"thumb"}
     _assert_rigid(cand.poses)
-    p = cand.contact_points[:, 0]
-    assert np.all(np.isnan(cand.contact_points[:, 1]))
+    p, far = cand.contact_points[:, 0], cand.contact_points[:, 1]
+    assert np.all(np.isfinite(far))  # the object's far side along the thumb's normal
     normal = _face_normals(obj, p)
     x = cand.poses[:, :3, 0]
     assert np.all(np.einsum("ij,ij->i", x, normal) >= np.cos(THUMB_JITTER) - 1e-6)
     ext, ctr = g.open_box
     local = np.einsum("nji,nj->ni", cand.poses[:, :3, :3], p - cand.poses[:, :3, 3])
-    face = ctr[0] + 0.5 * ext[0]
-    # the open thumb face lies outside the contact: the contact is 0 to THUMB_GAP inside it along -X
-    assert np.all(local[:, 0] <= face + 1e-9) and np.all(local[:, 0] >= face - THUMB_GAP - 1e-9)
-    assert np.all(np.abs(local[:, 2] - ctr[2]) <= 0.5 * ext[2] + 1e-9)
+    local_far = np.einsum("nji,nj->ni", cand.poses[:, :3, :3], far - cand.poses[:, :3, 3])
+    # the object's span along X lies inside the open region: the thumb face outside p, the
+    # fingers' side beyond the far point, the span's middle near the box centre
+    assert np.all(local[:, 0] <= ctr[0] + 0.5 * ext[0] + 1e-9)
+    assert np.all(local_far[:, 0] >= ctr[0] - 0.5 * ext[0] - 1e-9)
+    middle = 0.5 * (local[:, 0] + local_far[:, 0])
+    assert np.all(np.abs(middle - ctr[0]) <= THUMB_SHIFT * 0.5 * ext[0] + 1e-6)
+    mid = 0.5 * (local + local_far)
+    assert np.all(np.abs(mid[:, 2] - ctr[2]) <= 0.5 * ext[2] + 1e-9)

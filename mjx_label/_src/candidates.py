@@ -13,10 +13,11 @@ of `DEPTH_FRACTIONS` approach depths: the pair midpoint c lands at (ctr_x, ctr_y
 in the base frame, (ext, ctr) = `gripper.open_box`, so it lies inside the open swept box.
 
 3-finger grippers (revolute_3f, "other" with one +X pad and several -X pads): a surface sample p with
-outward normal n; the base X axis is n tilted by up to `THUMB_JITTER` radians, so the thumb (+X)
-sits outside p and closes towards -X, into the object; a uniform roll about X; the base origin
-puts the open thumb face (open_box +X face, centre y) a uniform 0 to `THUMB_GAP` m outside p, at a
-uniform depth within the open box's z extent.
+outward normal n whose ray through the object (exit p2) spans less than the open width; the base X
+axis is n tilted by up to `THUMB_JITTER` radians, so the thumb (+X) sits outside p and closes
+towards -X, into the object; a uniform roll about X; the span's midpoint goes to the open box
+centre shifted along X by up to `THUMB_SHIFT` of the spare width (so the thumb face stays outside
+p), at a uniform depth within the open box's z extent.
 
 Collisions: each candidate is placed in the labelling scene (`place`) and the open gripper is
 flagged when any gripper-object contact has distance < -`PENETRATION` (1 mm).
@@ -36,7 +37,7 @@ MU = 0.5  # friction coefficient of the antipodal cone
 STROKE_MARGIN = 0.002  # m: pairs must be this much narrower than the stroke
 MIN_WIDTH = 0.002  # m: narrower pairs are ray-casting artefacts (edges)
 DEPTH_FRACTIONS = (-0.375, -0.125, 0.125, 0.375)  # approach depths, fractions of the open box's z extent
-THUMB_GAP = 0.02  # m: the open thumb face sits 0 to this far outside the contact
+THUMB_SHIFT = 0.5  # the object's centre moves up to this share of the spare open width along X
 THUMB_JITTER = np.deg2rad(5.0)  # rad: tilt of the 3F closing axis away from the contact normal
 PENETRATION = 0.001  # m: contact depth beyond which the open gripper collides
 
@@ -176,10 +177,17 @@ def _antipodal(gripper, obj, n: int, rng: np.random.Generator, mu: float):
 
 def _thumb(gripper, obj, n: int, rng: np.random.Generator):
     ext, ctr = (np.asarray(a, dtype=np.float64) for a in gripper.open_box)
-    pts = np.asarray(obj.surface_points, dtype=np.float64)
-    nrm = np.asarray(obj.surface_normals, dtype=np.float64)
-    idx = rng.integers(len(pts), size=n)
-    p, normal = pts[idx], nrm[idx] / np.linalg.norm(nrm[idx], axis=1, keepdims=True)
+    # The object's span along the thumb's normal (the ray through it from p), so the object can be
+    # put inside the grasp region: with the thumb face right at p, a small object sat beyond the
+    # reach of the fingers, which close only to the palm's centre line.
+    p1, p2, valid = antipodal_pairs(obj, np.inf, ext[0] - STROKE_MARGIN)
+    good = np.flatnonzero(valid)
+    if len(good) == 0 or n == 0:
+        return np.zeros((0, 4, 4)), np.zeros((0, 2, 3))
+    idx = good[rng.integers(len(good), size=n)]
+    p, far = p1[idx], p2[idx]
+    normal = np.asarray(obj.surface_normals, dtype=np.float64)[idx]
+    normal = normal / np.linalg.norm(normal, axis=1, keepdims=True)
     # tilt the closing axis off the normal by up to THUMB_JITTER, in a uniform direction
     u, v = _perpendicular_basis(normal)
     phi = rng.uniform(0.0, 2.0 * np.pi, size=n)
@@ -187,12 +195,15 @@ def _thumb(gripper, obj, n: int, rng: np.random.Generator):
     side = np.cos(phi)[:, None] * u + np.sin(phi)[:, None] * v
     x = np.cos(tilt)[:, None] * normal + np.sin(tilt)[:, None] * side
     rot = _frames(x, rng.uniform(0.0, 2.0 * np.pi, size=n))
-    gap = rng.uniform(0.0, THUMB_GAP, size=n)
+    # the span's midpoint goes to the open box centre, shifted along X by a random share of the
+    # room left (the thumb face stays outside p), at a depth uniform over the open box
+    width = np.linalg.norm(far - p, axis=1)
+    room = np.maximum(0.0, 0.5 * (ext[0] - width))
+    shift = rng.uniform(-THUMB_SHIFT, THUMB_SHIFT, size=n) * room
     depth = ctr[2] + rng.uniform(-0.5, 0.5, size=n) * ext[2]
-    local = np.stack([np.full(n, ctr[0] + 0.5 * ext[0]), np.full(n, ctr[1]), depth], axis=1)
-    poses = _poses(rot, p + gap[:, None] * x, local)
-    contacts = np.stack([p, np.full_like(p, np.nan)], axis=1)
-    return poses, contacts
+    local = np.stack([ctr[0] + shift, np.full(n, ctr[1]), depth], axis=1)
+    poses = _poses(rot, 0.5 * (p + far), local)
+    return poses, np.stack([p, far], axis=1)
 
 
 def collision_flags(scene: Scene, poses: np.ndarray, penetration: float = PENETRATION) -> np.ndarray:
