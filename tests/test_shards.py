@@ -231,3 +231,16 @@ def test_cli_mix_and_mjx_error(tmp_path):
     assert [g.family for g in label.make_grippers(5)] == ["parallel_2f"] * 2 + ["revolute_2f"] * 2 + ["revolute_3f"]
     with pytest.raises(SystemExit, match="mjx"):
         label.main(["--grippers", "1", "--objects", "1", "--grasps", "2", "--out", str(tmp_path), "--backend", "mjx"])
+
+
+def test_bench_label_reports_every_backend(tmp_path, capsys):
+    """The benchmark runs end to end on a tiny work list and says why a backend is unavailable."""
+    from experiments.bench_label import main as bench_main
+
+    assert bench_main(["--out", str(tmp_path), "--grippers", "1", "--objects", "1", "--grasps", "4"]) == 0
+    result = json.loads((tmp_path / "bench_label.json").read_text())
+    rows = {row["backend"]: row for row in result["results"]}
+    assert rows["c"]["available"] and rows["c"]["labelled_grasps"] > 0 and rows["c"]["grasps_per_second"] > 0
+    assert set(rows) == {"c", "mjx"}
+    assert all(row["available"] or row["reason"] for row in rows.values())
+    assert "| c |" in capsys.readouterr().out
