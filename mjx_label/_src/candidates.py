@@ -51,10 +51,11 @@ class Candidates:
       collides: (n,) bool, the open gripper penetrates the object at the start (a negative without
         simulation); all False when the check was skipped.
       contact_points: (n, 2, 3) float64, object frame: the antipodal pair (p1, p2) or, for the
-        thumb, (p, NaN).
+        thumb, (p, the far side of the object along the thumb's normal).
       kind: (n,) str, "antipodal" or "thumb".
       requested: the n that was asked for (len(poses) is smaller only when too few pairs exist).
       acceptance: share of ray-cast surface samples that form a valid pair (2F), or 1.0 (3F).
+      checked: whether `collides` comes from the collision check (False: skipped).
       check_seconds: wall time of the collision check (0 when skipped).
     """
 
@@ -64,6 +65,7 @@ class Candidates:
     kind: np.ndarray
     requested: int
     acceptance: float
+    checked: bool
     check_seconds: float
 
     def __len__(self) -> int:
@@ -261,6 +263,7 @@ def sample_candidates(
     m = len(poses)
     collides = np.zeros(m, dtype=bool)
     seconds = 0.0
+    checked = bool(check_collisions)
     if check_collisions and m:
         scene = scene if scene is not None else build_scene(gripper, obj)
         start = time.perf_counter()
@@ -273,5 +276,6 @@ def sample_candidates(
         kind=np.full(m, mode),
         requested=n,
         acceptance=acceptance,
+        checked=checked,
         check_seconds=seconds,
     )

@@ -321,7 +321,7 @@ def label_grasps(
     if backend == "mjx":
         raise ValueError("backend 'mjx' lands in a later change; use backend='c'")
     if isinstance(poses, Candidates):
-        if collides is None and poses.check_seconds > 0:
+        if collides is None and poses.checked:
             collides = poses.collides
         poses = poses.poses
     poses = np.asarray(poses, dtype=np.float64)
