@@ -50,13 +50,10 @@ def quantities(gripper: procgrip.Gripper) -> dict[str, float]:
 
 
 def load_real() -> tuple[list[procgrip.Gripper], list[str]]:
-    names_fn, load = getattr(procgrip, "real_gripper_names", None), getattr(procgrip, "real_gripper", None)
-    if names_fn is None or load is None:
-        return [], ["procgrip has no real_gripper_names()/real_gripper(): no real grippers compared"]
     grippers, notes = [], []
-    for name in names_fn():
+    for name in procgrip.real_gripper_names():
         try:
-            grippers.append(load(name))
+            grippers.append(procgrip.real_gripper(name))
         except Exception as err:  # noqa: BLE001 - report a broken asset, keep the benchmark
             notes.append(f"real gripper {name!r} failed to load: {type(err).__name__}: {err}")
     return grippers, notes

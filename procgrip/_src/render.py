@@ -27,6 +27,8 @@ import numpy as np
 from procgrip._src import geometry
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper
+from procgrip._src.real import real_gripper, real_gripper_names
+from procgrip._src.registry import generate
 
 POSTURES = (("open", 0.0), ("half", 0.5), ("closed", 1.0))
 # Camera of every tile: MuJoCo free-camera angles in degrees. Azimuth 90 looks along +Y (from the
@@ -426,14 +428,6 @@ def render_sheet(
 
 
 # ---- gripper selection for the CLI -----------------------------------------------------------
-def real_api():
-    """(names function, loader) of the shipped real grippers, or None when procgrip has none yet."""
-    import procgrip
-
-    names, load = getattr(procgrip, "real_gripper_names", None), getattr(procgrip, "real_gripper", None)
-    return (names, load) if names is not None and load is not None else None
-
-
 def select_grippers(
     families: Sequence[str], seeds: Sequence[int], real: Sequence[str]
 ) -> tuple[list[Gripper], list[str]]:
@@ -441,20 +435,12 @@ def select_grippers(
 
     Returns (grippers, notes): a note says what could not be loaded and why.
     """
-    from procgrip._src.registry import generate
-
     grippers = [generate(f, s) for f in families for s in seeds]
     notes = []
-    if real:
-        api = real_api()
-        if api is None:
-            notes.append("procgrip has no real_gripper_names()/real_gripper() yet: no real grippers drawn")
-        else:
-            names_fn, load = api
-            names = list(names_fn()) if list(real) == ["all"] else list(real)
-            for name in names:
-                try:
-                    grippers.append(load(name))
-                except Exception as err:  # noqa: BLE001 - one broken asset should not cost the sheet
-                    notes.append(f"real gripper {name!r} not drawn: {type(err).__name__}: {err}")
+    names = list(real_gripper_names()) if list(real) == ["all"] else list(real)
+    for name in names:
+        try:
+            grippers.append(real_gripper(name))
+        except Exception as err:  # noqa: BLE001 - one broken asset should not cost the sheet
+            notes.append(f"real gripper {name!r} not drawn: {type(err).__name__}: {err}")
     return grippers, notes
