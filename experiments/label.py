@@ -16,28 +16,17 @@ import argparse
 import json
 import sys
 
-import numpy as np
 
 import mjx_label
 import procgrip
 from experiments.gripper_coverage import family_counts
+from mjx_label._src.protocol import backend_error
 from mjx_label._src.run import DEFAULT_OBJECTS_PER_SHARD
 
 
 def make_grippers(n: int) -> list:
     """N procedural grippers in the 40/40/20 mix, seeds 0.. per family, family-major."""
     return [procgrip.generate(family, seed) for family, k in family_counts(n).items() for seed in range(k)]
-
-
-def _mjx_error() -> str | None:
-    """`label_grasps`'s error for backend "mjx", or None when it accepts the backend."""
-    try:
-        mjx_label.label_grasps(None, None, np.zeros((0, 4, 4)), backend="mjx")
-    except ValueError as e:
-        return str(e)
-    except Exception:  # got past the backend check: the backend exists
-        return None
-    return None
 
 
 def resolve_backend(name: str) -> str:
@@ -49,13 +38,13 @@ def resolve_backend(name: str) -> str:
     if name == "auto":
         if jax.default_backend() == "cpu":
             return "c"
-        if _mjx_error() is not None:
+        if backend_error("mjx") is not None:
             print("backend auto: a GPU is present but the MJX backend is not implemented yet; using c",
                   file=sys.stderr)
             return "c"
         return "mjx"
     if name == "mjx":
-        err = _mjx_error()
+        err = backend_error("mjx")
         if err is not None:
             raise ValueError(err)
         return "mjx"

@@ -285,6 +285,15 @@ def slip(reference: np.ndarray, pose: np.ndarray, com: np.ndarray) -> tuple[np.n
 BACKENDS = ("c", "mjx")
 
 
+def backend_error(backend: str) -> str | None:
+    """Why `backend` cannot label grasps here, or None when it can."""
+    if backend not in BACKENDS:
+        return f"unknown backend {backend!r}; use one of {BACKENDS}"
+    if backend == "mjx":
+        return "backend 'mjx' lands in a later change; use backend='c'"
+    return None
+
+
 def label_grasps(
     gripper,
     obj,
@@ -316,10 +325,9 @@ def label_grasps(
     from mjx_label._src.scene import build_scene
 
     protocol = protocol or Protocol()
-    if backend not in BACKENDS:
-        raise ValueError(f"unknown backend {backend!r}; use one of {BACKENDS}")
-    if backend == "mjx":
-        raise ValueError("backend 'mjx' lands in a later change; use backend='c'")
+    error = backend_error(backend)
+    if error is not None:
+        raise ValueError(error)
     if isinstance(poses, Candidates):
         if collides is None and poses.checked:
             collides = poses.collides
