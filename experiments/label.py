@@ -5,8 +5,8 @@
 Grippers: N procedural grippers in the paper's mix, 40% parallel_2f, 40% revolute_2f, 20%
 revolute_3f (25 -> 10/10/5; other N by largest remainders), procgrip seeds 0.. in each family.
 Objects: `--objects` objects of `--object-source` (default "procedural", indices 0..M-1).
-Backend: `auto` is MJX on a GPU once the MJX backend exists, else the MuJoCo C backend; `mjx`
-reports the error `label_grasps` raises while it is not implemented. Re-running the same command
+Backend: `auto` is MJX on a GPU (batched over all local devices), else the MuJoCo C backend
+(`mujoco.rollout`, threaded), which is far faster than MJX on a CPU. Re-running the same command
 resumes (finished shards are skipped). The summary is printed and written to <out>/summary.json.
 """
 
@@ -20,7 +20,6 @@ import sys
 import mjx_label
 import procgrip
 from experiments.gripper_coverage import family_counts
-from mjx_label._src.protocol import backend_error
 from mjx_label._src.run import DEFAULT_OBJECTS_PER_SHARD
 
 
@@ -30,25 +29,10 @@ def make_grippers(n: int) -> list:
 
 
 def resolve_backend(name: str) -> str:
-    """"c" or "mjx"; raises ValueError with `label_grasps`'s message when mjx is asked for but missing."""
-    if name == "c":
-        return "c"
-    import jax
+    """"c" or "mjx" for a --backend value ("auto": MJX on an accelerator, else C)."""
+    from mjx_label._src.protocol import resolve_backend as resolve
 
-    if name == "auto":
-        if jax.default_backend() == "cpu":
-            return "c"
-        if backend_error("mjx") is not None:
-            print("backend auto: a GPU is present but the MJX backend is not implemented yet; using c",
-                  file=sys.stderr)
-            return "c"
-        return "mjx"
-    if name == "mjx":
-        err = backend_error("mjx")
-        if err is not None:
-            raise ValueError(err)
-        return "mjx"
-    raise ValueError(f"unknown backend {name!r}")
+    return resolve(name)
 
 
 def parse_args(argv=None) -> argparse.Namespace:

@@ -16,14 +16,12 @@ Grasps whose open gripper collides with the object are not simulated.
 from __future__ import annotations
 
 import os
-import time
 
 import mujoco
 import mujoco.rollout
 import numpy as np
 
-from mjx_label._src.candidates import collision_flags
-from mjx_label._src.protocol import Labels, Protocol, relative_pose, slip
+from mjx_label._src.protocol import Protocol, empty_outcomes, relative_pose, slip
 from mjx_label._src.scene import Scene, place
 
 CONTROL_SPEC = int(
@@ -63,18 +61,6 @@ def _qpos_offset(model: mujoco.MjModel) -> int:
     return mujoco.mj_stateSize(model, int(mujoco.mjtState.mjSTATE_TIME))
 
 
-def _empty_outcomes(n: int, n_sides: int) -> dict[str, np.ndarray]:
-    """Graded outcomes of n grasps before simulation: failures, no contacts, unknown slip."""
-    return {
-        "success": np.zeros(n, dtype=bool),
-        "contacts_per_side": np.zeros((n, n_sides), dtype=np.int64),
-        "slip_translation": np.full(n, np.nan),
-        "slip_rotation": np.full(n, np.nan),
-        "time_held": np.zeros(n),
-        "final_relative_pose": np.full((n, 4, 4), np.nan),
-    }
-
-
 def simulate(
     scene: Scene,
     poses: np.ndarray,
@@ -98,7 +84,7 @@ def simulate(
     n = len(poses)
     threads = max(1, int(threads or os.cpu_count() or 1))
     sides = tuple(scene.finger_geoms)
-    out = _empty_outcomes(n, len(sides))
+    out = empty_outcomes(n, len(sides))
     if n == 0:
         return out
 
@@ -152,8 +138,9 @@ def simulate(
                     g1 = scratch.contact.geom1[:nc]
                     g2 = scratch.contact.geom2[:nc]
                     side = np.where(is_obj[g1], side_of[g2], np.where(is_obj[g2], side_of[g1], -1))
-                    side = side[side >= 0]
-                    out["contacts_per_side"][i] = np.bincount(side, minlength=len(sides))
+                    touching = (side >= 0) & (scratch.contact.dist[:nc] < 0)
+                    pairs = np.unique(np.stack([g1, g2, side], 1)[touching], axis=0)
+                    out["contacts_per_side"][i] = np.bincount(pairs[:, 2], minlength=len(sides))
     finite = np.isfinite(out["slip_translation"]) & np.isfinite(out["slip_rotation"])
     out["success"] = (
         finite
@@ -162,35 +149,3 @@ def simulate(
         & np.all(out["contacts_per_side"] > 0, axis=1)
     )
     return out
-
-
-def label_c(
-    scene: Scene,
-    poses: np.ndarray,
-    collides: np.ndarray | None,
-    protocol: Protocol,
-    threads: int | None = None,
-) -> Labels:
-    """Labels of `poses` on `scene` with the C backend; `collides` None recomputes the flags."""
-    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-    n = len(poses)
-    if collides is None:
-        collides = collision_flags(scene, poses) if n else np.zeros(0, dtype=bool)
-    collides = np.asarray(collides, dtype=bool).reshape(n)
-    sim = ~collides
-    start = time.perf_counter()
-    res = simulate(scene, poses[sim], protocol, threads=threads)
-    seconds = time.perf_counter() - start
-    sides = tuple(int(s) for s in scene.finger_geoms)
-    full = _empty_outcomes(n, len(sides))
-    for k, v in res.items():
-        full[k][sim] = v
-    return Labels(
-        initial_collision=collides,
-        simulated=sim,
-        sides=sides,
-        protocol_version=protocol.version,
-        backend="c",
-        sim_seconds=seconds,
-        **full,
-    )

@@ -39,7 +39,8 @@ are failures without simulation.
 
 Versioning: `PROTOCOL_VERSION` names the labels a protocol produces. Any change to a default that
 can change a label (a duration, amplitude, force, threshold, timestep, the scene's solver or
-contact settings in `SceneOptions`, or the success rule) bumps the number ("gx-1" -> "gx-2");
+contact settings in `SceneOptions`, or the success rule) bumps the number ("gx-1" -> "gx-2", the
+switch from pyramidal to elliptic cones);
 changes that cannot change a label (speed, refactors) keep it. A `Protocol` whose fields differ from
 the defaults reports `version` = PROTOCOL_VERSION + "+custom-<hash of its fields>", so shards labelled
 with a non-default protocol never pass for default ones.
@@ -50,12 +51,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import time
 
 import numpy as np
 
 from mjx_label._src.scene import SceneOptions
 
-PROTOCOL_VERSION = "gx-1"
+PROTOCOL_VERSION = "gx-2"  # gx-1 -> gx-2: elliptic cones, impratio 10, object solref 0.008 s
 
 GRAVITY = 9.81  # m/s^2
 
@@ -207,8 +209,10 @@ class Labels:
       success: (N,) bool, held at the end (module docstring of `protocol`).
       initial_collision: (N,) bool, the open gripper penetrated the object (not simulated: a failure).
       simulated: (N,) bool, the grasp was simulated (= not initial_collision).
-      contacts_per_side: (N, S) int, contacts between each finger side's geoms and the object at the
-        end; sides in `sides` order; 0 for grasps not simulated.
+      contacts_per_side: (N, S) int, geom pairs (finger geom, object piece) in contact (penetrating)
+        for each finger side at the end; sides in `sides` order; 0 for grasps not simulated. Pairs,
+        not contact points, so both backends count alike (MJX emits up to 4 points per mesh pair,
+        the C engine 1).
       sides: (S,) the finger side keys (`scene.finger_geoms`).
       slip_translation: (N,) m, COM displacement in the hand frame, end vs end of closing (NaN if
         not simulated).
@@ -282,52 +286,33 @@ def slip(reference: np.ndarray, pose: np.ndarray, com: np.ndarray) -> tuple[np.n
     return trans, np.arccos(np.clip(cos, -1.0, 1.0))
 
 
-BACKENDS = ("c", "mjx")
+BACKENDS = ("auto", "c", "mjx")
+
+
+def resolve_backend(backend: str) -> str:
+    """"c" or "mjx" for `backend`; "auto" is MJX when JAX has an accelerator, else the C engine
+    (MJX on a CPU is two orders of magnitude slower than `mujoco.rollout`). ValueError if unknown."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; use one of {BACKENDS}")
+    if backend == "auto":
+        import jax
+
+        return "c" if jax.default_backend() == "cpu" else "mjx"
+    return backend
 
 
 def backend_error(backend: str) -> str | None:
     """Why `backend` cannot label grasps here, or None when it can."""
-    if backend not in BACKENDS:
-        return f"unknown backend {backend!r}; use one of {BACKENDS}"
-    if backend == "mjx":
-        return "backend 'mjx' lands in a later change; use backend='c'"
+    try:
+        resolve_backend(backend)
+    except ValueError as err:
+        return str(err)
     return None
 
 
-def label_grasps(
-    gripper,
-    obj,
-    poses,
-    backend: str = "c",
-    protocol: Protocol | None = None,
-    key=None,
-    threads: int | None = None,
-    *,
-    collides=None,
-    scene=None,
-) -> Labels:
-    """Label grasp poses of `gripper` (a `procgrip.Gripper`) on `obj` (an `mjx_label.Object`).
-
-    poses: (N, 4, 4) T_obj_grasp (the gripper base frame in the object frame), or a `Candidates`
-      (its `collides` flags are then used unless `collides` is given).
-    backend: "c" (MuJoCo C, `mujoco.rollout` threaded; the reference). "mjx" is not implemented yet.
-    protocol: the `Protocol` (default `Protocol()`, version `PROTOCOL_VERSION`).
-    key: accepted for the API (int or JAX key); the protocol has no randomness, so the C backend
-      ignores it and labels are deterministic.
-    threads: rollout threads (default: all CPU cores).
-    collides: (N,) bool open-gripper collision flags; None recomputes them (`collision_flags`) unless
-      `poses` is a `Candidates` whose check ran.
-    scene: a `Scene` built with `protocol.scene_options()` to reuse (built once here otherwise).
-
-    Grasps flagged as initial collisions are not simulated and are failures.
-    """
+def _as_poses(poses, collides):
     from mjx_label._src.candidates import Candidates
-    from mjx_label._src.scene import build_scene
 
-    protocol = protocol or Protocol()
-    error = backend_error(backend)
-    if error is not None:
-        raise ValueError(error)
     if isinstance(poses, Candidates):
         if collides is None and poses.checked:
             collides = poses.collides
@@ -335,8 +320,126 @@ def label_grasps(
     poses = np.asarray(poses, dtype=np.float64)
     if poses.ndim != 3 or poses.shape[1:] != (4, 4):
         raise ValueError(f"poses must be (N, 4, 4), got {poses.shape}")
-    if scene is None:
-        scene = build_scene(gripper, obj, protocol.scene_options())
-    from mjx_label._src.c_backend import label_c
+    if not np.all(np.isfinite(poses)):
+        raise ValueError("poses contain NaN or inf")
+    return poses, collides
 
-    return label_c(scene, poses, collides, protocol, threads=threads)
+
+def label_grasps(
+    gripper,
+    obj,
+    poses,
+    backend: str = "auto",
+    protocol: Protocol | None = None,
+    key=None,
+    threads: int | None = None,
+    *,
+    collides=None,
+    scene=None,
+    batch_size: int | None = None,
+    max_pieces: int | None = None,
+) -> Labels:
+    """Label grasp poses of `gripper` (a `procgrip.Gripper`) on `obj` (an `mjx_label.Object`).
+
+    poses: (N, 4, 4) T_obj_grasp (the gripper base frame in the object frame), or a `Candidates`
+      (its `collides` flags are then used unless `collides` is given).
+    backend: "auto" (MJX on an accelerator, else C), "c" (MuJoCo C, `mujoco.rollout` threaded; the
+      reference) or "mjx" (vmapped, jitted; compiles once per gripper and protocol, then any object
+      of at most `MAX_PIECES` pieces reuses the compile).
+    protocol: the `Protocol` (default `Protocol()`, version `PROTOCOL_VERSION`).
+    key: accepted for the API (int or JAX key); the protocol has no randomness, so labels are
+      deterministic and the key is unused.
+    threads: C backend rollout threads (default: all CPU cores).
+    collides: (N,) bool open-gripper collision flags; None recomputes them (`collision_flags`) unless
+      `poses` is a `Candidates` whose check ran.
+    scene: a `Scene` built with `protocol.scene_options()` to reuse (built once here otherwise).
+    batch_size: MJX grasps per compiled call (default: 8192 on an accelerator, 64 on CPU).
+    max_pieces: convex pieces in the MJX template (default `MAX_PIECES`); a smaller template
+      compiles and runs faster, and objects with more pieces are refused with a clear error.
+
+    Grasps flagged as initial collisions are not simulated and are failures.
+    """
+    return label_batch(
+        gripper, [obj], [poses], backend, protocol, threads=threads,
+        collides=[collides], scenes=None if scene is None else [scene], batch_size=batch_size,
+        max_pieces=max_pieces,
+    )[0]
+
+
+def label_batch(
+    gripper,
+    objects,
+    poses,
+    backend: str = "auto",
+    protocol: Protocol | None = None,
+    threads: int | None = None,
+    *,
+    collides=None,
+    scenes=None,
+    batch_size: int | None = None,
+    max_pieces: int | None = None,
+) -> list[Labels]:
+    """`label_grasps` for several objects of one gripper at once: `poses[i]` on `objects[i]`.
+
+    The MJX backend mixes the grasps of all objects in its batches (one compile for all), so a
+    list of objects with few grasps each still fills an accelerator."""
+    from mjx_label._src.candidates import collision_flags
+    from mjx_label._src.scene import build_scene
+
+    protocol = protocol or Protocol()
+    backend = resolve_backend(backend)
+    objects = list(objects)
+    if len(poses) != len(objects):
+        raise ValueError(f"{len(objects)} objects but {len(poses)} pose arrays")
+    collides = list(collides) if collides is not None else [None] * len(objects)
+    scenes = list(scenes) if scenes is not None else [build_scene(gripper, o, protocol.scene_options()) for o in objects]
+    pose_list, flags = [], []
+    for scene, ps, fl in zip(scenes, poses, collides):
+        ps, fl = _as_poses(ps, fl)
+        if fl is None:
+            fl = collision_flags(scene, ps) if len(ps) else np.zeros(0, dtype=bool)
+        pose_list.append(ps)
+        flags.append(np.asarray(fl, dtype=bool).reshape(len(ps)))
+
+    start = time.perf_counter()
+    if backend == "c":
+        from mjx_label._src.c_backend import simulate
+
+        results = [simulate(s, ps[~fl], protocol, threads=threads) for s, ps, fl in zip(scenes, pose_list, flags)]
+    else:
+        from mjx_label._src.mjx_backend import labeller
+
+        lab = labeller(gripper, protocol, batch_size, max_pieces)
+        results = lab.simulate(scenes, [ps[~fl] for ps, fl in zip(pose_list, flags)])
+    seconds = time.perf_counter() - start
+    total = max(1, sum(int((~fl).sum()) for fl in flags))
+    out = []
+    for scene, ps, fl, res in zip(scenes, pose_list, flags, results):
+        sides = tuple(int(s) for s in scene.finger_geoms)
+        full = empty_outcomes(len(ps), len(sides))
+        for k, v in res.items():
+            full[k][~fl] = v
+        out.append(
+            Labels(
+                initial_collision=fl,
+                simulated=~fl,
+                sides=sides,
+                protocol_version=protocol.version,
+                backend=backend,
+                sim_seconds=seconds * int((~fl).sum()) / total,
+                **full,
+            )
+        )
+    return out
+
+
+def empty_outcomes(n: int, n_sides: int) -> dict[str, np.ndarray]:
+    """Graded outcomes of n grasps before simulation: failures, no contacts, unknown slip."""
+    return {
+        "success": np.zeros(n, dtype=bool),
+        "contacts_per_side": np.zeros((n, n_sides), dtype=np.int64),
+        "slip_translation": np.full(n, np.nan),
+        "slip_rotation": np.full(n, np.nan),
+        "time_held": np.zeros(n),
+        "final_relative_pose": np.full((n, 4, 4), np.nan),
+    }

@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_label._src.candidates import sample_candidates
-from mjx_label._src.protocol import PROTOCOL_VERSION, Protocol, label_grasps
+from mjx_label._src.protocol import PROTOCOL_VERSION, Protocol, label_batch, resolve_backend
 from mjx_label._src.scene import build_scene
 from mjx_label._src.shards import SHARD_FORMAT, ShardError, atomic_write_text, read_shard, write_shard
 
@@ -110,29 +110,31 @@ _MATCH_KEYS = ("format", "protocol_version", "seed", "backend", "grasps_per_pair
                "gripper_index", "object_start", "object_end", "object_hashes")
 
 
-def _label_item(item, gripper, objects, grasps_per_pair, seed, backend, protocol, threads, on_pair):
+def _label_item(item, gripper, objects, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size=None):
     """Sample and label every pair of one item; returns (payload, timings)."""
     import jax
 
-    parts = []
-    keys = []
-    t_sample = t_sim = 0.0
-    sides = None
+    keys, scenes, candidates = [], [], []
+    start = time.perf_counter()
     for j, obj in enumerate(objects):
-        oi = item.object_start + j
-        key = pair_key(seed, item.gripper_index, oi)
+        key = pair_key(seed, item.gripper_index, item.object_start + j)
         keys.append(np.asarray(jax.random.key_data(key), dtype=np.uint32).reshape(-1)[:2])
-        start = time.perf_counter()
-        scene = build_scene(gripper, obj, protocol.scene_options())
-        cands = sample_candidates(gripper, obj, grasps_per_pair, key, scene=scene)
-        t_sample += time.perf_counter() - start
-        start = time.perf_counter()
-        labels = label_grasps(gripper, obj, cands, backend=backend, protocol=protocol, key=key,
-                              threads=threads, scene=scene)
-        t_sim += time.perf_counter() - start
-        sides = np.asarray(labels.sides, dtype=np.int8)
-        parts.append((j, cands, labels))
-        on_pair(len(cands))
+        scenes.append(build_scene(gripper, obj, protocol.scene_options()))
+        candidates.append(sample_candidates(gripper, obj, grasps_per_pair, key, scene=scenes[-1]))
+    t_sample = time.perf_counter() - start
+    start = time.perf_counter()
+    if backend == "mjx":  # one batched call mixes the grasps of all objects
+        labels = label_batch(gripper, objects, candidates, backend, protocol, scenes=scenes, batch_size=batch_size)
+    else:
+        labels = [
+            label_batch(gripper, [o], [c], backend, protocol, threads=threads, scenes=[s])[0]
+            for o, c, s in zip(objects, candidates, scenes)
+        ]
+    t_sim = time.perf_counter() - start
+    sides = np.asarray(labels[0].sides, dtype=np.int8) if labels else None
+    parts = list(zip(range(len(objects)), candidates, labels))
+    for c in candidates:
+        on_pair(len(c))
 
     def cat(fn, dtype, shape):
         arrays = [np.asarray(fn(c, lab)).astype(dtype) for _, c, lab in parts]
@@ -190,24 +192,30 @@ def label_run(
     objects,
     grasps_per_pair: int,
     seed: int = 0,
-    backend: str = "c",
+    backend: str = "auto",
     objects_per_shard: int = DEFAULT_OBJECTS_PER_SHARD,
     protocol: Protocol | None = None,
     threads: int | None = None,
     progress: bool = True,
     config: dict | None = None,
+    batch_size: int | None = None,
 ) -> dict:
     """Label `grasps_per_pair` candidates of every (gripper, object) pair into shards in `out_dir`.
 
     grippers: `procgrip.Gripper`s; objects: `mjx_label.Object`s (their list index is the object id);
-    backend: "c" ("mjx" raises `label_grasps`'s error until it lands); config: extra entries for the
-    summary (the CLI's arguments). Returns the summary dict (also written to summary.json).
+    backend: "auto" (MJX on an accelerator, else C), "c" or "mjx"; config: extra entries for the
+    summary (the CLI's arguments); batch_size: MJX grasps per compiled call (default
+    `default_batch_size()`: 8192 on an accelerator, 64 on CPU). Returns the summary dict (also written to summary.json).
     """
     import jax
     from tqdm import tqdm
 
     wall_start = time.perf_counter()
     protocol = protocol or Protocol()
+    backend = resolve_backend(backend)
+    from mjx_label._src import mjx_backend
+
+    compiles_before, compile_seconds_before = mjx_backend.compile_count(), mjx_backend.compile_seconds()
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grippers, objects = list(grippers), list(objects)
@@ -232,6 +240,7 @@ def label_run(
         "protocol_version": protocol.version,
         "protocol": dataclasses.asdict(protocol),
         "threads": threads,
+        "batch_size": batch_size,
         "process_index": pid,
         "process_count": nproc,
         **(config or {}),
@@ -299,7 +308,9 @@ def label_run(
                 # a pair with fewer valid candidates still advances by the requested count
                 bar.update(int(grasps_per_pair))
 
-            payload, t = _label_item(item, g, chunk, grasps_per_pair, seed, backend, protocol, threads, on_pair)
+            payload, t = _label_item(
+                item, g, chunk, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size
+            )
             payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
             start = time.perf_counter()
             digest = write_shard(out / item.file, payload)
@@ -324,13 +335,15 @@ def label_run(
     total = sum(r["grasps"] for r in records.values())
     positives = sum(r["positives"] for r in records.values())
     device = jax.devices()[0]
+    compile_s = mjx_backend.compile_seconds() - compile_seconds_before  # 0 for C: it compiles nothing
     summary = {
         "wall_seconds": wall,
-        "compile_seconds": 0.0,  # the C backend compiles nothing
-        "compiles": 0,
+        "compile_seconds": compile_s,
+        "compiles": mjx_backend.compile_count() - compiles_before,
         **timings,
         "labelled_grasps": labelled,
-        "grasps_per_second": labelled / wall if labelled else 0.0,
+        # end to end (sampling + simulation + writing), compile time apart
+        "grasps_per_second": labelled / max(wall - compile_s, 1e-9) if labelled else 0.0,
         "total_grasps": total,
         "positive_rate": positives / total if total else None,
         "per_family": per_family,

@@ -47,13 +47,18 @@ class SceneOptions:
       integrator: "implicitfast" (stable with the stiff weld and finger damping; what MJX supports).
       solver: "newton" (converges in few iterations; MJX supports it).
       iterations, ls_iterations: solver and line-search iteration caps.
-      cone: friction cone, "pyramidal" (MuJoCo's default) or "elliptic".
-      impratio: ratio of frictional to normal constraint impedance.
+      cone: friction cone, "elliptic" (the true Coulomb cone; with pyramidal cones, objects held by
+        a 1 g tug crept out of the fingers in MJX while the C engine held them, BUILD_NOTES.md).
+      impratio: ratio of frictional to normal constraint impedance; 10 makes friction stiff relative
+        to the normal force, so a held object does not creep (MuJoCo's advice for grasping with
+        elliptic cones); MJX and C then agree to ~0.2 mm over a tug.
       gravity: (3,) m/s^2, world frame; zero while closing (GraspDataGen's protocol), the protocol
         changes `model.opt.gravity` itself if it wants gravity later.
       object_friction: (sliding, torsional, rolling) of the object geoms; ACRONYM's sliding 1.0.
       object_condim: 4 (sliding + torsional: with condim 3 objects pivot about the closing axis).
-      object_solref, object_solimp: contact softness of the object geoms (MuJoCo defaults).
+      object_solref: (timeconst, dampratio) of the object geoms; 0.008 s = 2 timesteps (MuJoCo's
+        default 0.02 let 40 N fingers sink > 1 mm into objects and squeeze some out violently).
+      object_solimp: impedance of the object geoms (MuJoCo defaults).
       weld_solref: (timeconst, dampratio) of the hand-to-mocap weld; 0.008 s = 2 timesteps, the
         stiffest MuJoCo accepts at 250 Hz without clamping.
       weld_solimp: impedance of the weld, close to 1 so it holds under contact loads.
@@ -65,12 +70,12 @@ class SceneOptions:
     solver: str = "newton"
     iterations: int = 50
     ls_iterations: int = 20
-    cone: str = "pyramidal"
-    impratio: float = 1.0
+    cone: str = "elliptic"
+    impratio: float = 10.0
     gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
     object_friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     object_condim: int = 4
-    object_solref: tuple[float, float] = (0.02, 1.0)
+    object_solref: tuple[float, float] = (0.008, 1.0)
     object_solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
     weld_solref: tuple[float, float] = (0.008, 1.0)
     weld_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)

@@ -1,0 +1,435 @@
+"""The MJX backend of the grasp protocol: `jax.vmap` over grasps, `lax.scan` over time, jitted.
+
+Same scene and protocol as the C backend (`c_backend`): the scene of `build_scene`, the control
+table of `Protocol.schedule` (gripper ctrl, mocap target, tug and weight forces on the object's COM
+set before every step), the same start state (`place`), the same verdict.
+
+Objects are data, so there is one compile per gripper (not per gripper x object):
+- per gripper, a template scene is compiled once: the gripper and an object body with K = `MAX_PIECES`
+  mesh geoms (`template_model`);
+- per object, the arrays that depend on it are swapped in (`object_fields`): each piece as a
+  fixed-topology convex mesh (`convex.convex_template`: V vertices, 2V-4 faces, 3V-6 edges, padded
+  by repetition) in the body (COM) frame; unused template pieces parked `_PARKED` m away, where they
+  touch nothing; and the object body's mass, inertia, inertial frame and the constraint weights
+  MuJoCo derives from them (`body_invweight0`, `dof_invweight0`), read from the object's own compiled
+  C scene, so both backends run the same model numbers;
+- a batch is B grasps of up to M objects (`MAX_OBJECTS_PER_CALL`), each grasp gathering its object's
+  fields by index; B and M are fixed per run, so shapes never change between calls. `compile_count()`
+  counts traces (each trace is a compile).
+
+Multi-device: the grasp axis of a batch is sharded over all local devices with a 1-d
+`jax.sharding.Mesh` (axis "grasp"); the object table is replicated. B is rounded up to a multiple of
+the device count.
+
+Precision: MJX runs in JAX's default float32 (the C backend in float64); the MJX-vs-C agreement is
+measured in `experiments.bench_label --agreement` and BUILD_NOTES.md.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import threading
+import time
+import types
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from mjx_label._src.convex import convex_template
+from mjx_label._src.objects import MAX_PIECE_VERTICES, MAX_PIECES
+from mjx_label._src.protocol import Protocol, relative_pose
+from mjx_label._src.scene import Scene, build_scene, place
+
+MAX_OBJECTS_PER_CALL = 16  # M: objects one compiled batch can mix
+_PARKED = 100.0  # m: where unused template pieces sit (z of their geom position)
+# fields of the object body that MuJoCo computes from its mass and inertia, copied per object
+_BODY_FIELDS = (
+    "body_mass",
+    "body_subtreemass",
+    "body_inertia",
+    "body_ipos",
+    "body_iquat",
+    "body_invweight0",
+    "dof_invweight0",
+)
+
+_compiles = 0
+_compiles_lock = threading.Lock()
+
+
+_compile_seconds = 0.0
+
+
+def compile_count() -> int:
+    """How many times the MJX rollout was traced (= compiled) in this process."""
+    return _compiles
+
+
+def compile_seconds() -> float:
+    """Seconds spent compiling the MJX rollout in this process."""
+    return _compile_seconds
+
+
+def default_batch_size() -> int:
+    """Grasps per MJX call: large on accelerators (to fill them), small on CPU."""
+    return 8192 if jax.default_backend() in ("gpu", "cuda", "rocm", "tpu") else 64
+
+
+# ---- the per-gripper template -------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True, eq=False)
+class Template:
+    """A gripper's MJX template: the compiled scene with K stand-in object pieces.
+
+    Attributes:
+      scene: the template `Scene` (MuJoCo C model of gripper + K stand-in pieces).
+      model: its `mjx.Model` (numbers of the stand-ins; `object_fields` replaces them).
+      object_geoms: (K,) geom ids of the template pieces; object_meshes: (K,) their mesh ids.
+      layout: hashable static indices the rollout needs.
+    """
+
+    scene: Scene
+    model: mjx.Model
+    object_geoms: np.ndarray
+    object_meshes: np.ndarray
+    layout: tuple
+
+
+def _stand_in_object(name: str, pieces: int):
+    """`pieces` small disjoint cubes: an object with the template's piece count."""
+    cube = np.array([[x, y, z] for x in (-1, 1) for y in (-1, 1) for z in (-1, 1)], dtype=np.float64) * 0.005
+    faces = np.array(
+        [[0, 2, 1], [1, 2, 3], [4, 5, 6], [5, 7, 6], [0, 1, 4], [1, 5, 4],
+         [2, 6, 3], [3, 6, 7], [0, 4, 2], [2, 4, 6], [1, 3, 5], [3, 7, 5]]
+    )
+    parts = tuple((cube + (0.0, 0.0, 0.02 * k), faces) for k in range(pieces))
+    return types.SimpleNamespace(
+        name=name, parts=parts, com=np.zeros(3), mass=0.1, inertia=np.eye(3) * 1e-5
+    )
+
+
+def template_model(gripper, protocol: Protocol, options=None, max_pieces: int = MAX_PIECES) -> Template:
+    """The MJX template of `gripper` for `protocol` (scene options from `protocol.scene_options`)
+    with `max_pieces` object pieces (objects with more cannot use it)."""
+    if not 1 <= max_pieces <= MAX_PIECES:
+        raise ValueError(f"max_pieces must be in [1, {MAX_PIECES}], got {max_pieces}")
+    scene = build_scene(gripper, _stand_in_object("template", max_pieces), protocol.scene_options(options))
+    m = scene.model
+    geoms = np.asarray(scene.object_geoms)
+    sides = tuple(scene.finger_geoms)
+    side_of = np.full(m.ngeom, -1, dtype=np.int32)
+    for j, s in enumerate(sides):
+        side_of[scene.finger_geoms[s]] = j
+    is_obj = np.zeros(m.ngeom, dtype=bool)
+    is_obj[geoms] = True
+    layout = (
+        int(scene.hand_qpos),
+        int(scene.object_qpos),
+        int(scene.object_body),
+        int(scene.mocap_id),
+        len(sides),
+        tuple(int(v) for v in side_of),
+        tuple(bool(v) for v in is_obj),
+        tuple(int(v) for v in m.geom_dataid[geoms]),
+    )
+    return Template(
+        scene=scene,
+        model=mjx.put_model(m),
+        object_geoms=geoms,
+        object_meshes=np.asarray(m.geom_dataid[geoms]),
+        layout=layout,
+    )
+
+
+def object_fields(template: Template, scene: Scene) -> dict:
+    """The arrays of `scene.obj` that replace the template's stand-ins (paths as `tree_replace` keys).
+
+    `scene` is the object's C scene with the same gripper and options (body layouts must agree)."""
+    tm, cm = template.scene.model, scene.model
+    if (tm.nbody, tm.nv, tm.nq) != (cm.nbody, cm.nv, cm.nq):
+        raise ValueError("the object's scene and the MJX template differ in bodies or joints")
+    obj = scene.obj
+    com = np.asarray(obj.com, dtype=np.float64)
+    fields = {name: np.asarray(getattr(cm, name), dtype=np.float32).copy() for name in _BODY_FIELDS}
+    geom_pos = np.asarray(tm.geom_pos, dtype=np.float32).copy()
+    geom_quat = np.asarray(tm.geom_quat, dtype=np.float32).copy()
+    geom_rbound = np.asarray(tm.geom_rbound, dtype=np.float32).copy()
+    mesh_type = type(template.model._impl.mesh_convex[0])
+    convex = []
+    pieces = [
+        np.asarray(p, dtype=np.float64)[np.asarray(vm, dtype=bool)]
+        for p, vm, used in zip(obj.pieces, obj.vertex_mask, obj.piece_mask)
+        if used
+    ]
+    if len(pieces) > len(template.object_geoms):
+        raise ValueError(
+            f"object {obj.name!r} has {len(pieces)} convex pieces, the MJX template only "
+            f"{len(template.object_geoms)}: build the Labeller with max_pieces >= {len(pieces)}"
+        )
+    for k, geom in enumerate(template.object_geoms):
+        points = (pieces[k] if k < len(pieces) else pieces[0]) - com
+        c = convex_template(points, MAX_PIECE_VERTICES)
+        convex.append(mesh_type(**{key: np.asarray(v, np.int32 if key == "edge" else np.float32) for key, v in c.items()}))
+        geom_quat[geom] = (1.0, 0.0, 0.0, 0.0)
+        geom_pos[geom] = (0.0, 0.0, 0.0) if k < len(pieces) else (0.0, 0.0, _PARKED + k)
+        geom_rbound[geom] = np.linalg.norm(points, axis=1).max()
+    fields.update(geom_pos=geom_pos, geom_quat=geom_quat, geom_rbound=geom_rbound)
+    fields["object_convex"] = tuple(convex)
+    return fields
+
+
+def _stack(tables: Sequence[dict], size: int) -> dict:
+    """Stack per-object field dicts along a new leading axis, padded to `size` by repeating the first."""
+    tables = list(tables) + [tables[0]] * (size - len(tables))
+    return jax.tree_util.tree_map(lambda *xs: np.stack(xs), *tables)
+
+
+# ---- the rollout ----------------------------------------------------------------------------------
+def _quat_mat(q):
+    w, x, y, z = q[0], q[1], q[2], q[3]
+    return jnp.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+
+
+def _com_in_hand(qpos, hq: int, oq: int):
+    """(COM position (3,), rotation (3, 3)) of the object body in the hand frame."""
+    rh = _quat_mat(qpos[hq + 3 : hq + 7] / jnp.linalg.norm(qpos[hq + 3 : hq + 7]))
+    ro = _quat_mat(qpos[oq + 3 : oq + 7] / jnp.linalg.norm(qpos[oq + 3 : oq + 7]))
+    return rh.T @ (qpos[oq : oq + 3] - qpos[hq : hq + 3]), rh.T @ ro
+
+
+def _side_contacts(d, layout):
+    """(S,) geom pairs in contact (penetrating) between each finger side and the object, from the
+    contacts MJX found at the start of the last step (`d` after that step)."""
+    _, _, _, _, n_sides, side_of, is_obj, _ = layout
+    side_of = jnp.asarray(side_of)
+    is_obj = jnp.asarray(is_obj)
+    c = d._impl.contact
+    g1, g2 = c.geom1, c.geom2
+    side = jnp.where(is_obj[g1], side_of[g2], jnp.where(is_obj[g2], side_of[g1], -1))
+    touching = (c.dist < 0) & (side >= 0)
+    ngeom = side_of.shape[0]
+    pair = g1 * ngeom + g2
+    pair_side = jnp.zeros(ngeom * ngeom, jnp.int32).at[pair].max(jnp.where(touching, side + 1, 0))
+    return jnp.stack([jnp.sum(pair_side == j + 1) for j in range(n_sides)])
+
+
+@functools.partial(jax.jit, static_argnames=("layout", "ref_step", "limits"))
+def _rollout(model, table, index, qpos, inputs, *, layout, ref_step, limits):
+    """Run the protocol for a batch: qpos (B, nq), index (B,) into `table` (M, ...), inputs the
+    per-step (ctrl (T, nu), mocap_pos (T, 3), mocap_quat (T, 4), force per kg (T, 3)).
+
+    The scan runs one step more than the protocol, on the last inputs: MJX finds contacts at the
+    start of a step, so that step's contacts are those of the protocol's final state (the C backend
+    collides the final state itself); its result is otherwise discarded.
+
+    Returns (final qpos (B, nq), slip translation (B,), slip rotation (B,), steps held (B,),
+    contacts per side (B, S))."""
+    global _compiles
+    with _compiles_lock:  # runs once per trace; every trace here is followed by a compile
+        _compiles += 1
+    hq, oq, obody, mocap, _, _, _, meshes = layout
+    max_t, max_r = limits
+    nstep = inputs[0].shape[0]
+
+    def one(idx, q0):
+        fields = dict(jax.tree_util.tree_map(lambda a: a[idx], table))
+        convex = list(model._impl.mesh_convex)
+        for mesh, piece in zip(meshes, fields.pop("object_convex")):
+            convex[mesh] = piece
+        fields["_impl.mesh_convex"] = tuple(convex)
+        m = model.tree_replace(fields)
+        d = mjx.make_data(m).replace(qpos=q0)
+        mass = m.body_mass[obody]
+
+        def step(carry, inp):
+            d, ref_c, ref_r, held, k, trans, rot, q_end = carry
+            ctrl, mpos, mquat, force = inp
+            xfrc = jnp.zeros_like(d.xfrc_applied).at[obody, :3].set(force * mass)
+            d = d.replace(
+                ctrl=jnp.broadcast_to(ctrl, d.ctrl.shape),
+                mocap_pos=d.mocap_pos.at[mocap].set(mpos),
+                mocap_quat=d.mocap_quat.at[mocap].set(mquat),
+                xfrc_applied=xfrc,
+            )
+            d = mjx.step(m, d)
+            live = k < nstep
+            c, r = _com_in_hand(d.qpos, hq, oq)
+            is_ref = k == ref_step
+            ref_c = jnp.where(is_ref, c, ref_c)
+            ref_r = jnp.where(is_ref, r, ref_r)
+            step_trans = jnp.linalg.norm(c - ref_c)
+            cos = (jnp.trace(ref_r.T @ r) - 1.0) / 2.0
+            step_rot = jnp.arccos(jnp.clip(cos, -1.0, 1.0))
+            out = live & (k >= ref_step) & ((step_trans > max_t) | (step_rot > max_r))
+            held = jnp.where(out & (held == nstep), k - ref_step, held)
+            trans = jnp.where(live, step_trans, trans)
+            rot = jnp.where(live, step_rot, rot)
+            q_end = jnp.where(live, d.qpos, q_end)
+            return (d, ref_c, ref_r, held, k + 1, trans, rot, q_end), None
+
+        dtype = d.qpos.dtype
+        zero = jnp.zeros((), dtype)
+        init = (d, jnp.zeros(3, dtype), jnp.eye(3, dtype=dtype), jnp.int32(nstep), jnp.int32(0), zero, zero, d.qpos)
+        extended = jax.tree_util.tree_map(lambda a: jnp.concatenate([a, a[-1:]]), inputs)
+        (d, _, _, held, _, trans, rot, q_end), _ = jax.lax.scan(step, init, extended)
+        return q_end, trans, rot, held, _side_contacts(d, layout)
+
+    return jax.vmap(one)(index, qpos)
+
+
+def _control_inputs(scene: Scene, protocol: Protocol):
+    """Per-step inputs (ctrl (T,), mocap_pos (T, 3), mocap_quat (T, 4), force per kg (T, 3))."""
+    t = protocol.step_times()
+    ctrl, pos, quat, _, _ = protocol.schedule(t)
+    force = protocol.object_forces_world(t, 1.0)
+    return tuple(np.asarray(a, np.float32) for a in (ctrl[:, None], pos, quat, force))
+
+
+# ---- batching over devices ----------------------------------------------------------------------
+def _mesh():
+    devices = np.asarray(jax.local_devices())
+    return jax.sharding.Mesh(devices, ("grasp",))
+
+
+def _sharded(array, mesh, spec):
+    return jax.device_put(array, jax.sharding.NamedSharding(mesh, jax.sharding.PartitionSpec(*spec)))
+
+
+class Labeller:
+    """Labels grasps of one gripper with MJX; caches the template and the compiled rollout.
+
+    Build once per (gripper, protocol) and reuse for all objects: `label(scenes, poses, collides)`
+    never recompiles for a new object (objects are data)."""
+
+    def __init__(
+        self,
+        gripper,
+        protocol: Protocol | None = None,
+        batch_size: int | None = None,
+        options=None,
+        max_pieces: int = MAX_PIECES,
+    ):
+        self.gripper = gripper
+        self.protocol = protocol or Protocol()
+        self.template = template_model(gripper, self.protocol, options, max_pieces)
+        ndev = jax.local_device_count()
+        b = int(batch_size or default_batch_size())
+        self.batch_size = -(-b // ndev) * ndev
+        self.mesh = _mesh()
+        self._inputs = None
+        self._compiled = None
+        self.compile_seconds = 0.0  # ahead-of-time compile of the rollout (once per Labeller)
+        self.sim_seconds = 0.0
+
+    def _replicated(self, tree):
+        return jax.tree_util.tree_map(lambda a: _sharded(a, self.mesh, ()), tree)
+
+    def simulate(self, scenes: Sequence[Scene], poses: Sequence[np.ndarray]) -> list[dict]:
+        """Run the protocol on `poses[i]` (n_i, 4, 4) of object `scenes[i]`; no collision filtering.
+
+        Returns per object {"success", "contacts_per_side", "slip_translation", "slip_rotation",
+        "time_held", "final_relative_pose"} with n_i rows (as `c_backend.simulate`)."""
+        p = self.protocol
+        if self._inputs is None:
+            self._inputs = self._replicated(_control_inputs(self.template.scene, p))
+        out = []
+        for lo in range(0, len(scenes), MAX_OBJECTS_PER_CALL):
+            out += self._simulate_group(scenes[lo : lo + MAX_OBJECTS_PER_CALL], poses[lo : lo + MAX_OBJECTS_PER_CALL])
+        return out
+
+    def _simulate_group(self, scenes, poses) -> list[dict]:
+        p = self.protocol
+        layout = self.template.layout
+        m = self.template.scene.model
+        table = self._replicated(_stack([object_fields(self.template, s) for s in scenes], MAX_OBJECTS_PER_CALL))
+        qpos, index = [], []
+        for i, (scene, ps) in enumerate(zip(scenes, poses)):
+            data = mujoco.MjData(scene.model)
+            for pose in np.asarray(ps, dtype=np.float64).reshape(-1, 4, 4):
+                place(scene, data, pose, forward=False)
+                qpos.append(data.qpos.copy())
+                index.append(i)
+        counts = [len(np.asarray(ps).reshape(-1, 4, 4)) for ps in poses]
+        n = len(qpos)
+        results = {k: [] for k in ("qpos", "trans", "rot", "held", "contacts")}
+        start = time.perf_counter()
+        b = self.batch_size
+        for lo in range(0, n, b):
+            q = np.zeros((b, m.nq), np.float32)
+            idx = np.zeros(b, np.int32)
+            chunk = slice(lo, min(n, lo + b))
+            q[: chunk.stop - lo] = np.asarray(qpos[chunk])
+            q[chunk.stop - lo :] = q[0]
+            idx[: chunk.stop - lo] = index[chunk]
+            args = (self.template.model, table, _sharded(idx, self.mesh, ("grasp",)), _sharded(q, self.mesh, ("grasp",)), self._inputs)
+            if self._compiled is None:
+                t0 = time.perf_counter()
+                self._compiled = _rollout.lower(
+                    *args,
+                    layout=layout,
+                    ref_step=p.close_steps - 1,
+                    limits=(float(p.max_slip_translation), float(p.max_slip_rotation)),
+                ).compile()
+                self.compile_seconds = time.perf_counter() - t0
+                start += self.compile_seconds
+                global _compile_seconds
+                _compile_seconds += self.compile_seconds
+            res = jax.device_get(self._compiled(*args))
+            for key, value in zip(results, res):
+                results[key].append(np.asarray(value)[: chunk.stop - lo])
+        self.sim_seconds += time.perf_counter() - start
+        if n == 0:
+            return [_outcomes(p, self.template, np.zeros((0, m.nq)), *(np.zeros(0),) * 3, np.zeros((0, layout[4])), s) for s in scenes]
+        cat = {k: np.concatenate(v) for k, v in results.items()}
+        out, lo = [], 0
+        for scene, c in zip(scenes, counts):
+            sl = slice(lo, lo + c)
+            out.append(_outcomes(p, self.template, cat["qpos"][sl], cat["trans"][sl], cat["rot"][sl], cat["held"][sl], cat["contacts"][sl], scene))
+            lo += c
+        return out
+
+
+def _outcomes(p: Protocol, template: Template, qpos, trans, rot, held, contacts, scene) -> dict:
+    hq, oq = template.layout[0], template.layout[1]
+    qpos = np.asarray(qpos, dtype=np.float64)
+    trans = np.asarray(trans, dtype=np.float64)
+    rot = np.asarray(rot, dtype=np.float64)
+    disturb = p.duration - p.close_time
+    finite = np.isfinite(trans) & np.isfinite(rot) & np.isfinite(qpos).all(axis=1)
+    contacts = np.asarray(contacts, dtype=np.int64)
+    return {
+        "success": finite
+        & (np.nan_to_num(trans, nan=np.inf) <= p.max_slip_translation)
+        & (np.nan_to_num(rot, nan=np.inf) <= p.max_slip_rotation)
+        & np.all(contacts > 0, axis=1),
+        "contacts_per_side": contacts,
+        "slip_translation": np.where(finite, trans, np.nan),
+        "slip_rotation": np.where(finite, rot, np.nan),
+        "time_held": np.minimum(np.asarray(held) * p.timestep, disturb),
+        "final_relative_pose": relative_pose(qpos[:, hq : hq + 7], qpos[:, oq : oq + 7], scene.obj.com),
+    }
+
+
+_labellers: dict = {}
+
+
+def labeller(gripper, protocol: Protocol, batch_size: int | None = None, max_pieces: int | None = None) -> Labeller:
+    """The cached `Labeller` of (gripper, protocol, batch size, template pieces) in this process."""
+    batch_size = int(batch_size or default_batch_size())
+    max_pieces = int(max_pieces or MAX_PIECES)
+    digest = hashlib.sha256(gripper.xml.encode()).hexdigest()
+    key = (gripper.name, digest, protocol, batch_size, max_pieces, jax.local_device_count())
+    if key not in _labellers:
+        _labellers[key] = Labeller(gripper, protocol, batch_size, max_pieces=max_pieces)
+    return _labellers[key]
