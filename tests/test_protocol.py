@@ -83,7 +83,7 @@ def test_centred_box_is_held(gripper, box_factory):
     assert np.all(labels.contacts_per_side > 0)
     assert labels.slip_translation[0] < 0.01 and labels.slip_rotation[0] < 0.1
     assert labels.time_held[0] == pytest.approx(Protocol().duration - Protocol().close_time)
-    assert labels.protocol_version == PROTOCOL_VERSION and labels.backend == "c"
+    assert labels.protocol_version == PROTOCOL_VERSION and labels.backend == "c"  # auto on CPU
 
 
 def test_closing_on_air_fails(gripper, box_factory):
@@ -111,11 +111,16 @@ def test_too_heavy_slips(gripper, box_factory):
     assert labels.time_held[0] < Protocol().duration - Protocol().close_time
 
 
-def test_mjx_backend_is_explicitly_missing(gripper, box_factory):
-    with pytest.raises(ValueError, match="later change"):
-        label_grasps(gripper, box_factory(BOX), centred(gripper), backend="mjx")
+def test_unknown_backend_is_refused(gripper, box_factory):
     with pytest.raises(ValueError, match="unknown backend"):
         label_grasps(gripper, box_factory(BOX), centred(gripper), backend="isaac")
+
+
+def test_auto_backend_is_c_on_cpu():
+    from mjx_label._src.protocol import resolve_backend
+
+    assert resolve_backend("auto") == "c"  # the tests run on XLA CPU
+    assert resolve_backend("mjx") == "mjx"
 
 
 # ---- sampled candidates: shapes, determinism, throughput ----------------------------------------

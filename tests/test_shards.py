@@ -102,13 +102,13 @@ def _run(out, grippers, objects, **kw):
 
 def _count_calls(monkeypatch):
     calls = []
-    real = run_mod.label_grasps
+    real = run_mod.label_batch
 
     def counting(*a, **k):
         calls.append(1)
         return real(*a, **k)
 
-    monkeypatch.setattr(run_mod, "label_grasps", counting)
+    monkeypatch.setattr(run_mod, "label_batch", counting)
     return calls
 
 
@@ -165,7 +165,7 @@ def test_deleted_and_corrupted_shards_are_redone(tmp_path, first_run, grippers, 
     calls = _count_calls(monkeypatch)
     with pytest.warns(UserWarning, match="corrupted"):
         summary = _run(out, grippers, objects)
-    assert len(calls) == 2  # one object per shard: one label_grasps call per redone shard
+    assert len(calls) == 2  # one object per shard: one label_batch call per redone shard
     assert summary["shards"] == {"items": 4, "skipped": 2, "corrupted": 1, "stale": 0, "labelled": 2}
     for p in sorted(src.glob("*.npz")):  # redone shards equal the originals (determinism)
         assert read_shard(out / p.name)["sha256"] == read_shard(p)["sha256"]
@@ -222,25 +222,27 @@ def test_cli_tiny_run(tmp_path, capsys):
     assert label.main(argv)["shards"]["skipped"] == 2
 
 
-def test_cli_mix_and_mjx_error(tmp_path):
+def test_cli_mix_and_backend_choice(tmp_path):
     from experiments import label
 
     from experiments.gripper_coverage import family_counts
 
     assert family_counts(25) == {"parallel_2f": 10, "revolute_2f": 10, "revolute_3f": 5}
     assert [g.family for g in label.make_grippers(5)] == ["parallel_2f"] * 2 + ["revolute_2f"] * 2 + ["revolute_3f"]
-    with pytest.raises(SystemExit, match="mjx"):
-        label.main(["--grippers", "1", "--objects", "1", "--grasps", "2", "--out", str(tmp_path), "--backend", "mjx"])
+    assert label.resolve_backend("auto") == "c"  # no accelerator in the tests
+    with pytest.raises(SystemExit):
+        label.main(["--grippers", "1", "--objects", "1", "--out", str(tmp_path), "--backend", "isaac"])
 
 
 def test_bench_label_reports_every_backend(tmp_path, capsys):
-    """The benchmark runs end to end on a tiny work list and says why a backend is unavailable."""
+    """The benchmark runs end to end on a tiny work list (C backend; MJX compiles for minutes on CPU)."""
     from experiments.bench_label import main as bench_main
 
-    assert bench_main(["--out", str(tmp_path), "--grippers", "1", "--objects", "1", "--grasps", "4"]) == 0
+    args = ["--out", str(tmp_path), "--grippers", "1", "--objects", "1", "--grasps", "4", "--backends", "c"]
+    assert bench_main(args) == 0
     result = json.loads((tmp_path / "bench_label.json").read_text())
     rows = {row["backend"]: row for row in result["results"]}
+    assert set(rows) == {"c"}
     assert rows["c"]["available"] and rows["c"]["labelled_grasps"] > 0 and rows["c"]["grasps_per_second"] > 0
-    assert set(rows) == {"c", "mjx"}
-    assert all(row["available"] or row["reason"] for row in rows.values())
+    assert rows["c"]["compiles"] == 0
     assert "| c |" in capsys.readouterr().out

@@ -327,6 +327,7 @@ class Labeller:
         b = int(batch_size or default_batch_size())
         self.batch_size = -(-b // ndev) * ndev
         self.mesh = _mesh()
+        self._model = self._replicated(self.template.model)
         self._inputs = None
         self._compiled = None
         self.compile_seconds = 0.0  # ahead-of-time compile of the rollout (once per Labeller)
@@ -372,7 +373,7 @@ class Labeller:
             q[: chunk.stop - lo] = np.asarray(qpos[chunk])
             q[chunk.stop - lo :] = q[0]
             idx[: chunk.stop - lo] = index[chunk]
-            args = (self.template.model, table, _sharded(idx, self.mesh, ("grasp",)), _sharded(q, self.mesh, ("grasp",)), self._inputs)
+            args = (self._model, table, _sharded(idx, self.mesh, ("grasp",)), _sharded(q, self.mesh, ("grasp",)), self._inputs)
             if self._compiled is None:
                 t0 = time.perf_counter()
                 self._compiled = _rollout.lower(

@@ -110,7 +110,9 @@ _MATCH_KEYS = ("format", "protocol_version", "seed", "backend", "grasps_per_pair
                "gripper_index", "object_start", "object_end", "object_hashes")
 
 
-def _label_item(item, gripper, objects, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size=None):
+def _label_item(
+    item, gripper, objects, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size=None, max_pieces=None
+):
     """Sample and label every pair of one item; returns (payload, timings)."""
     import jax
 
@@ -124,7 +126,8 @@ def _label_item(item, gripper, objects, grasps_per_pair, seed, backend, protocol
     t_sample = time.perf_counter() - start
     start = time.perf_counter()
     if backend == "mjx":  # one batched call mixes the grasps of all objects
-        labels = label_batch(gripper, objects, candidates, backend, protocol, scenes=scenes, batch_size=batch_size)
+        labels = label_batch(gripper, objects, candidates, backend, protocol, scenes=scenes, batch_size=batch_size,
+                             max_pieces=max_pieces)
     else:
         labels = [
             label_batch(gripper, [o], [c], backend, protocol, threads=threads, scenes=[s])[0]
@@ -199,13 +202,15 @@ def label_run(
     progress: bool = True,
     config: dict | None = None,
     batch_size: int | None = None,
+    max_pieces: int | None = None,
 ) -> dict:
     """Label `grasps_per_pair` candidates of every (gripper, object) pair into shards in `out_dir`.
 
     grippers: `procgrip.Gripper`s; objects: `mjx_label.Object`s (their list index is the object id);
     backend: "auto" (MJX on an accelerator, else C), "c" or "mjx"; config: extra entries for the
     summary (the CLI's arguments); batch_size: MJX grasps per compiled call (default
-    `default_batch_size()`: 8192 on an accelerator, 64 on CPU). Returns the summary dict (also written to summary.json).
+    `default_batch_size()`: 8192 on an accelerator, 64 on CPU); max_pieces: MJX template pieces
+    (default `MAX_PIECES`). Returns the summary dict (also written to summary.json).
     """
     import jax
     from tqdm import tqdm
@@ -309,7 +314,7 @@ def label_run(
                 bar.update(int(grasps_per_pair))
 
             payload, t = _label_item(
-                item, g, chunk, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size
+                item, g, chunk, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size, max_pieces
             )
             payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
             start = time.perf_counter()
