@@ -4,6 +4,7 @@ MJX-vs-C label agreement.
   python -m experiments.bench_label --out out/bench_label [--backends c mjx] [--grippers 6 ...]
   python -m experiments.bench_label --backends mjx --batch-sizes 1024 4096 8192   # on a GPU
   python -m experiments.bench_label --agreement 600 --backends                     # MJX vs C only
+  python -m experiments.bench_label --agreement 540 --backends --max-pieces 1 --batch-sizes 64  # CPU
 
 Throughput: each backend (and, for MJX, each batch size) labels the same work list (procedural
 grippers in the 40/40/20 mix x procedural objects x candidates per pair) into a fresh folder with
@@ -32,7 +33,8 @@ import mjx_label
 from experiments.label import make_grippers, resolve_backend
 
 
-def bench(backend: str, grippers, objects, grasps: int, seed: int, threads: int | None, batch_size=None) -> dict:
+def bench(backend: str, grippers, objects, grasps: int, seed: int, threads: int | None, batch_size=None,
+          max_pieces=None) -> dict:
     try:
         resolve_backend(backend)
     except ValueError as err:
@@ -42,7 +44,7 @@ def bench(backend: str, grippers, objects, grasps: int, seed: int, threads: int 
         start = time.perf_counter()
         summary = mjx_label.label_run(
             folder, grippers, objects, grasps, seed=seed, backend=backend, threads=threads, progress=False,
-            batch_size=batch_size,
+            batch_size=batch_size, max_pieces=max_pieces,
         )
         wall = time.perf_counter() - start
     finally:
@@ -53,7 +55,7 @@ def bench(backend: str, grippers, objects, grasps: int, seed: int, threads: int 
             **{k: summary.get(k) for k in keys}}
 
 
-def agreement(grippers, objects, n: int, seed: int, batch_size=None) -> dict:
+def agreement(grippers, objects, n: int, seed: int, batch_size=None, max_pieces=None) -> dict:
     """Label the same simulated grasps with both backends and compare the success bits."""
     from mjx_label._src.protocol import Protocol, label_batch
     from mjx_label._src.scene import build_scene
@@ -70,7 +72,8 @@ def agreement(grippers, objects, n: int, seed: int, batch_size=None) -> dict:
             poses.append(cands.poses[~cands.collides][:per_pair])
         flags = [np.zeros(len(p), bool) for p in poses]
         c = label_batch(g, objects, poses, "c", protocol, collides=flags, scenes=scenes)
-        m = label_batch(g, objects, poses, "mjx", protocol, collides=flags, scenes=scenes, batch_size=batch_size)
+        m = label_batch(g, objects, poses, "mjx", protocol, collides=flags, scenes=scenes, batch_size=batch_size,
+                        max_pieces=max_pieces)
         for oi, (lc, lm) in enumerate(zip(c, m)):
             for i in range(len(lc)):
                 rows.append({
@@ -113,14 +116,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[None],
                         help="MJX grasps per compiled call (default: the platform's default)")
     parser.add_argument("--agreement", type=int, default=0, help="also compare MJX and C on this many grasps")
+    parser.add_argument("--max-pieces", type=int, default=None,
+                        help="MJX template pieces; objects are the first procedural ones that fit (default: all fit)")
     args = parser.parse_args(argv)
 
     grippers = make_grippers(args.grippers)
-    objects = [mjx_label.load_object("procedural", i) for i in range(args.objects)]
+    objects, index = [], 0
+    while len(objects) < args.objects:
+        obj = mjx_label.load_object("procedural", index)
+        index += 1
+        if args.max_pieces is None or int(obj.piece_mask.sum()) <= args.max_pieces:
+            objects.append(obj)
     rows = []
     for b in args.backends:
         for bs in args.batch_sizes if b == "mjx" else [None]:
-            rows.append(bench(b, grippers, objects, args.grasps, args.seed, args.threads, bs))
+            rows.append(bench(b, grippers, objects, args.grasps, args.seed, args.threads, bs, args.max_pieces))
             print(json.dumps(rows[-1], default=str), flush=True)
     result = {
         "config": vars(args) | {"out": str(args.out)},
@@ -132,7 +142,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     if args.agreement:
         start = time.perf_counter()
-        agree = agreement(grippers, objects, args.agreement, args.seed)
+        agree = agreement(grippers, objects, args.agreement, args.seed, args.batch_sizes[0], args.max_pieces)
         agree["seconds"] = time.perf_counter() - start
         (args.out / "agreement.json").write_text(json.dumps(agree, indent=1) + "\n")
         result["agreement"] = {k: v for k, v in agree.items() if k != "disagreements"}

@@ -1,7 +1,9 @@
 """mjx_label: objects, antipodal grasp candidates and simulated grasp labels (MJX and MuJoCo C).
 
-Issue 3 lands in parts: the objects are here; candidates, the close-and-shake protocol on the MJX
-and C backends, and shards follow. Scenes are built from `procgrip.Gripper` folders.
+The data engine: for any gripper (`procgrip.Gripper`) and any object, sample grasp candidates,
+label them by simulating the gripper closing on the object, tugging and shaking it (one protocol,
+two backends: MJX for accelerators, MuJoCo C for CPUs and as the reference), and write the results
+as resumable shards.
 
 Public surface (objects; metres, kilograms, object frame = the mesh origin):
   Object                    a rigid object: mesh, content hash, mass/COM/inertia from a density,
@@ -32,16 +34,23 @@ Candidates and scenes (grasps are T_obj_grasp: the gripper base frame in the obj
                             antipodal (2F) or thumb-on-normal (3F) poses, open-gripper collision flags
 
 Labels (the close / tug / shake protocol, `Protocol`, version `PROTOCOL_VERSION`):
-  label_grasps(gripper, obj, poses, backend="c", protocol=None, key=None, threads=None) -> Labels
-                            success bits and graded outcomes (initial collision, contacts per finger
-                            side, slip, time held, final relative pose); MuJoCo C via mujoco.rollout
+  label_grasps(gripper, obj, poses, backend="auto", protocol=None, key=None, threads=None,
+               batch_size=None, max_pieces=None) -> Labels
+                            success bits and graded outcomes (initial collision, geom pairs in
+                            contact per finger side, slip, time held, final relative pose);
+                            backend "c" (mujoco.rollout, threaded), "mjx" (vmap over grasps, scan
+                            over time, one compile per gripper: objects enter as data), "auto"
+                            (MJX on an accelerator, else C)
+  label_batch(gripper, objects, poses, ...) -> list[Labels]
+                            the same for several objects of one gripper; MJX mixes them in batches
 
 Shards and the labelling job (`shards`, `run` module docstrings: format, hash, resume):
   write_shard(path, payload) -> sha256, read_shard(path, verify=True) -> dict
                             one .npz per (gripper, object chunk), payload sha256 inside, atomic
   ShardError                a shard is missing, truncated or corrupted (the message names the file)
-  label_run(out_dir, grippers, objects, grasps_per_pair, seed, backend="c", objects_per_shard=10)
-                            the resumable job: shards + manifest.json + summary.json
+  label_run(out_dir, grippers, objects, grasps_per_pair, seed, backend="auto", objects_per_shard=10)
+                            the resumable job: shards + manifest.json + summary.json (throughput,
+                            compiles, positives per family)
 
 Free bodies must be simulated with their frame at the COM: put the body at `obj.com` and offset
 the piece geoms by `-obj.com`; grasps stay in the object frame.
@@ -61,7 +70,7 @@ from mjx_label._src.objects import (
     split_of,
 )
 from mjx_label._src.procedural import KINDS as _KINDS
-from mjx_label._src.protocol import PROTOCOL_VERSION, Labels, Protocol, label_grasps
+from mjx_label._src.protocol import PROTOCOL_VERSION, Labels, Protocol, label_batch, label_grasps
 from mjx_label._src.run import label_run
 from mjx_label._src.scene import Scene, SceneOptions, build_scene, place
 from mjx_label._src.shards import ShardError, read_shard, write_shard
@@ -91,6 +100,7 @@ __all__ = [
     "SceneOptions",
     "ShardError",
     "build_scene",
+    "label_batch",
     "label_grasps",
     "label_run",
     "load_object",

@@ -76,6 +76,8 @@ def _rng(key) -> np.random.Generator:
     """A numpy generator from an int seed or a JAX PRNG key (typed or raw uint32)."""
     if isinstance(key, (int, np.integer)):
         return np.random.default_rng(int(key))
+    if isinstance(key, np.ndarray) and key.dtype == np.uint32:  # raw key data: no JAX needed
+        return np.random.default_rng([int(w) for w in key.ravel()])
     import jax
 
     try:

@@ -296,6 +296,26 @@ def _control_inputs(scene: Scene, protocol: Protocol):
     return tuple(np.asarray(a, np.float32) for a in (ctrl[:, None], pos, quat, force))
 
 
+def start_qpos(scene: Scene, poses: np.ndarray) -> np.ndarray:
+    """(n, nq) the start qpos of each grasp (T_obj_grasp (n, 4, 4)), as `place` sets it, vectorised."""
+    from scipy.spatial.transform import Rotation
+
+    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
+    data = mujoco.MjData(scene.model)
+    place(scene, data, np.eye(4), forward=False)
+    out = np.repeat(data.qpos[None], len(poses), axis=0)
+    if not len(poses):
+        return out
+    rot = np.swapaxes(poses[:, :3, :3], 1, 2)  # the object in the world: inverse(grasp)
+    pos = -np.einsum("nij,nj->ni", rot, poses[:, :3, 3])
+    com = np.einsum("nij,j->ni", rot, np.asarray(scene.obj.com, dtype=np.float64)) + pos
+    xyzw = Rotation.from_matrix(rot).as_quat(canonical=True)
+    oq = scene.object_qpos
+    out[:, oq : oq + 3] = com
+    out[:, oq + 3 : oq + 7] = xyzw[:, [3, 0, 1, 2]]
+    return out
+
+
 # ---- batching over devices ----------------------------------------------------------------------
 def _mesh():
     devices = np.asarray(jax.local_devices())
@@ -354,14 +374,9 @@ class Labeller:
         layout = self.template.layout
         m = self.template.scene.model
         table = self._replicated(_stack([object_fields(self.template, s) for s in scenes], MAX_OBJECTS_PER_CALL))
-        qpos, index = [], []
-        for i, (scene, ps) in enumerate(zip(scenes, poses)):
-            data = mujoco.MjData(scene.model)
-            for pose in np.asarray(ps, dtype=np.float64).reshape(-1, 4, 4):
-                place(scene, data, pose, forward=False)
-                qpos.append(data.qpos.copy())
-                index.append(i)
+        qpos = np.concatenate([start_qpos(scene, ps) for scene, ps in zip(scenes, poses)] + [np.zeros((0, m.nq))])
         counts = [len(np.asarray(ps).reshape(-1, 4, 4)) for ps in poses]
+        index = np.repeat(np.arange(len(scenes)), counts)
         n = len(qpos)
         results = {k: [] for k in ("qpos", "trans", "rot", "held", "contacts")}
         start = time.perf_counter()

@@ -110,21 +110,47 @@ _MATCH_KEYS = ("format", "protocol_version", "seed", "backend", "grasps_per_pair
                "gripper_index", "object_start", "object_end", "object_hashes")
 
 
-def _label_item(
-    item, gripper, objects, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size=None, max_pieces=None
-):
-    """Sample and label every pair of one item; returns (payload, timings)."""
+def _sample_workers(requested: int | None, backend: str) -> int:
+    if requested is not None:
+        return max(0, int(requested))
+    import os
+
+    return max(0, (os.cpu_count() or 1) - 1) if backend == "mjx" else 0
+
+
+def _worker_init() -> None:
+    """Sampling workers use numpy and MuJoCo only; keep JAX (if anything imports it) off the GPU."""
     import jax
 
-    keys, scenes, candidates = [], [], []
+    jax.config.update("jax_platforms", "cpu")
+
+
+def _sample_item(gripper, objects, keys, grasps_per_pair, protocol):
+    """Candidates of every (gripper, object) pair of one item, from raw uint32 keys; runs in a
+    worker process or inline. Returns (candidates, seconds)."""
     start = time.perf_counter()
-    for j, obj in enumerate(objects):
-        key = pair_key(seed, item.gripper_index, item.object_start + j)
-        keys.append(np.asarray(jax.random.key_data(key), dtype=np.uint32).reshape(-1)[:2])
-        scenes.append(build_scene(gripper, obj, protocol.scene_options()))
-        candidates.append(sample_candidates(gripper, obj, grasps_per_pair, key, scene=scenes[-1]))
-    t_sample = time.perf_counter() - start
+    out = []
+    for obj, key in zip(objects, keys):
+        scene = build_scene(gripper, obj, protocol.scene_options())
+        out.append(sample_candidates(gripper, obj, grasps_per_pair, key, scene=scene))
+    return out, time.perf_counter() - start
+
+
+def _item_keys(item, seed) -> list[np.ndarray]:
+    import jax
+
+    return [
+        np.asarray(jax.random.key_data(pair_key(seed, item.gripper_index, oi)), dtype=np.uint32).reshape(-1)[:2]
+        for oi in range(item.object_start, item.object_end)
+    ]
+
+
+def _label_item(item, gripper, objects, keys, sampled, backend, protocol, threads, on_pair, batch_size=None,
+                max_pieces=None):
+    """Label the sampled candidates of one item; returns (payload, timings)."""
+    candidates, t_sample = sampled
     start = time.perf_counter()
+    scenes = [build_scene(gripper, obj, protocol.scene_options()) for obj in objects]
     if backend == "mjx":  # one batched call mixes the grasps of all objects
         labels = label_batch(gripper, objects, candidates, backend, protocol, scenes=scenes, batch_size=batch_size,
                              max_pieces=max_pieces)
@@ -203,6 +229,7 @@ def label_run(
     config: dict | None = None,
     batch_size: int | None = None,
     max_pieces: int | None = None,
+    sample_workers: int | None = None,
 ) -> dict:
     """Label `grasps_per_pair` candidates of every (gripper, object) pair into shards in `out_dir`.
 
@@ -210,7 +237,9 @@ def label_run(
     backend: "auto" (MJX on an accelerator, else C), "c" or "mjx"; config: extra entries for the
     summary (the CLI's arguments); batch_size: MJX grasps per compiled call (default
     `default_batch_size()`: 8192 on an accelerator, 64 on CPU); max_pieces: MJX template pieces
-    (default `MAX_PIECES`). Returns the summary dict (also written to summary.json).
+    (default `MAX_PIECES`); sample_workers: processes that sample candidates ahead of the
+    simulation (default: all cores but one with MJX, none with C, whose rollout threads use the
+    cores). Returns the summary dict (also written to summary.json).
     """
     import jax
     from tqdm import tqdm
@@ -246,6 +275,7 @@ def label_run(
         "protocol": dataclasses.asdict(protocol),
         "threads": threads,
         "batch_size": batch_size,
+        "sample_workers": _sample_workers(sample_workers, backend),
         "process_index": pid,
         "process_count": nproc,
         **(config or {}),
@@ -303,29 +333,58 @@ def label_run(
     total_todo = sum(len(range(i.object_start, i.object_end)) for i in todo) * int(grasps_per_pair)
     timings = {"sample_seconds": 0.0, "sim_seconds": 0.0, "write_seconds": 0.0}
     labelled = 0
-    with tqdm(total=total_todo, unit="grasp", unit_scale=True, disable=not progress or not todo,
-              desc="labelling", dynamic_ncols=True) as bar:
-        for item in todo:
-            g = grippers[item.gripper_index]
+    workers = _sample_workers(sample_workers, backend)
+    pool = None
+    if workers > 0 and todo:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        # spawn, not fork: this process may hold JAX's threads and an accelerator
+        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+    pending: dict[int, object] = {}
+
+    def sampled(k: int):
+        """The sampled candidates of todo[k]; with workers, keeps up to 2 x workers items ahead."""
+        if pool is None:
+            item = todo[k]
             chunk = objects[item.object_start:item.object_end]
+            return _sample_item(grippers[item.gripper_index], chunk, _item_keys(item, seed), grasps_per_pair, protocol)
+        for j in range(k, min(len(todo), k + 2 * workers)):
+            if j not in pending:
+                item = todo[j]
+                chunk = objects[item.object_start:item.object_end]
+                pending[j] = pool.submit(_sample_item, grippers[item.gripper_index], chunk, _item_keys(item, seed),
+                                         grasps_per_pair, protocol)
+        return pending.pop(k).result()
 
-            def on_pair(n, bar=bar):
-                # a pair with fewer valid candidates still advances by the requested count
-                bar.update(int(grasps_per_pair))
+    try:
+        with tqdm(total=total_todo, unit="grasp", unit_scale=True, disable=not progress or not todo,
+                  desc="labelling", dynamic_ncols=True) as bar:
+            for k, item in enumerate(todo):
+                g = grippers[item.gripper_index]
+                chunk = objects[item.object_start:item.object_end]
 
-            payload, t = _label_item(
-                item, g, chunk, grasps_per_pair, seed, backend, protocol, threads, on_pair, batch_size, max_pieces
-            )
-            payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
-            start = time.perf_counter()
-            digest = write_shard(out / item.file, payload)
-            timings["write_seconds"] += time.perf_counter() - start
-            timings["sample_seconds"] += t["sample_seconds"]
-            timings["sim_seconds"] += t["sim_seconds"]
-            labelled += len(payload["success"])
-            counts["labelled"] += 1
-            records[item.file] = _shard_record(item, g, payload, digest, "labelled")
-            write_manifest(complete=False)
+                def on_pair(n, bar=bar):
+                    # a pair with fewer valid candidates still advances by the requested count
+                    bar.update(int(grasps_per_pair))
+
+                keys = _item_keys(item, seed)
+                payload, t = _label_item(
+                    item, g, chunk, keys, sampled(k), backend, protocol, threads, on_pair, batch_size, max_pieces
+                )
+                payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
+                start = time.perf_counter()
+                digest = write_shard(out / item.file, payload)
+                timings["write_seconds"] += time.perf_counter() - start
+                timings["sample_seconds"] += t["sample_seconds"]
+                timings["sim_seconds"] += t["sim_seconds"]
+                labelled += len(payload["success"])
+                counts["labelled"] += 1
+                records[item.file] = _shard_record(item, g, payload, digest, "labelled")
+                write_manifest(complete=False)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=False, cancel_futures=True)
     write_manifest(complete=True)
     wall = time.perf_counter() - wall_start
 
