@@ -237,7 +237,8 @@ def label_run(
     backend: "auto" (MJX on an accelerator, else C), "c" or "mjx"; config: extra entries for the
     summary (the CLI's arguments); batch_size: MJX grasps per compiled call (default
     `default_batch_size()`: 8192 on an accelerator, 64 on CPU); max_pieces: MJX template pieces
-    (default `MAX_PIECES`); sample_workers: processes that sample candidates ahead of the
+    (default: the most pieces any of `objects` has, so a run of convex objects pays for one;
+    labels do not depend on it); sample_workers: processes that sample candidates ahead of the
     simulation (default: all cores but one with MJX, none with C, whose rollout threads use the
     cores). Returns the summary dict (also written to summary.json).
     """
@@ -253,6 +254,9 @@ def label_run(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grippers, objects = list(grippers), list(objects)
+    if backend == "mjx" and max_pieces is None and objects:
+        # the smallest template every object fits: MJX pays for every template piece each step
+        max_pieces = max(int(np.sum(o.piece_mask)) for o in objects)
     items = work_list(grippers, len(objects), int(objects_per_shard))
     pid, nproc = jax.process_index(), jax.process_count()
     mine = items[pid::nproc]
@@ -276,6 +280,7 @@ def label_run(
         "threads": threads,
         "batch_size": batch_size,
         "sample_workers": _sample_workers(sample_workers, backend),
+        "max_pieces": max_pieces,
         "process_index": pid,
         "process_count": nproc,
         **(config or {}),

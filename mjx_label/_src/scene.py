@@ -100,7 +100,9 @@ class Scene:
       gripper_qpos: qpos addresses of `gripper.joints` (the closing trajectory), (J,).
       object_geoms: geom ids of the object's convex pieces.
       gripper_geoms: geom ids of every gripper collision geom (palm included).
-      finger_geoms: {side: geom ids} of the finger collision geoms, side -1 / +1 as `pad_sides`.
+      finger_geoms: {side: geom ids} of the finger collision geoms, side -1 / +1 as `pad_sides`: a
+        geom on a pad's kinematic chain takes that pad's side, any other (a parallelogram's outer
+        link) the side of the closing axis it sits on in the open hand.
       pad_geoms: geom ids of `gripper.pad_geoms`, in that order.
     """
 
@@ -227,11 +229,20 @@ def _index(spec, model, gripper, obj, opt: SceneOptions) -> Scene:
         return out
 
     pad_chains = [(chain(int(model.geom_bodyid[g])), side) for g, side in zip(pad_geoms, gripper.pad_sides)]
+    # links outside every pad's chain (the outer links of a parallelogram finger) belong to the side
+    # they sit on along the closing axis (+X) in the open hand
+    data = mujoco.MjData(model)
+    data.qpos[[model.jnt_qposadr[model.joint(p + j).id] for j in gripper.joints]] = gripper.q(0.0)
+    mujoco.mj_kinematics(model, data)
+    base_pos, base_rot = data.xpos[base_body], data.xmat[base_body].reshape(3, 3)
     sides: dict[int, list[int]] = {}
     for name in gripper.finger_geoms:
         gid = model.geom(p + name).id
         b = int(model.geom_bodyid[gid])
-        side = next((s for ch, s in pad_chains if b in ch), 0)
+        side = next((s for ch, s in pad_chains if b in ch), None)
+        if side is None:
+            x = (base_rot.T @ (data.geom_xpos[gid] - base_pos))[0]
+            side = -1 if x < 0 else 1
         sides.setdefault(int(side), []).append(gid)
 
     return Scene(
