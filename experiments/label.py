@@ -14,8 +14,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
-
 
 import mjx_label
 import procgrip
@@ -46,7 +44,13 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--objects-per-shard", type=int, default=DEFAULT_OBJECTS_PER_SHARD,
                    help=f"objects per shard (default {DEFAULT_OBJECTS_PER_SHARD})")
-    p.add_argument("--threads", type=int, default=None, help="rollout threads (default: all cores)")
+    p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
+    p.add_argument("--batch-size", type=int, default=None,
+                   help="MJX grasps per compiled call, split over local devices (default 8192 on GPU, 64 on CPU)")
+    p.add_argument("--max-pieces", type=int, default=None,
+                   help="MJX template pieces (default: the most any object has)")
+    p.add_argument("--sample-workers", type=int, default=None,
+                   help="processes sampling candidates ahead of MJX (default: cores - 1 with MJX, 0 with C)")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() and split the work list over processes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -81,6 +85,9 @@ def main(argv=None) -> dict:
         threads=args.threads,
         progress=not args.no_progress,
         config=config,
+        batch_size=args.batch_size,
+        max_pieces=args.max_pieces,
+        sample_workers=args.sample_workers,
     )
     brief = {k: v for k, v in summary.items() if k not in ("config", "argv")}
     print(json.dumps(brief, indent=1, default=str))

@@ -59,10 +59,10 @@ def held_state(scene, protocol: Protocol, seed: int) -> np.ndarray:
     return np.concatenate([data.qpos, data.qvel])
 
 
-def profile(gripper, obj, batch: int, max_pieces: int, seed: int) -> dict:
+def profile(gripper, obj, batch: int, max_pieces: int, seed: int, max_contacts=None) -> dict:
     protocol = Protocol()
     scene = build_scene(gripper, obj, protocol.scene_options())
-    template = mjx_backend.template_model(gripper, protocol, max_pieces=max_pieces)
+    template = mjx_backend.template_model(gripper, protocol, max_pieces=max_pieces, max_contacts=max_contacts)
     fields = mjx_backend.object_fields(template, scene)
     convex = list(template.model._impl.mesh_convex)
     for mesh, piece in zip(template.layout[-1], fields.pop("object_convex")):
@@ -89,6 +89,7 @@ def profile(gripper, obj, batch: int, max_pieces: int, seed: int) -> dict:
         "object": obj.name,
         "object_pieces": int(np.sum(obj.piece_mask)),
         "template_pieces": max_pieces,
+        "max_contacts": max_contacts,
         "batch": batch,
         "device": str(jax.devices()[0]),
         "gripper_collision_geoms": len(scene.gripper_geoms),
@@ -111,17 +112,19 @@ def main(argv=None) -> int:
     p.add_argument("--object", type=int, default=0, help="procedural object index")
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--max-pieces", type=int, nargs="+", default=[1, 8])
+    p.add_argument("--max-contacts", type=int, nargs="+", default=[0],
+                   help="contact points kept per step (0: all slots)")
     p.add_argument("--out", type=Path, default=Path("out/profile_label"))
     args = p.parse_args(argv)
     gripper = procgrip.generate(args.family, args.seed)
     obj = mjx_label.load_object("procedural", args.object)
-    rows = [profile(gripper, obj, args.batch, k, args.seed) for k in args.max_pieces]
+    rows = [profile(gripper, obj, args.batch, k, args.seed, c or None) for k in args.max_pieces for c in args.max_contacts]
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "profile_label.json").write_text(json.dumps(rows, indent=1) + "\n")
-    print("| gripper | K | geoms | contact slots | rows | step us/grasp | collision share | implied grasps/s |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| gripper | K | contacts kept | geoms | contact slots | rows | step us/grasp | collision share | implied grasps/s |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
-        print(f"| {r['gripper']} | {r['template_pieces']} | {r['gripper_collision_geoms']} | {r['contact_slots']} | "
+        print(f"| {r['gripper']} | {r['template_pieces']} | {r['max_contacts'] or 'all'} | {r['gripper_collision_geoms']} | {r['contact_slots']} | "
               f"{r['constraint_rows']} | {r['step_us_per_grasp']:.1f} | {r['collision_share']:.2f} | "
               f"{r['implied_grasps_per_s']:.1f} |")
     return 0

@@ -207,7 +207,7 @@ def test_batches_shard_over_fake_cpu_devices(tmp_path, gripper, compiled):
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     out = subprocess.run(
         [sys.executable, str(tmp_path / "sharded.py"), str(tmp_path / "poses.npy")],
-        env=env, capture_output=True, text=True, timeout=600,
+        env=env, capture_output=True, text=True, timeout=600, check=False,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])

@@ -224,7 +224,6 @@ def test_cli_tiny_run(tmp_path, capsys):
 
 def test_cli_mix_and_backend_choice(tmp_path):
     from experiments import label
-
     from experiments.gripper_coverage import family_counts
 
     assert family_counts(25) == {"parallel_2f": 10, "revolute_2f": 10, "revolute_3f": 5}

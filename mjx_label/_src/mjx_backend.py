@@ -113,12 +113,24 @@ def _stand_in_object(name: str, pieces: int):
     )
 
 
-def template_model(gripper, protocol: Protocol, options=None, max_pieces: int = MAX_PIECES) -> Template:
+def template_model(
+    gripper, protocol: Protocol, options=None, max_pieces: int = MAX_PIECES, max_contacts: int | None = None
+) -> Template:
     """The MJX template of `gripper` for `protocol` (scene options from `protocol.scene_options`)
-    with `max_pieces` object pieces (objects with more cannot use it)."""
+    with `max_pieces` object pieces (objects with more cannot use it).
+
+    max_contacts: keep only this many contact points per step, the deepest (MJX's
+    `max_contact_points`); None keeps every slot (4 per gripper-geom x piece pair, most of them far
+    apart and inactive, but each a constraint row the solver carries)."""
     if not 1 <= max_pieces <= MAX_PIECES:
         raise ValueError(f"max_pieces must be in [1, {MAX_PIECES}], got {max_pieces}")
     scene = build_scene(gripper, _stand_in_object("template", max_pieces), protocol.scene_options(options))
+    if max_contacts is not None:
+        from mjx_label._src.scene import _index
+
+        spec = scene.spec.copy()
+        spec.add_numeric(name="max_contact_points", data=[float(max_contacts)])
+        scene = _index(spec, spec.compile(), gripper, scene.obj, scene.options)
     m = scene.model
     geoms = np.asarray(scene.object_geoms)
     sides = tuple(scene.finger_geoms)
