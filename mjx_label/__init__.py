@@ -56,30 +56,62 @@ Free bodies must be simulated with their frame at the COM: put the body at `obj.
 the piece geoms by `-obj.com`; grasps stay in the object frame.
 """
 
-from mjx_label._src.candidates import Candidates, sample_candidates
-from mjx_label._src.errors import ObjectError
-from mjx_label._src.objects import (
-    DEFAULT_DENSITY,
-    LONGEST_EXTENT_MAX,
-    LONGEST_EXTENT_MIN,
-    MAX_PIECE_VERTICES,
-    MAX_PIECES,
-    NUM_SURFACE_POINTS,
-    SHORTEST_EXTENT_MIN,
-    Object,
-    split_of,
-)
-from mjx_label._src.procedural import KINDS as _KINDS
-from mjx_label._src.protocol import PROTOCOL_VERSION, Labels, Protocol, label_batch, label_grasps
-from mjx_label._src.run import label_run
-from mjx_label._src.scene import Scene, SceneOptions, build_scene, place
-from mjx_label._src.shards import ShardError, read_shard, write_shard
-from mjx_label._src.sources import load_object, object_sources, source_size
+# Names resolve on first use (PEP 562), so `from mjx_label import read_shard` (the training data
+# path, gxjax) loads numpy only, not mujoco; everything else imports what it needs when touched.
+_LAZY = {
+    "Candidates": "candidates",
+    "sample_candidates": "candidates",
+    "ObjectError": "errors",
+    "DEFAULT_DENSITY": "objects",
+    "LONGEST_EXTENT_MAX": "objects",
+    "LONGEST_EXTENT_MIN": "objects",
+    "MAX_PIECE_VERTICES": "objects",
+    "MAX_PIECES": "objects",
+    "NUM_SURFACE_POINTS": "objects",
+    "SHORTEST_EXTENT_MIN": "objects",
+    "Object": "objects",
+    "split_of": "objects",
+    "PROTOCOL_VERSION": "protocol",
+    "Labels": "protocol",
+    "Protocol": "protocol",
+    "label_batch": "protocol",
+    "label_grasps": "protocol",
+    "label_run": "run",
+    "Scene": "scene",
+    "SceneOptions": "scene",
+    "build_scene": "scene",
+    "place": "scene",
+    "ShardError": "shards",
+    "read_shard": "shards",
+    "write_shard": "shards",
+    "load_object": "sources",
+    "object_sources": "sources",
+    "source_size": "sources",
+}
+
+
+def __getattr__(name: str):
+    if name == "procedural_kinds":
+        return procedural_kinds
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mjx_label' has no attribute {name!r}")
+    import importlib
+
+    value = getattr(importlib.import_module(f"mjx_label._src.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(__all__)
 
 
 def procedural_kinds() -> tuple[str, ...]:
     """The procedural object kinds, in seed order (`load_object("procedural", s)` builds `kinds[s % n]`)."""
-    return _KINDS
+    from mjx_label._src.procedural import KINDS
+
+    return KINDS
 
 
 __all__ = [

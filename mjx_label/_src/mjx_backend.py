@@ -165,6 +165,11 @@ def object_fields(template: Template, scene: Scene) -> dict:
     tm, cm = template.scene.model, scene.model
     if (tm.nbody, tm.nv, tm.nq) != (cm.nbody, cm.nv, cm.nq):
         raise ValueError("the object's scene and the MJX template differ in bodies or joints")
+    if scene.options != template.scene.options:
+        raise ValueError(
+            "the object's scene was built with other SceneOptions than the MJX template "
+            "(build it with protocol.scene_options())"
+        )
     obj = scene.obj
     com = np.asarray(obj.com, dtype=np.float64)
     fields = {name: np.asarray(getattr(cm, name), dtype=np.float32).copy() for name in _BODY_FIELDS}

@@ -176,9 +176,10 @@ def size_factor(extents: np.ndarray) -> float:
     return 1.0
 
 
-def split_of(obj: Object) -> str:
-    """ "train" or "test" for an object, from the first 8 bytes of its content hash."""
-    return "train" if int(obj.hash[:16], 16) / 2.0**64 < TRAIN_FRACTION else "test"
+def split_of(obj) -> str:
+    """ "train" or "test" for an object (or its content hash, a hex str), from the hash's first 8 bytes."""
+    digest = obj if isinstance(obj, str) else obj.hash
+    return "train" if int(digest[:16], 16) / 2.0**64 < TRAIN_FRACTION else "test"
 
 
 def content_hash(vertices: np.ndarray, faces: np.ndarray) -> str:
