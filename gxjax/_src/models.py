@@ -1,0 +1,397 @@
+"""The generator's denoiser and the discriminator, their losses, and the two inference calls.
+
+Batches are objects x grasps: points (B, P, 3), one gripper per object (descriptor (B, 12), family
+(B,)), and G grasps per object ((B, G, 6) pose vectors). The object and gripper embeddings are
+computed once per object and broadcast over its G grasps.
+
+Fusion. Both networks concatenate per-grasp embeddings with the per-object ones and feed the result
+to an MLP (shared/REFERENCE.md; the official `attention="cat"` head). The first Dense of that MLP is
+stored as one (D, D/2) kernel, exactly the concat Dense, but applied block by block: the object and
+gripper blocks run once per object, the time block once per timestep value (t takes only T values,
+so the whole time MLP runs on a (T, 512) table and is gathered), and only the pose block runs per
+grasp. The output is the concatenation's; the full generator's per-grasp work drops from 5.0M to
+1.3M multiply-adds, and sampling encodes the cloud once, not once per step. The released GraspGen-X
+head ("cat_attn") adds three length-1 self-attention blocks before the MLP; the paper describes the
+plain concatenation, which is what is built here.
+
+kappa lives in the parameter pytree (`params["kappa_gen"]`, `params["kappa_disc"]`, float32 scalars)
+so checkpoints carry it, and enters every function through `stop_gradient`. Optimise one network's
+subtree (`params["generator"]` or `params["discriminator"]`), never the whole dict: AdamW's decoupled
+weight decay would shrink kappa and the other network even where their gradients are zero.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+from gxjax._src import diffusion, se3
+from gxjax._src.diffusion import DiffusionConfig
+from gxjax._src.encoders import GRIPPER_ENCODINGS, GripperEncoder, PointNetConfig, PointNetPP
+
+
+@dataclasses.dataclass(frozen=True)
+class ModelConfig:
+    """Generator and discriminator architecture, diffusion and hard-mining settings.
+
+    Hashable, so it can be a static argument of `jax.jit`. `full()` is the paper's network.
+
+    Attributes:
+      pointnet: the generator's object encoder.
+      disc_pointnet: the discriminator's own object encoder.
+      gripper_encoding: one of GRIPPER_ENCODINGS (the paper's ablations; "swept_volume" is the 12-d box).
+      gripper_width: width of the gripper MLP and of its embedding.
+      time_embed_dim: sinusoidal time embedding width and the time MLP's output width.
+      time_hidden_dim: the time MLP's hidden width (Mish between the two layers).
+      pose_embed_dim: the generator's pose embedding, 6 -> pose_embed_dim -> pose_embed_dim.
+      disc_pose_embed_dim: the discriminator's pose embedding width E (official configs: 256).
+      diffusion: DDPM settings; `diffusion.num_steps` is T.
+      hard_fraction: the discriminator loss averages the largest `int(hard_fraction * B * G)` per-grasp
+        BCE values of the batch.
+    """
+
+    pointnet: PointNetConfig = dataclasses.field(default_factory=PointNetConfig.full)
+    disc_pointnet: PointNetConfig = dataclasses.field(default_factory=PointNetConfig.full)
+    gripper_encoding: str = "swept_volume"
+    gripper_width: int = 512
+    time_embed_dim: int = 512
+    time_hidden_dim: int = 2048
+    pose_embed_dim: int = 512
+    disc_pose_embed_dim: int = 256
+    diffusion: DiffusionConfig = dataclasses.field(default_factory=DiffusionConfig)
+    hard_fraction: float = 0.75
+
+    def __post_init__(self):
+        if self.gripper_encoding not in GRIPPER_ENCODINGS:
+            raise ValueError(f"unknown gripper encoding {self.gripper_encoding!r}; choose from {GRIPPER_ENCODINGS}")
+        if self.time_embed_dim < 4 or self.time_embed_dim % 2:
+            raise ValueError(f"time_embed_dim must be even and >= 4, got {self.time_embed_dim}")
+        for name in ("gripper_width", "time_hidden_dim", "pose_embed_dim", "disc_pose_embed_dim"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0.0 < self.hard_fraction <= 1.0:
+            raise ValueError(f"hard_fraction must be in (0, 1], got {self.hard_fraction}")
+
+    @classmethod
+    def ci(cls) -> ModelConfig:
+        """Tiny (24K generator, 18K discriminator parameters), for CPU tests."""
+        return cls(pointnet=PointNetConfig.ci(), disc_pointnet=PointNetConfig.ci(), gripper_width=32,
+                   time_embed_dim=16, time_hidden_dim=32, pose_embed_dim=32, disc_pose_embed_dim=16)
+
+    @classmethod
+    def small(cls) -> ModelConfig:
+        """Half-width `full` (1.7M generator, 0.74M discriminator parameters), for short GPU runs."""
+        return cls(pointnet=PointNetConfig.small(), disc_pointnet=PointNetConfig.small(), gripper_width=256,
+                   time_embed_dim=256, time_hidden_dim=1024, pose_embed_dim=256, disc_pose_embed_dim=128)
+
+    @classmethod
+    def full(cls) -> ModelConfig:
+        """The paper's networks (REFERENCE.md "Generator", "Discriminator"), T = 20: 7.9M generator
+        (object encoder 2.36M), 4.0M discriminator parameters."""
+        return cls()
+
+
+# ---------------------------------------------------------------------------------------------
+# Modules
+
+
+class _SplitDense(nn.Module):
+    """A Dense over the concatenation of parts of widths `widths`, applied one part at a time.
+
+    `part(i, x)` is `x @ kernel[rows of part i]`; the Dense of the concatenation is the sum of the
+    parts plus `bias()`. The parameters (kernel (sum(widths), features), bias) and their init are
+    those of `nn.Dense` on the concatenation, so the split is invisible in a checkpoint.
+    """
+
+    widths: tuple[int, ...]
+    features: int
+
+    def setup(self):
+        self.kernel = self.param("kernel", nn.initializers.lecun_normal(), (sum(self.widths), self.features))
+        self.bias_ = self.param("bias", nn.initializers.zeros_init(), (self.features,))
+
+    def part(self, i: int, x):
+        start = sum(self.widths[:i])
+        return x @ self.kernel[start:start + self.widths[i]]
+
+    def bias(self):
+        return self.bias_
+
+
+def _sinusoid(t, dim: int):
+    """Sinusoidal embedding of integer timesteps, (...) -> (..., dim): [sin(t f_i), cos(t f_i)],
+    f_i = exp(-ln(1e4) i / (dim/2 - 1)), as the official `SinusoidalPosEmb`."""
+    half = dim // 2
+    freqs = jnp.exp(-math.log(10000.0) * jnp.arange(half) / (half - 1))
+    arg = jnp.asarray(t, jnp.float32)[..., None] * freqs
+    return jnp.concatenate([jnp.sin(arg), jnp.cos(arg)], axis=-1)
+
+
+class Denoiser(nn.Module):
+    """Epsilon prediction: (object cloud, gripper, x_t, t) -> eps.
+
+    Time: sinusoid(512) -> Dense 2048 -> Mish -> Dense 512. Pose: Dense 512 -> ReLU -> Dense 512.
+    Head on concat(pose, time, object, gripper) (D wide): Dense D/2 -> ReLU -> Dense D/4 -> ReLU ->
+    Dense 6 (widths of `full`). `condition` holds the per-object and per-timestep work, `eps` the
+    per-grasp work, so a sampler encodes once and runs only `eps` in its loop.
+    """
+
+    config: ModelConfig
+
+    def setup(self):
+        c = self.config
+        self.object_encoder = PointNetPP(c.pointnet)
+        self.gripper_encoder = GripperEncoder(c.gripper_encoding, c.gripper_width)
+        self.time_hidden = nn.Dense(c.time_hidden_dim)
+        self.time_out = nn.Dense(c.time_embed_dim)
+        self.pose_hidden = nn.Dense(c.pose_embed_dim)
+        self.pose_out = nn.Dense(c.pose_embed_dim)
+        widths = (c.pose_embed_dim, c.time_embed_dim, c.pointnet.out_dim, c.gripper_width)
+        d = sum(widths)
+        self.head_in = _SplitDense(widths, d // 2)
+        self.head_mid = nn.Dense(d // 4)
+        self.head_out = nn.Dense(6)
+
+    def condition(self, points, descriptor, family):
+        """points (B, P, 3) centred and kappa-scaled, descriptor (B, 12) metres, family (B,) int ->
+        {"object": (B, 1, D/2) object + gripper + bias terms, "time": (T, D/2) time terms}."""
+        obj = self.object_encoder(points)
+        grip = self.gripper_encoder(descriptor, family)
+        per_object = self.head_in.part(2, obj) + self.head_in.part(3, grip) + self.head_in.bias()
+        steps = jnp.arange(self.config.diffusion.num_steps)
+        time = self.time_out(jax.nn.mish(self.time_hidden(_sinusoid(steps, self.config.time_embed_dim))))
+        return {"object": per_object[:, None], "time": self.head_in.part(1, time)}
+
+    def eps(self, cond, x, t):
+        """cond from `condition`, x (B, G, 6) noisy pose vectors, t (B, G) int in [0, T) -> (B, G, 6)."""
+        pose = self.pose_out(nn.relu(self.pose_hidden(x)))
+        h = nn.relu(self.head_in.part(0, pose) + cond["time"][t] + cond["object"])
+        return self.head_out(nn.relu(self.head_mid(h)))
+
+    def __call__(self, points, descriptor, family, x, t):
+        return self.eps(self.condition(points, descriptor, family), x, t)
+
+
+class Discriminator(nn.Module):
+    """Grasp success logit: (object cloud, gripper, pose vector) -> logit.
+
+    Its own object and gripper encoders; pose: Dense E -> ReLU -> Dense E; head on
+    concat(pose, object, gripper) (D wide): Dense D/2 -> ReLU -> Dense D/4 -> ReLU -> Dense 1.
+    """
+
+    config: ModelConfig
+
+    def setup(self):
+        c = self.config
+        self.object_encoder = PointNetPP(c.disc_pointnet)
+        self.gripper_encoder = GripperEncoder(c.gripper_encoding, c.gripper_width)
+        self.pose_hidden = nn.Dense(c.disc_pose_embed_dim)
+        self.pose_out = nn.Dense(c.disc_pose_embed_dim)
+        widths = (c.disc_pose_embed_dim, c.disc_pointnet.out_dim, c.gripper_width)
+        d = sum(widths)
+        self.head_in = _SplitDense(widths, d // 2)
+        self.head_mid = nn.Dense(d // 4)
+        self.head_out = nn.Dense(1)
+
+    def __call__(self, points, descriptor, family, x):
+        """points (B, P, 3) centred and kappa-scaled, descriptor (B, 12), family (B,) int,
+        x (B, G, 6) pose vectors -> (B, G) logits."""
+        obj = self.object_encoder(points)
+        grip = self.gripper_encoder(descriptor, family)
+        per_object = self.head_in.part(1, obj) + self.head_in.part(2, grip) + self.head_in.bias()
+        pose = self.pose_out(nn.relu(self.pose_hidden(x)))
+        h = nn.relu(self.head_in.part(0, pose) + per_object[:, None])
+        return self.head_out(nn.relu(self.head_mid(h)))[..., 0]
+
+
+# ---------------------------------------------------------------------------------------------
+# Pure functions
+
+
+def _check_inputs(points, descriptor, family, grasps=None) -> tuple[int, int]:
+    """Static shape checks at the API edge; returns (B, G) (G = 0 without grasps)."""
+    if points.ndim != 3 or points.shape[-1] != 3:
+        raise ValueError(f"points must be (B, P, 3), got {points.shape}")
+    b = points.shape[0]
+    if descriptor.shape != (b, 12):
+        raise ValueError(f"descriptor must be (B, 12) = {(b, 12)}, got {descriptor.shape}")
+    if family.shape != (b,):
+        raise ValueError(f"family must be (B,) = {(b,)}, got {family.shape}")
+    if grasps is None:
+        return b, 0
+    if grasps.ndim != 4 or grasps.shape[0] != b or grasps.shape[2:] != (4, 4):
+        raise ValueError(f"grasps must be (B, G, 4, 4) with B = {b}, got {grasps.shape}")
+    return b, grasps.shape[1]
+
+
+def _kappa(params, name: str):
+    return jax.lax.stop_gradient(jnp.asarray(params[name], jnp.float32))
+
+
+def _translate(poses, offset):
+    """poses (B, G, 4, 4), offset (B, 3) -> poses moved by offset in the frame they are expressed in."""
+    return poses.at[..., :3, 3].add(offset[:, None, :])
+
+
+def init_params(cfg: ModelConfig, key: jax.Array, kappa_gen: float, kappa_disc: float) -> dict:
+    """Fresh parameters for both networks.
+
+    Args:
+      cfg: the model config.
+      key: PRNG key (split between the two networks).
+      kappa_gen, kappa_disc: translation scales, 1/m, Python floats (REFERENCE.md: 1 / mean extent
+        of positive grasp translations; 1.0 turns scaling off).
+
+    Returns:
+      {"generator": Denoiser variables, "discriminator": Discriminator variables,
+       "kappa_gen": () float32, "kappa_disc": () float32}: a plain pytree (orbax, `jax.sharding`).
+    """
+    for name, k in (("kappa_gen", kappa_gen), ("kappa_disc", kappa_disc)):
+        if not (math.isfinite(float(k)) and float(k) > 0):
+            raise ValueError(f"{name} must be a positive finite float, got {k}")
+    return {**_init_networks(cfg, key), "kappa_gen": jnp.float32(kappa_gen), "kappa_disc": jnp.float32(kappa_disc)}
+
+
+# Jitted: `init` runs the forward pass, and op by op that is about twice as slow on CPU as compiling it.
+@functools.partial(jax.jit, static_argnums=0)
+def _init_networks(cfg: ModelConfig, key: jax.Array) -> dict:
+    k_gen, k_disc = jax.random.split(key)
+    points = jnp.zeros((1, 8, 3), jnp.float32)  # parameter shapes do not depend on P or G
+    descriptor = jnp.zeros((1, 12), jnp.float32)
+    family = jnp.zeros((1,), jnp.int32)
+    x = jnp.zeros((1, 1, 6), jnp.float32)
+    t = jnp.zeros((1, 1), jnp.int32)
+    return {
+        "generator": Denoiser(cfg).init(k_gen, points, descriptor, family, x, t),
+        "discriminator": Discriminator(cfg).init(k_disc, points, descriptor, family, x),
+    }
+
+
+def generator_loss(params: dict, cfg: ModelConfig, batch: dict, key: jax.Array):
+    """The official denoising loss on one batch (gradients reach `params["generator"]` only).
+
+    Args:
+      params: from `init_params`.
+      cfg: the model config (static under jit).
+      batch: "points" (B, P, 3) metres, centred on the cloud mean, not kappa-scaled; "grasps"
+        (B, G, 4, 4) `T_cloud_grasp` in the same centred frame, metres; "descriptor" (B, 12) metres;
+        "family" (B,) int index into GRIPPER_TYPES.
+      key: PRNG key for the timesteps and the noise (one of each per grasp).
+
+    Returns:
+      (total, {"translation", "rotation"}) scalars: mean L2 norms of the noise error
+      (`diffusion.loss`), total = their sum.
+    """
+    points, grasps = jnp.asarray(batch["points"]), jnp.asarray(batch["grasps"])
+    descriptor, family = jnp.asarray(batch["descriptor"]), jnp.asarray(batch["family"], jnp.int32)
+    b, g = _check_inputs(points, descriptor, family, grasps)
+    kappa = _kappa(params, "kappa_gen")
+    sched = diffusion.schedules(cfg.diffusion)
+    k_t, k_noise = jax.random.split(key)
+    t = jax.random.randint(k_t, (b, g), 0, cfg.diffusion.num_steps)
+    noise = jax.random.normal(k_noise, (b, g, 6))
+    x_t = diffusion.q_sample(sched, se3.pose_to_vector(grasps, kappa), t, noise)
+    eps = Denoiser(cfg).apply(params["generator"], points * kappa, descriptor, family, x_t, t)
+    return diffusion.loss(eps, noise)
+
+
+def discriminator_loss(params: dict, cfg: ModelConfig, batch: dict):
+    """BCE with hard-example mining (gradients reach `params["discriminator"]` only).
+
+    Per-grasp BCE-with-logits, then the mean of the `k = max(1, int(cfg.hard_fraction * B * G))`
+    largest values over the whole batch (the official `bce_topk`, k rounded down as there).
+
+    Args:
+      params: from `init_params`.
+      cfg: the model config (static under jit).
+      batch: as `generator_loss`, plus "labels" (B, G) float in [0, 1] (1 = success).
+
+    Returns:
+      (loss, metrics): loss a scalar; metrics "bce" (mean over all grasps, no mining), "accuracy"
+      (logit > 0 vs label > 0.5), "true_positive_rate", "true_negative_rate" (0 where the batch has
+      no grasp of that class).
+    """
+    points, grasps = jnp.asarray(batch["points"]), jnp.asarray(batch["grasps"])
+    descriptor, family = jnp.asarray(batch["descriptor"]), jnp.asarray(batch["family"], jnp.int32)
+    labels = jnp.asarray(batch["labels"], jnp.float32)
+    b, g = _check_inputs(points, descriptor, family, grasps)
+    if labels.shape != (b, g):
+        raise ValueError(f"labels must be (B, G) = {(b, g)}, got {labels.shape}")
+    kappa = _kappa(params, "kappa_disc")
+    logits = Discriminator(cfg).apply(params["discriminator"], points * kappa, descriptor, family,
+                                      se3.pose_to_vector(grasps, kappa))
+    per_grasp = jnp.maximum(logits, 0.0) - logits * labels + jnp.log1p(jnp.exp(-jnp.abs(logits)))
+    k = max(1, int(cfg.hard_fraction * b * g))
+    loss = jnp.mean(jax.lax.top_k(per_grasp.reshape(-1), k)[0])
+    pred, pos = logits > 0, labels > 0.5
+    n_pos, n_neg = jnp.sum(pos), jnp.sum(~pos)
+    metrics = {
+        "bce": jnp.mean(per_grasp),
+        "accuracy": jnp.mean(pred == pos),
+        "true_positive_rate": jnp.sum(pred & pos) / jnp.maximum(n_pos, 1),
+        "true_negative_rate": jnp.sum(~pred & ~pos) / jnp.maximum(n_neg, 1),
+    }
+    return loss, metrics
+
+
+def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: jax.Array, num_grasps: int):
+    """Sample grasps with the whole DDPM reverse chain (one `lax.scan`, the cloud encoded once).
+
+    Jit with `static_argnames=("cfg", "num_grasps")`.
+
+    Args:
+      params: from `init_params`.
+      cfg: the model config.
+      points: (B, P, 3) metres, in the caller's frame (centred on their mean here).
+      descriptor: (B, 12) metres; family: (B,) int index into GRIPPER_TYPES.
+      key: PRNG key.
+      num_grasps: G, grasps per object (static).
+
+    Returns:
+      (B, G, 4, 4) float32 `T_caller_grasp`, metres. The x0 clamp of the sampler bounds every
+      translation component to within 1 / kappa_gen of the cloud mean.
+    """
+    points = jnp.asarray(points, jnp.float32)
+    descriptor, family = jnp.asarray(descriptor, jnp.float32), jnp.asarray(family, jnp.int32)
+    b, _ = _check_inputs(points, descriptor, family)
+    if num_grasps < 1:
+        raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
+    kappa = _kappa(params, "kappa_gen")
+    mean = jnp.mean(points, axis=1)
+    model = Denoiser(cfg)
+    cond = model.apply(params["generator"], (points - mean[:, None]) * kappa, descriptor, family,
+                       method=Denoiser.condition)
+
+    def denoise(x, t):
+        return model.apply(params["generator"], cond, x, t, method=Denoiser.eps)
+
+    x0 = diffusion.sample(denoise, diffusion.schedules(cfg.diffusion), key, (b, num_grasps, 6))
+    return _translate(se3.vector_to_pose(x0, kappa), mean)
+
+
+def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps):
+    """Discriminator logits for given grasps (sigmoid gives the success probability).
+
+    Args:
+      params: from `init_params`.
+      cfg: the model config (static under jit).
+      points: (B, P, 3) metres, in the caller's frame.
+      descriptor: (B, 12) metres; family: (B,) int index into GRIPPER_TYPES.
+      grasps: (B, G, 4, 4) `T_caller_grasp`, metres, same frame as `points`.
+
+    Returns:
+      (B, G) float32 logits; unchanged when points and grasps move together.
+    """
+    points, grasps = jnp.asarray(points, jnp.float32), jnp.asarray(grasps, jnp.float32)
+    descriptor, family = jnp.asarray(descriptor, jnp.float32), jnp.asarray(family, jnp.int32)
+    _check_inputs(points, descriptor, family, grasps)
+    kappa = _kappa(params, "kappa_disc")
+    mean = jnp.mean(points, axis=1)
+    x = se3.pose_to_vector(_translate(grasps, -mean), kappa)
+    return Discriminator(cfg).apply(params["discriminator"], (points - mean[:, None]) * kappa, descriptor,
+                                    family, x)
