@@ -1,5 +1,47 @@
 """gxjax: the SE(3) diffusion grasp generator and discriminator (pure JAX/Flax).
 
-The model code lands with issue 4 and `gxjax.sample()` with issue 5; this package never imports
-mujoco, so sampling grasps needs only JAX and numpy.
+This package never imports mujoco: sampling and training need JAX and numpy (reading the
+labeller's shards goes through `mjx_label.read_shard`, which loads numpy only).
+
+Public surface (metres, radians; grasps are 4x4 `T_frame_grasp`, the gripper base frame):
+  ModelConfig, init_params, generate, score, generator_loss, discriminator_loss
+                       the networks (PointNet++ object encoders, gripper MLP, DDPM denoiser,
+                       discriminator) as pure functions over a params pytree that carries kappa
+  DataConfig, GraspDataset
+                       fixed-shape training batches from labeller shards (partial clouds,
+                       augmentation, the discriminator's source mix), kappa from the data
+  TrainConfig, TrainState, train, load_state
+                       the resumable, data-parallel training run in a workdir
+                       (`python -m experiments.train`)
+  pose_to_vector, vector_to_pose
+                       the 6-d diffusion vector [t * kappa, so(3) log / pi]
 """
+
+from gxjax._src.data import DataConfig, GraspDataset
+from gxjax._src.models import (
+    ModelConfig,
+    discriminator_loss,
+    generate,
+    generator_loss,
+    init_params,
+    score,
+)
+from gxjax._src.se3 import pose_to_vector, vector_to_pose
+from gxjax._src.train import TrainConfig, TrainState, load_state, train
+
+__all__ = [
+    "DataConfig",
+    "GraspDataset",
+    "ModelConfig",
+    "TrainConfig",
+    "TrainState",
+    "discriminator_loss",
+    "generate",
+    "generator_loss",
+    "init_params",
+    "load_state",
+    "pose_to_vector",
+    "score",
+    "train",
+    "vector_to_pose",
+]

@@ -1,0 +1,131 @@
+"""Training from real labeller shards: the ci loop end to end, resume after a kill, one trace,
+sharded training on fake devices, and the CLI."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import subprocess
+import sys
+import textwrap
+
+import jax
+import numpy as np
+import pytest
+
+from gxjax._src import train as train_mod
+from gxjax._src.train import TrainConfig, average_precision, load_state, train
+
+
+@pytest.fixture(scope="module")
+def shards(tmp_path_factory):
+    """A real labelled folder (C backend): 2 grippers x 10 procedural objects x 24 candidates."""
+    import mjx_label
+    from experiments.label import make_grippers
+
+    out = tmp_path_factory.mktemp("labels")
+    grippers = make_grippers(2)[:1] + [make_grippers(5)[2]]  # a parallel and a revolute gripper
+    objects = [mjx_label.load_object("procedural", i) for i in range(10)]
+    mjx_label.label_run(out, grippers, objects, 24, seed=0, backend="c", objects_per_shard=5, progress=False)
+    return out
+
+
+def _cfg(steps=6, **kw) -> TrainConfig:
+    return dataclasses.replace(TrainConfig.ci(), steps=steps, **kw)
+
+
+@pytest.fixture(scope="module")
+def ci_run(shards, tmp_path_factory):
+    """An uninterrupted 6-step ci run: (workdir, summary, traces it took)."""
+    workdir = tmp_path_factory.mktemp("ci") / "run"
+    before = train_mod.trace_count()
+    summary = train(_cfg(), shards, workdir, progress=False)
+    return workdir, summary, train_mod.trace_count() - before
+
+
+def test_ci_run_writes_checkpoints_metrics_and_evaluates(ci_run):
+    workdir, summary, traces = ci_run
+    assert traces == 1  # the step is traced once, whatever the batch
+    assert summary["steps_done"] == 6 and summary["final_step"] == 6 and summary["compile_seconds"] > 0
+    assert np.isfinite(summary["kappa"]) and summary["kappa"] > 0
+    lines = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]
+    steps = [x for x in lines if "loss_generator" in x]
+    assert [x["step"] for x in steps] == [2, 4, 6]
+    assert all(np.isfinite(x["loss_generator"]) and np.isfinite(x["loss_discriminator"]) for x in steps)
+    evals = [x for x in lines if "eval_disc_ap" in x]
+    if summary["test_pairs"]:
+        assert evals and 0.0 <= evals[-1]["eval_disc_ap"] <= 1.0 and evals[-1]["eval_translation_error"] >= 0
+    record = json.loads((workdir / "config.json").read_text())
+    assert record["kappa_gen"] == pytest.approx(summary["kappa"])
+    assert sorted(p.name for p in (workdir / "checkpoints").iterdir() if p.name.isdigit()) == ["3", "6"]
+    # the restored state carries the trained parameters
+    state = load_state(workdir, _cfg())
+    assert int(state.step) == 6
+    fresh = train_mod.init_state(_cfg(), summary["kappa"], summary["kappa"])
+    diff = jax.tree_util.tree_map(lambda a, b: float(np.abs(np.asarray(a) - np.asarray(b)).max()),
+                                  state.params, fresh.params)
+    assert max(jax.tree_util.tree_leaves(diff)) > 0
+
+
+def test_killed_run_resumes_to_the_same_parameters(shards, ci_run, tmp_path):
+    workdir, whole, _ = ci_run
+    part = train(_cfg(), shards, tmp_path / "split", stop_at=3, progress=False)
+    assert part["final_step"] == 3
+    rest = train(_cfg(), shards, tmp_path / "split", progress=False)
+    assert rest["start_step"] == 3 and rest["steps_done"] == 3
+    a, b = load_state(workdir, _cfg()), load_state(tmp_path / "split", _cfg())
+    for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+    assert whole["last_metrics"]["loss_generator"] == pytest.approx(rest["last_metrics"]["loss_generator"], rel=1e-5)
+    # the split run logs each step once (3: where it stopped)
+    logged = [json.loads(x)["step"] for x in (tmp_path / "split" / "metrics.jsonl").read_text().splitlines()
+              if "loss_generator" in x]
+    assert logged == [2, 3, 4, 6]
+
+
+def test_another_config_in_the_same_workdir_is_refused(shards, ci_run):
+    with pytest.raises(ValueError, match="another config"):
+        train(_cfg(learning_rate=5e-4), shards, ci_run[0], progress=False)
+
+
+def test_average_precision():
+    assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([1, 1, 0])) == 1.0
+    assert average_precision(np.array([0.1, 0.8, 0.9]), np.array([1, 0, 0])) == pytest.approx(1 / 3)
+    assert np.isnan(average_precision(np.array([0.5]), np.array([0])))
+
+
+SHARDED = textwrap.dedent(
+    """
+    import json, sys
+    import jax
+    from gxjax._src.train import TrainConfig, train
+    assert jax.device_count() == 2
+    s = train(TrainConfig.ci(), sys.argv[1], sys.argv[2], progress=False)
+    print(json.dumps(s["last_metrics"]))
+    """
+)
+
+
+def test_sharded_training_on_fake_devices_matches_one_device(shards, ci_run, tmp_path):
+    """The same 6 ci steps with the batch split over two devices: the same losses."""
+    (tmp_path / "sharded.py").write_text(SHARDED)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    out = subprocess.run([sys.executable, str(tmp_path / "sharded.py"), str(shards), str(tmp_path / "two")],
+                         env=env, capture_output=True, text=True, timeout=600, check=False)
+    assert out.returncode == 0, out.stderr[-3000:]
+    two = json.loads(out.stdout.strip().splitlines()[-1])
+    one = ci_run[1]["last_metrics"]
+    for key in ("loss_generator", "loss_discriminator"):
+        assert two[key] == pytest.approx(one[key], rel=1e-4), key
+
+
+def test_cli_trains_and_resumes(shards, tmp_path):
+    from experiments.train import main
+
+    args = ["--data", str(shards), "--workdir", str(tmp_path / "cli"), "--preset", "ci", "--steps", "2", "--no-progress"]
+    first = main(args)
+    assert first["final_step"] == 2
+    again = main(args)
+    assert again["steps_done"] == 0 and again["start_step"] == 2
+    assert json.loads((tmp_path / "cli" / "summary.json").read_text())["preset"] == "ci"
