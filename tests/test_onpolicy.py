@@ -1,0 +1,171 @@
+"""experiments.onpolicy end to end on real shards (C backend) and a 2-step ci run: one output shard
+per input with train objects, labels consistent with the collision flags, the loader's on-generator
+sources, resume without relabelling, a corrupted shard redone (bit for bit), and the clear errors."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from experiments import onpolicy
+
+GRASPS = 8
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    """(labels, test_only): 1 parallel_2f gripper on procedural objects 0..5 (3 per shard, both
+    shards mixing train and test objects), and a folder whose only object (#0) is in the test split."""
+    import mjx_label
+    from experiments.label import make_grippers
+
+    root = tmp_path_factory.mktemp("onpolicy_data")
+    grippers = make_grippers(1)
+    objects = [mjx_label.load_object("procedural", i) for i in range(6)]
+    assert [mjx_label.split_of(o) for o in objects].count("test") == 2  # objects 0 and 3
+    mjx_label.label_run(root / "labels", grippers, objects, 16, seed=0, backend="c", objects_per_shard=3,
+                        progress=False)
+    mjx_label.label_run(root / "test_only", grippers, objects[:1], 16, seed=0, backend="c", progress=False)
+    return root / "labels", root / "test_only"
+
+
+@pytest.fixture(scope="module")
+def run(data, tmp_path_factory):
+    """A ci run checkpointed at step 2 (steps=3, stop_at=2: the same step-2 checkpoint, without the
+    end-of-run evaluation, which would add its own compiles to the test's time)."""
+    from gxjax._src.train import TrainConfig, train
+
+    workdir = tmp_path_factory.mktemp("onpolicy_run") / "run"
+    train(dataclasses.replace(TrainConfig.ci(), steps=3), data[0], workdir, stop_at=2, progress=False)
+    return workdir
+
+
+def _argv(data_dirs, workdir, out, *extra):
+    return ["--data", *map(str, data_dirs), "--workdir", str(workdir), "--preset", "ci", "--out", str(out),
+            "--grasps", str(GRASPS), "--backend", "c", "--no-progress", *extra]
+
+
+@pytest.fixture(scope="module")
+def first(data, run, tmp_path_factory):
+    """The command's first run over both folders: (out folder, summary)."""
+    out = tmp_path_factory.mktemp("onpolicy_out") / "out"
+    return out, onpolicy.main(_argv(data, run, out))
+
+
+@pytest.fixture
+def counted(monkeypatch):
+    """Counts the labelling calls and generator compiles of a run."""
+    calls = {"label": 0, "compile": 0}
+    label, compile_ = onpolicy.label_pairs, onpolicy.make_sampler
+
+    def label_pairs(*a, **k):
+        calls["label"] += 1
+        return label(*a, **k)
+
+    def make_sampler(*a, **k):
+        calls["compile"] += 1
+        return compile_(*a, **k)
+
+    monkeypatch.setattr(onpolicy, "label_pairs", label_pairs)
+    monkeypatch.setattr(onpolicy, "make_sampler", make_sampler)
+    return calls
+
+
+def test_one_shard_per_input_with_train_objects(data, run, first):
+    from mjx_label import read_shard, split_of
+
+    labels, _ = data
+    out, summary = first
+    inputs = {p.name: read_shard(p) for p in sorted(labels.glob("*.npz"))}
+    assert sorted(p.name for p in out.glob("*.npz")) == sorted(inputs)  # none for the test-only folder
+    manifest = json.loads((out / "manifest.json").read_text())
+    assert manifest["complete"] and {r["file"] for r in manifest["shards"]} == set(inputs)
+    pairs = 0
+    for name, inp in inputs.items():
+        shard = read_shard(out / name)  # verifies the sha256
+        rec = next(r for r in manifest["shards"] if r["file"] == name)
+        assert rec["sha256"] == shard["sha256"] and rec["status"] == "labelled"
+        train = [m for m, h in enumerate(inp["object_hashes"]) if split_of(str(h)) == "train"]
+        counts = np.bincount(shard["object_index"], minlength=len(inp["object_hashes"]))
+        assert [int(c) for c in counts] == [GRASPS if m in train else 0 for m in range(len(counts))]
+        pairs += len(train)
+        for key in ("success", "initial_collision", "simulated"):
+            assert shard[key].dtype == bool and shard[key].shape == (GRASPS * len(train),)
+        assert not np.any(shard["success"] & shard["initial_collision"])  # colliding => negative
+        np.testing.assert_array_equal(shard["simulated"], ~shard["initial_collision"])
+        poses = shard["poses"]
+        assert poses.dtype == np.float32 and np.all(np.isfinite(poses))
+        np.testing.assert_allclose(poses[:, :3, :3] @ poses[:, :3, :3].transpose(0, 2, 1),
+                                   np.broadcast_to(np.eye(3), (len(poses), 3, 3)), atol=1e-4)
+        assert np.all(np.isnan(shard["contact_points"]))
+        for key in ("object_hashes", "object_ids", "surface_points", "gripper_descriptor"):
+            np.testing.assert_array_equal(shard[key], inp[key])
+        meta = shard["meta"]
+        assert meta["source"] == "on_generator" and meta["checkpoint_step"] == 2
+        assert meta["workdir"] == str(run.resolve()) and meta["grasps_per_pair"] == GRASPS
+        assert meta["input"]["sha256"] == inp["sha256"] and meta["gripper_name"] == inp["meta"]["gripper_name"]
+        assert meta["generated_objects"] == train
+    assert summary["pairs"] == pairs and summary["total_grasps"] == pairs * GRASPS
+    assert summary["shards"]["labelled"] == len(inputs) and summary["shards"]["without_train_objects"] == 1
+    family = summary["per_family"]["parallel_2f"]
+    assert family["grasps"] == pairs * GRASPS and 0.0 <= family["positive_rate"] <= 1.0
+    assert summary["generate_seconds"] > 0 and summary["label_seconds"] > 0
+    assert json.loads((out / "summary.json").read_text())["pairs"] == pairs
+
+
+def test_discriminator_batches_draw_on_generator_grasps(data, first):
+    from gxjax import DataConfig, GraspDataset
+
+    out, _ = first
+    ds = GraspDataset(data[0], "train", config=DataConfig.ci(), onpolicy_dirs=[out])
+    sources, labels = [], []
+    for step in range(4):
+        batch = ds.discriminator_batch(step)
+        sources.append(batch["source"].ravel())
+        labels.append(batch["labels"].ravel())
+    sources, labels = np.concatenate(sources), np.concatenate(labels)
+    assert np.isin(sources, (3, 4)).any()
+    assert np.all(labels[sources == 4] == 0) and np.all(labels[sources == 3] == 1)
+
+
+def test_rerun_skips_everything(data, run, first, counted):
+    out, before = first
+    summary = onpolicy.main(_argv(data, run, out))
+    assert counted == {"label": 0, "compile": 0}  # nothing generated, nothing simulated
+    assert summary["shards"]["resumed"] == before["shards"]["labelled"] and summary["shards"]["labelled"] == 0
+    assert summary["total_grasps"] == before["total_grasps"] and summary["grasps_labelled"] == 0
+    statuses = [r["status"] for r in json.loads((out / "manifest.json").read_text())["shards"]]
+    assert statuses and set(statuses) == {"resumed"}
+
+
+def test_corrupted_shard_is_redone_exactly(data, run, first, counted, tmp_path):
+    from mjx_label import read_shard
+
+    out = tmp_path / "out"
+    shutil.copytree(first[0], out)
+    victim = min(out.glob("*.npz"))
+    digest = read_shard(victim)["sha256"]
+    raw = bytearray(victim.read_bytes())
+    raw[len(raw) // 2] ^= 0xFF
+    victim.write_bytes(bytes(raw))
+    with pytest.warns(UserWarning, match="corrupted"):
+        summary = onpolicy.main(_argv(data, run, out))
+    assert summary["shards"]["corrupted"] == 1 and summary["shards"]["labelled"] == 1
+    assert summary["shards"]["resumed"] == first[1]["shards"]["labelled"] - 1
+    assert counted["label"] == 1
+    assert read_shard(victim)["sha256"] == digest  # deterministic in the seed: the same bits again
+
+
+def test_clear_errors(data, run, tmp_path):
+    labels, test_only = data
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(SystemExit, match="no checkpoint"):
+        onpolicy.main(_argv([labels], tmp_path / "empty", tmp_path / "o1"))
+    with pytest.raises(SystemExit, match="--preset small does not match.*--preset ci"):
+        onpolicy.main(_argv([labels], run, tmp_path / "o2", "--preset", "small"))  # the last --preset wins
+    with pytest.raises(SystemExit, match="no train-split objects"):
+        onpolicy.main(_argv([test_only], run, tmp_path / "o3"))
