@@ -1,0 +1,267 @@
+"""The oriented-bounding-box grasp expert and the scene collision filter (REFERENCE.md, "Inference").
+
+Conventions (shared/DESIGN.md, "Frames and units"): metres; a grasp is the 4x4 pose `T_frame_grasp`
+of the gripper base frame (+Z approaches, +X closes) in the frame of the point cloud. The gripper
+descriptor is `[ext_open(3), ctr_open(3), ext_half(3), ctr_half(3)]` in the gripper base frame;
+this module uses the open box only: `ext_open[0]` is the jaw opening and `ctr_open` is the anchor
+point (the TCP) that the expert puts at the object's grasp location.
+
+Box expert. The world frame is assumed z-up; `gravity` (any non-zero vector, only its direction
+matters) says where "down" is, and the box is built in the frame whose +z is `-gravity`. The box's
+footprint is the minimum-area rectangle of the cloud's projection on the horizontal plane. Rotating
+calipers over the convex hull needs a data-dependent number of hull edges, so instead the area is
+evaluated on a fixed grid: 90 angles in [0, pi/2) (a rectangle's area has period pi/2 in its angle),
+then 41 angles within +-1 coarse step of the best one, a resolution of about 0.05 degrees. Extents
+along each box axis (and along up) are the 2nd-98th percentile ranges of the points, so a few
+outliers neither inflate the box nor rotate it (the area that is minimised uses the same percentile
+extents). Everything has static shapes, so `obb_candidates` jits and vmaps.
+
+Candidates. Face f has outward normal n (box frame), an in-face axis t1 and a second in-face axis t2
+(top: n = +z, t1 = box x, t2 = box y; sides: n = +-x or +-y, t1 = up x n, t2 = up). At yaw psi the
+gripper's closing axis is X = cos(psi) t1 + sin(psi) t2, its approach is Z = -n (towards the box),
+Y = Z x X. Depth d: the anchor is `face centre + d * n`, so d <= 0 moves the open-box centre into
+the object; for the top face "d = -0.04" means the anchor lies 4 cm below the top face, on the
+vertical line through the top face's centre. The pose is `T = [R, anchor - R @ ctr_open]`, so
+`T @ ctr_open = anchor`.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+COARSE_ANGLES = 90  # grid over [0, pi/2) for the footprint rectangle's orientation
+FINE_ANGLES = 41  # refinement grid within +-1 coarse step of the coarse optimum
+PERCENTILES = (2.0, 98.0)  # extents are percentile ranges (REFERENCE.md: 2nd-98th)
+DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
+
+
+def up_frame(gravity) -> jax.Array:
+    """Rotation `R_world_up` whose third column is the up direction `-gravity / |gravity|`.
+
+    Args:
+      gravity: (3,) gravity direction in the world frame (any non-zero length).
+
+    Returns:
+      (3, 3) rotation; for gravity (0, 0, -1) it is the identity (the world is already z-up). The
+      first axis is world x projected on the horizontal plane (world y when up is within about 25
+      degrees of world x, where the projection would be short and ill-conditioned).
+    """
+    g = jnp.asarray(gravity, dtype=jnp.float32)
+    up = -g / jnp.linalg.norm(g)
+    helper = jnp.where(jnp.abs(up[0]) > 0.9, jnp.array([0.0, 1.0, 0.0]), jnp.array([1.0, 0.0, 0.0]))
+    e1 = helper - jnp.dot(helper, up) * up
+    e1 = e1 / jnp.linalg.norm(e1)
+    e2 = jnp.cross(up, e1)
+    return jnp.stack([e1, e2, up], axis=1)
+
+
+def _percentile_range(x: jax.Array, axis: int = -1) -> tuple[jax.Array, jax.Array]:
+    lo, hi = jnp.quantile(x, jnp.array(PERCENTILES) / 100.0, axis=axis)
+    return lo, hi
+
+
+def min_area_rectangle(xy: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Minimum-area rectangle of 2-d points, searched on a fixed angle grid (module docstring).
+
+    Args:
+      xy: (P, 2) points, metres.
+
+    Returns:
+      angle: () radians in [0, pi/2), the direction of the rectangle's first axis u = (cos, sin).
+      centre: (2,) the rectangle centre (midpoint of the percentile ranges), in xy's frame.
+      extents: (2,) percentile extents along u and along v = (-sin, cos), metres.
+    """
+
+    def area(angles):
+        c, s = jnp.cos(angles), jnp.sin(angles)
+        a = xy[:, 0][None] * c[:, None] + xy[:, 1][None] * s[:, None]  # (A, P) along u
+        b = -xy[:, 0][None] * s[:, None] + xy[:, 1][None] * c[:, None]  # (A, P) along v
+        (alo, ahi), (blo, bhi) = _percentile_range(a), _percentile_range(b)
+        return (ahi - alo) * (bhi - blo)
+
+    step = (jnp.pi / 2) / COARSE_ANGLES
+    coarse = jnp.arange(COARSE_ANGLES, dtype=xy.dtype) * step
+    best = coarse[jnp.argmin(area(coarse))]
+    fine = best + jnp.linspace(-step, step, FINE_ANGLES, dtype=xy.dtype)
+    # The area has period pi/2, so wrapping the refined angle back into [0, pi/2) only swaps
+    # which axis is called u; the extents below are measured at the wrapped angle.
+    angle = jnp.mod(fine[jnp.argmin(area(fine))], jnp.pi / 2)
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    u, v = jnp.stack([c, s]), jnp.stack([-s, c])
+    (alo, ahi), (blo, bhi) = _percentile_range(xy @ u), _percentile_range(xy @ v)
+    centre = 0.5 * (alo + ahi) * u + 0.5 * (blo + bhi) * v
+    return angle, centre, jnp.stack([ahi - alo, bhi - blo])
+
+
+def oriented_box(points: jax.Array, gravity=(0.0, 0.0, -1.0)) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """Gravity-aligned oriented bounding box of a cloud.
+
+    Args:
+      points: (P, 3) metres, world frame.
+      gravity: (3,) gravity direction in the world frame.
+
+    Returns:
+      R_world_box: (3, 3) columns u, v (horizontal footprint axes) and up.
+      centre: (3,) box centre in the world frame, metres.
+      extents: (3,) percentile extents along u, v and up, metres.
+    """
+    points = jnp.asarray(points, dtype=jnp.float32)
+    R_up = up_frame(gravity)
+    p = points @ R_up  # rows are the points in the up frame
+    angle, centre_xy, ext_xy = min_area_rectangle(p[:, :2])
+    zlo, zhi = _percentile_range(p[:, 2])
+    c, s = jnp.cos(angle), jnp.sin(angle)
+    R_up_box = jnp.stack(
+        [jnp.stack([c, s, 0.0 * c]), jnp.stack([-s, c, 0.0 * c]), jnp.array([0.0, 0.0, 1.0])], axis=1
+    )
+    centre_up = jnp.concatenate([centre_xy, (0.5 * (zlo + zhi))[None]])
+    extents = jnp.concatenate([ext_xy, (zhi - zlo)[None]])
+    return R_up @ R_up_box, R_up @ centre_up, extents
+
+
+# Faces in the box frame: (outward normal n, in-face axis t1, in-face axis t2), t1 = up x n for sides.
+_TOP_FACE = ((0, 0, 1), (1, 0, 0), (0, 1, 0))
+_SIDE_FACES = (
+    ((1, 0, 0), (0, 1, 0), (0, 0, 1)),
+    ((-1, 0, 0), (0, -1, 0), (0, 0, 1)),
+    ((0, 1, 0), (-1, 0, 0), (0, 0, 1)),
+    ((0, -1, 0), (1, 0, 0), (0, 0, 1)),
+)
+
+
+@functools.partial(jax.jit, static_argnames=("sides", "yaws", "depths"))
+def obb_candidates(
+    points: jax.Array,
+    descriptor: jax.Array,
+    *,
+    gravity=(0.0, 0.0, -1.0),
+    sides: bool = False,
+    yaws: int = 36,
+    depths: tuple[float, ...] = DEFAULT_DEPTHS,
+) -> tuple[jax.Array, jax.Array]:
+    """Grasp candidates on the faces of the cloud's gravity-aligned bounding box.
+
+    Args:
+      points: (P, 3) object cloud, metres, in the (z-up unless `gravity` says otherwise) world frame.
+      descriptor: (12,) gripper descriptor `[ext_open, ctr_open, ext_half, ctr_half]`, metres.
+      gravity: (3,) gravity direction in the world frame; the default means z-up.
+      sides: also the four side faces (horizontal approaches pointing into the box).
+      yaws: number of rotations about the approach axis, evenly spaced over [0, 2 pi) (static).
+      depths: anchor offsets along the face's outward normal, metres; <= 0 is into the object
+        (static; see the module docstring for the exact meaning).
+
+    Returns:
+      poses: (C, 4, 4) `T_world_grasp`, C = F * yaws * len(depths), F = 5 with sides else 1; the
+        index is `(face * yaws + yaw) * len(depths) + depth`, face 0 the top, then +u, -u, +v, -v.
+      valid: (C,) bool, False where the box's width along the closing axis (|cos psi| e_t1 +
+        |sin psi| e_t2) exceeds the opening `ext_open[0]`, and everywhere when all three box extents
+        exceed the opening (the release skips the expert then; per-candidate widths already imply it,
+        since every width is at least the smaller of its face's two extents).
+    """
+    descriptor = jnp.asarray(descriptor, dtype=jnp.float32)
+    opening, ctr_open = descriptor[0], descriptor[3:6]
+    R_wb, centre, ext = oriented_box(points, gravity)
+
+    faces = (_TOP_FACE,) + (_SIDE_FACES if sides else ())
+    n, t1, t2 = (jnp.array([f[i] for f in faces], dtype=jnp.float32) for i in range(3))  # (F, 3) each
+    half_n = 0.5 * jnp.abs(n) @ ext  # (F,) distance from the centre to each face
+    e1, e2 = jnp.abs(t1) @ ext, jnp.abs(t2) @ ext  # (F,) face extents along t1 and t2
+
+    psi = jnp.arange(yaws, dtype=jnp.float32) * (2 * jnp.pi / yaws)
+    cos, sin = jnp.cos(psi), jnp.sin(psi)
+    X = cos[None, :, None] * t1[:, None] + sin[None, :, None] * t2[:, None]  # (F, Y, 3), box frame
+    Z = jnp.broadcast_to(-n[:, None], X.shape)
+    Y = jnp.cross(Z, X)
+    R = R_wb @ jnp.stack([X, Y, Z], axis=-1)  # (F, Y, 3, 3) gripper axes in the world frame
+
+    d = jnp.asarray(depths, dtype=jnp.float32)
+    anchor_box = (half_n[:, None] + d[None])[..., None] * n[:, None]  # (F, D, 3)
+    anchor = centre + anchor_box @ R_wb.T  # (F, D, 3) world
+    t = anchor[:, None] - jnp.einsum("fyij,j->fyi", R, ctr_open)[:, :, None]  # (F, Y, D, 3)
+
+    F, Yn, D = len(faces), yaws, len(depths)
+    T = jnp.zeros((F, Yn, D, 4, 4), jnp.float32)
+    T = T.at[..., :3, :3].set(jnp.broadcast_to(R[:, :, None], (F, Yn, D, 3, 3)))
+    T = T.at[..., :3, 3].set(t).at[..., 3, 3].set(1.0)
+
+    width = jnp.abs(cos)[None] * e1[:, None] + jnp.abs(sin)[None] * e2[:, None]  # (F, Y)
+    fits = (width <= opening) & ~jnp.all(ext > opening)
+    valid = jnp.broadcast_to(fits[:, :, None], (F, Yn, D))
+    return T.reshape(-1, 4, 4), valid.reshape(-1)
+
+
+@functools.partial(jax.jit, static_argnames=("chunk",))
+def scene_collision_free(
+    grasps: jax.Array,
+    gripper_points: jax.Array,
+    scene: jax.Array,
+    threshold: float = 0.02,
+    chunk: int = 256,
+) -> jax.Array:
+    """Grasps whose gripper points keep at least `threshold` from every scene point.
+
+    Args:
+      grasps: (K, 4, 4) `T_frame_grasp`, metres.
+      gripper_points: (M, 3) points on the open gripper in its base frame (REFERENCE.md: 2000 on
+        the mesh), metres.
+      scene: (S, 3) obstacle points in the grasps' frame with the target removed (`remove_target`;
+        REFERENCE.md caps it at 8192), metres.
+      threshold: minimum clearance, metres (strict: a point exactly at `threshold` is free).
+      chunk: grasps per `lax.map` step (static). K is padded with identity poses to a multiple.
+
+    Returns:
+      (K,) bool, True when no transformed gripper point is within `threshold` of a scene point.
+
+    Memory: one step holds at most chunk * M * S squared distances (float32, 4 bytes each): with
+    the release's M = 2000 and S = 8192 that is 65 MB per grasp, 16.8 GB at chunk = 256, so lower
+    `chunk` on small devices. The distance is written per coordinate (elementwise ops feeding one
+    min-reduction) so XLA can fuse it into the reduction instead of materialising the block; on
+    CPU (jaxlib 0.10.2) it does: M = 2000, S = 8192 compile to 0.5 MB of temporaries at chunk = 8
+    and 1.6 MB at chunk = 32 (`.lower(...).compile().memory_analysis()`); GPU is not yet checked.
+    """
+    grasps = jnp.asarray(grasps, dtype=jnp.float32)
+    gripper_points = jnp.asarray(gripper_points, dtype=jnp.float32)
+    scene = jnp.asarray(scene, dtype=jnp.float32)
+    K, M, S = grasps.shape[0], gripper_points.shape[0], scene.shape[0]
+    if K == 0 or M == 0 or S == 0:  # nothing to collide with (shapes are static)
+        return jnp.ones((K,), bool)
+    chunk = max(1, min(chunk, K))
+    pad = (-K) % chunk
+    padded = jnp.concatenate([grasps, jnp.broadcast_to(jnp.eye(4, dtype=jnp.float32), (pad, 4, 4))])
+
+    def min_sq_dist(Ts):  # (chunk, 4, 4) -> (chunk,)
+        g = jnp.einsum("kij,mj->kmi", Ts[:, :3, :3], gripper_points) + Ts[:, None, :3, 3]  # (c, M, 3)
+        d2 = sum((g[:, :, None, i] - scene[None, None, :, i]) ** 2 for i in range(3))  # (c, M, S)
+        return jnp.min(d2, axis=(1, 2))
+
+    d2 = lax.map(min_sq_dist, padded.reshape(-1, chunk, 4, 4)).reshape(-1)[:K]
+    return d2 >= jnp.asarray(threshold, jnp.float32) ** 2
+
+
+def remove_target(scene: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray:
+    """Scene points farther than `radius` from every target point (the target is no obstacle).
+
+    Args:
+      scene: (S, 3) scene cloud, metres.
+      target: (P, 3) target object's cloud in the same frame, metres.
+      radius: metres; a scene point at distance <= radius from the target is dropped.
+
+    Returns:
+      (S', 3) the kept scene points, in their original order (a variable count: numpy, not jit).
+    """
+    from scipy.spatial import cKDTree
+
+    scene = np.asarray(scene).reshape(-1, 3)
+    target = np.asarray(target, dtype=np.float64).reshape(-1, 3)
+    if len(scene) == 0 or len(target) == 0:
+        return scene.copy()
+    # The bound is a hair above radius so points at exactly radius are found (and dropped);
+    # points beyond it come back with distance inf.
+    bound = radius * (1 + 1e-9) + 1e-12
+    dist, _ = cKDTree(target).query(scene.astype(np.float64), k=1, distance_upper_bound=bound)
+    return scene[~(dist <= radius)]
