@@ -13,6 +13,9 @@ Public surface (metres, radians; grasps are 4x4 `T_frame_grasp`, the gripper bas
   TrainConfig, TrainState, train, load_state
                        the resumable, data-parallel training run in a workdir
                        (`python -m experiments.train`)
+  load, sample, Grasps, Model
+                       grasps for a cloud and a gripper (Gripper or 12-d descriptor): diffusion
+                       and bounding-box experts ranked by the discriminator, top-k, opening
   pose_to_vector, vector_to_pose
                        the 6-d diffusion vector [t * kappa, so(3) log / pi]
 """
@@ -26,11 +29,14 @@ from gxjax._src.models import (
     init_params,
     score,
 )
+from gxjax._src.sample import Grasps, Model, load, sample
 from gxjax._src.se3 import pose_to_vector, vector_to_pose
 from gxjax._src.train import TrainConfig, TrainState, load_state, train
 
 __all__ = [
     "DataConfig",
+    "Grasps",
+    "Model",
     "GraspDataset",
     "ModelConfig",
     "TrainConfig",
@@ -39,8 +45,10 @@ __all__ = [
     "generate",
     "generator_loss",
     "init_params",
+    "load",
     "load_state",
     "pose_to_vector",
+    "sample",
     "score",
     "train",
     "vector_to_pose",

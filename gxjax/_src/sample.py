@@ -1,0 +1,217 @@
+"""`gxjax.load` and `gxjax.sample`: grasps for a point cloud and a gripper, for user code.
+
+The pipeline (REFERENCE.md "Inference"), host side then one jitted call:
+1. input checks (numpy): a (N, 3) finite cloud of at least `MIN_POINTS` points in metres (a cloud
+   wider than `MAX_EXTENT` m is taken for millimetres and refused), a 12-d descriptor;
+2. outlier removal: points whose mean L1 distance to their 20 nearest neighbours is 1.4 cm or more
+   are dropped (the official filter), unless that would leave fewer than `MIN_POINTS`;
+3. resampling to the model's fixed point count P (with replacement when fewer): a new N never
+   recompiles, and the draw is a function of the key, so results are deterministic;
+4. jitted: the diffusion expert (`models.generate`, `num_grasps` samples) and, with planner "moe",
+   the bounding-box expert (`experts.obb_candidates` on the cloud, z-up by `gravity`); the
+   discriminator scores the union; invalid box candidates score -inf; the global top-k by score.
+Scores are discriminator probabilities (sigmoid of the logit). `threshold` drops grasps below it
+after the top-k (so `poses` may hold fewer than `topk` rows).
+
+`opening` is what to command before closing: for a `procgrip.Gripper` (anything with `q` and
+`open`), its open joint values q(0) (K, J); for a raw descriptor, the jaw opening ext_open[0] in m
+(K, 1). Frames: grasps come back as `T_caller_grasp`, in the frame of the input points.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gxjax._src import experts, models
+from gxjax._src.diffusion import DiffusionConfig
+from gxjax._src.encoders import PointNetConfig
+
+MIN_POINTS = 32
+MAX_EXTENT = 5.0  # m: a cloud wider than this is almost surely in millimetres
+OUTLIER_NEIGHBOURS = 20
+OUTLIER_DISTANCE = 0.014  # m, mean L1 distance to the nearest neighbours (the official filter)
+EXPERTS = ("diffusion", "obb")
+PLANNERS = ("moe", "diffusion", "obb")
+FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Model:
+    """A trained model: parameters (with both kappas), the network config and the cloud size P."""
+
+    params: dict
+    config: models.ModelConfig
+    num_points: int
+    step: int = -1
+    source: str = ""
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Grasps:
+    """Sampled grasps, best first. poses (K, 4, 4) T_caller_grasp (m); scores (K,) probability;
+    expert (K,) int32 index into `EXPERTS`; opening (K, J) joint values or (K, 1) width in m."""
+
+    poses: jax.Array
+    scores: jax.Array
+    expert: jax.Array
+    opening: jax.Array
+
+    def __len__(self) -> int:
+        return int(self.poses.shape[0])
+
+
+def _model_config(record: dict) -> models.ModelConfig:
+    """Rebuild the `ModelConfig` of a workdir's config.json (JSON turned tuples into lists)."""
+
+    def tuples(d: dict) -> dict:
+        return {k: tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
+                for k, v in d.items()}
+
+    m = dict(record["train"]["model"])
+    m["pointnet"] = PointNetConfig(**tuples(m["pointnet"]))
+    m["disc_pointnet"] = PointNetConfig(**tuples(m["disc_pointnet"]))
+    m["diffusion"] = DiffusionConfig(**m["diffusion"])
+    return models.ModelConfig(**m)
+
+
+def load(path=None, step: int | None = None) -> Model:
+    """The model of a training workdir (`python -m experiments.train --workdir`), latest checkpoint
+    unless `step` is given. `path=None` asks for the shipped checkpoint, which is not published yet."""
+    if path is None:
+        raise FileNotFoundError("no shipped gxjax checkpoint yet: pass a training workdir "
+                                "(python -m experiments.train --workdir DIR)")
+    import orbax.checkpoint as ocp
+
+    from gxjax._src import train as train_mod
+
+    workdir = Path(path).resolve()
+    config_path = workdir / "config.json"
+    if not config_path.exists():
+        raise FileNotFoundError(f"{workdir} is not a training workdir (no config.json)")
+    record = json.loads(config_path.read_text())
+    cfg = _model_config(record)
+    manager = ocp.CheckpointManager(workdir / "checkpoints")
+    step = manager.latest_step() if step is None else step
+    if step is None:
+        raise FileNotFoundError(f"{workdir} has no checkpoint")
+    tcfg = dataclasses.replace(train_mod.TrainConfig.ci(), model=cfg)
+    abstract = jax.eval_shape(lambda: train_mod.init_state(tcfg, record["kappa_gen"], record["kappa_disc"]))
+    state = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    manager.close()
+    num_points = int(record["train"]["data"]["num_points"])
+    return Model(params=state.model_params(), config=cfg, num_points=num_points, step=int(step), source=str(workdir))
+
+
+def _descriptor_of(gripper) -> tuple[np.ndarray, int, np.ndarray]:
+    """(descriptor (12,), family index, opening (J,) or (1,)) of a Gripper or a raw descriptor."""
+    if hasattr(gripper, "descriptor") and hasattr(gripper, "q"):
+        family = FAMILIES.index(gripper.family) if gripper.family in FAMILIES else 0
+        return np.asarray(gripper.descriptor, np.float32), family, np.asarray(gripper.q(0.0), np.float32)
+    d = np.asarray(gripper, np.float32)
+    if d.shape != (12,):
+        raise ValueError(f"gripper must be a procgrip.Gripper or a 12-d descriptor, got shape {d.shape}")
+    if not np.all(np.isfinite(d)):
+        raise ValueError("the gripper descriptor contains NaN or inf")
+    if np.any(d[:3] <= 0) or d[0] > 1.0:
+        raise ValueError(f"the descriptor's open box extents {d[:3]} must be positive metres (< 1 m)")
+    return d, 0, d[:1].copy()
+
+
+def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Check, filter outliers and resample a cloud to (num_points, 3) float32 (module docstring)."""
+    p = np.asarray(points, np.float64)
+    if p.ndim != 2 or p.shape[1] != 3:
+        raise ValueError(f"points must be (N, 3), got {p.shape}")
+    if len(p) == 0:
+        raise ValueError("the point cloud is empty")
+    if not np.all(np.isfinite(p)):
+        raise ValueError("the point cloud contains NaN or inf")
+    if len(p) < MIN_POINTS:
+        raise ValueError(f"the point cloud has {len(p)} points; at least {MIN_POINTS} are needed")
+    extent = float(np.max(np.ptp(p, axis=0)))
+    if extent > MAX_EXTENT:
+        raise ValueError(f"the point cloud spans {extent:.1f} units: it looks like millimetres; pass metres")
+    from scipy.spatial import cKDTree
+
+    k = min(OUTLIER_NEIGHBOURS + 1, len(p))
+    dist, _ = cKDTree(p).query(p, k=k, p=1)
+    keep = dist[:, 1:].mean(axis=1) < OUTLIER_DISTANCE
+    if keep.sum() >= MIN_POINTS:
+        p = p[keep]
+    idx = rng.choice(len(p), size=num_points, replace=len(p) < num_points)
+    return p[idx].astype(np.float32)
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
+def _core(params, cfg, points, descriptor, family, key, *, num_grasps, topk, planner, gravity):
+    """points (P, 3), descriptor (12,), family () -> (poses (K, 4, 4), logits (K,), expert (K,))."""
+    pts, desc, fam = points[None], descriptor[None], family[None]
+    candidates, valid, source = [], [], []
+    if planner in ("moe", "diffusion"):
+        gen = models.generate(params, cfg, pts, desc, fam, key, num_grasps)[0]
+        candidates.append(gen)
+        valid.append(jnp.ones(num_grasps, bool))
+        source.append(jnp.zeros(num_grasps, jnp.int32))
+    if planner in ("moe", "obb"):
+        box, ok = experts.obb_candidates(points, descriptor, gravity=gravity)
+        candidates.append(box)
+        valid.append(ok)
+        source.append(jnp.ones(box.shape[0], jnp.int32))
+    poses = jnp.concatenate(candidates)
+    logits = models.score(params, cfg, pts, desc, fam, poses[None])[0]
+    logits = jnp.where(jnp.concatenate(valid), logits, -jnp.inf)
+    k = min(topk, poses.shape[0])
+    top, order = jax.lax.top_k(logits, k)
+    return poses[order], top, jnp.concatenate(source)[order]
+
+
+def sample(
+    model: Model,
+    points,
+    gripper,
+    key,
+    num_grasps: int = 200,
+    topk: int = 100,
+    threshold: float | None = None,
+    planner: str = "moe",
+    gravity=(0.0, 0.0, -1.0),
+) -> Grasps:
+    """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
+
+    num_grasps: diffusion samples; topk: grasps kept (over the union of the experts); threshold:
+    drop grasps scoring below it; planner: "moe" (diffusion + bounding box), "diffusion" or "obb";
+    gravity: (3,) the world's down direction for the box expert (z-up by default).
+    Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
+    """
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
+    if num_grasps < 1 or topk < 1:
+        raise ValueError("num_grasps and topk must be >= 1")
+    key = jax.random.key(int(key)) if isinstance(key, (int, np.integer)) else key
+    seed = np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()
+    cloud = prepare_points(points, model.num_points, np.random.default_rng([int(w) for w in seed]))
+    descriptor, family, opening = _descriptor_of(gripper)
+    poses, logits, expert = _core(
+        model.params, model.config, jnp.asarray(cloud), jnp.asarray(descriptor), jnp.int32(family), key,
+        num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+    )
+    scores = jax.nn.sigmoid(logits)
+    keep = jnp.isfinite(logits)
+    if threshold is not None:
+        keep = keep & (scores >= threshold)
+    keep = np.asarray(keep)
+    n = int(keep.sum())
+    return Grasps(
+        poses=poses[keep],
+        scores=scores[keep],
+        expert=expert[keep],
+        opening=jnp.broadcast_to(jnp.asarray(opening), (n, len(opening))),
+    )

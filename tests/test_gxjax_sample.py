@@ -1,0 +1,100 @@
+"""gxjax.load / gxjax.sample: shapes, frames, no recompilation, planners, bad input."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+
+import gxjax
+from gxjax._src import sample as sample_mod
+from gxjax._src.train import TrainConfig
+
+
+@pytest.fixture(scope="module")
+def model(tmp_path_factory):
+    """A ci model: 1 step on a real labelled folder (C backend), loaded from its workdir."""
+    import mjx_label
+    from experiments.label import make_grippers
+
+    data = tmp_path_factory.mktemp("labels")
+    objects = [mjx_label.load_object("procedural", i) for i in range(6)]
+    mjx_label.label_run(data, make_grippers(1), objects, 16, seed=0, backend="c", objects_per_shard=6, progress=False)
+    workdir = tmp_path_factory.mktemp("run") / "run"
+    gxjax.train(dataclasses.replace(TrainConfig.ci(), steps=2), data, workdir, stop_at=1, progress=False)
+    return gxjax.load(workdir)
+
+
+def _box_cloud(n=400, seed=0, offset=(0.0, 0.0, 0.0)) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-1, 1, (n, 3)) * (0.03, 0.02, 0.04)
+    face = rng.integers(0, 3, n)
+    p[np.arange(n), face] = np.sign(p[np.arange(n), face]) * np.array([0.03, 0.02, 0.04])[face]
+    return p + np.asarray(offset)
+
+
+DESCRIPTOR = np.array([0.08, 0.02, 0.02, 0.0, 0.0, 0.1, 0.04, 0.02, 0.02, 0.0, 0.0, 0.1], np.float32)
+
+
+def test_load_reads_the_workdir(model):
+    assert model.step == 1 and model.num_points == TrainConfig.ci().data.num_points
+    assert float(model.params["kappa_gen"]) > 0
+    with pytest.raises(FileNotFoundError, match="shipped"):
+        gxjax.load()
+
+
+def test_sample_shapes_frames_and_no_recompilation(model):
+    key = jax.random.key(0)
+    g = gxjax.sample(model, _box_cloud(), DESCRIPTOR, key, num_grasps=16, topk=8)
+    assert g.poses.shape == (8, 4, 4) and g.scores.shape == (8,) and g.expert.shape == (8,)
+    assert g.opening.shape == (8, 1) and np.allclose(g.opening, 0.08)
+    rot = np.asarray(g.poses[:, :3, :3])
+    assert np.allclose(rot @ np.swapaxes(rot, 1, 2), np.eye(3), atol=1e-4)
+    assert np.all(np.diff(np.asarray(g.scores)) <= 1e-7)  # best first
+    assert np.all((np.asarray(g.scores) >= 0) & (np.asarray(g.scores) <= 1))
+    # a translated cloud gives the translated diffusion grasps (same key, same resampling)
+    shift = np.array([0.3, -0.2, 0.5])
+    d0 = gxjax.sample(model, _box_cloud(), DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    d1 = gxjax.sample(model, _box_cloud(offset=shift), DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    assert np.allclose(np.asarray(d1.poses[:, :3, 3]), np.asarray(d0.poses[:, :3, 3]) + shift, atol=2e-4)
+    assert np.allclose(np.asarray(d1.poses[:, :3, :3]), np.asarray(d0.poses[:, :3, :3]), atol=1e-4)
+    # another point count and other values: no new compile
+    before = sample_mod._core._cache_size()
+    gxjax.sample(model, _box_cloud(n=333, seed=4), DESCRIPTOR, jax.random.key(5), num_grasps=16, topk=8)
+    assert sample_mod._core._cache_size() == before
+
+
+def test_planners_and_threshold(model):
+    cloud = _box_cloud()
+    obb = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=20, planner="obb")
+    assert len(obb) > 0 and np.all(np.asarray(obb.expert) == 1)
+    diff = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=4, planner="diffusion")
+    assert np.all(np.asarray(diff.expert) == 0)
+    moe = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=400, planner="moe")
+    assert set(np.unique(np.asarray(moe.expert))) <= {0, 1} and len(moe) >= len(diff)
+    none = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=4, threshold=1.01)
+    assert len(none) == 0
+
+
+def test_bad_input_is_refused(model):
+    with pytest.raises(ValueError, match="empty"):
+        gxjax.sample(model, np.zeros((0, 3)), DESCRIPTOR, 0)
+    with pytest.raises(ValueError, match="NaN"):
+        gxjax.sample(model, np.full((100, 3), np.nan), DESCRIPTOR, 0)
+    with pytest.raises(ValueError, match="at least"):
+        gxjax.sample(model, np.zeros((5, 3)), DESCRIPTOR, 0)
+    with pytest.raises(ValueError, match="millimetres"):
+        gxjax.sample(model, _box_cloud() * 1000.0, DESCRIPTOR, 0)
+    with pytest.raises(ValueError, match="12-d"):
+        gxjax.sample(model, _box_cloud(), DESCRIPTOR[:6], 0)
+    with pytest.raises(ValueError, match="planner"):
+        gxjax.sample(model, _box_cloud(), DESCRIPTOR, 0, planner="dtr")
+
+
+def test_outliers_are_removed():
+    cloud = _box_cloud(n=3000)  # the official 1.4 cm filter assumes a depth-camera density
+    noisy = np.concatenate([cloud, [[1.0, 1.0, 1.0], [-1.0, 0.5, 0.2]]])
+    out = sample_mod.prepare_points(noisy, 512, np.random.default_rng(0))
+    assert out.shape == (512, 3) and np.abs(out).max() < 0.05
