@@ -98,3 +98,23 @@ def test_outliers_are_removed():
     noisy = np.concatenate([cloud, [[1.0, 1.0, 1.0], [-1.0, 0.5, 0.2]]])
     out = sample_mod.prepare_points(noisy, 512, np.random.default_rng(0))
     assert out.shape == (512, 3) and np.abs(out).max() < 0.05
+
+
+def test_scene_filter_drops_grasps_inside_clutter(model):
+    import procgrip
+
+    gripper = procgrip.generate("parallel_2f", 1)
+    cloud = _box_cloud()
+    free = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion")
+    assert free.opening.shape == (8, len(gripper.joints))
+    far = np.random.default_rng(0).uniform(-0.05, 0.05, (500, 3)) + [5.0, 5.0, 5.0]
+    kept = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=far)
+    assert len(kept) == 8
+    # a dense shell of clutter all around the object: no gripper fits
+    g = np.linspace(-0.4, 0.4, 25)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    shell = grid[np.abs(grid).max(axis=1) > 0.06]
+    boxed = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=shell)
+    assert len(boxed) == 0
+    with pytest.raises(ValueError, match="gripper_points"):
+        gxjax.sample(model, cloud, DESCRIPTOR, 3, scene_points=far)

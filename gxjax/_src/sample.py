@@ -13,6 +13,13 @@ The pipeline (REFERENCE.md "Inference"), host side then one jitted call:
 Scores are discriminator probabilities (sigmoid of the logit). `threshold` drops grasps below it
 after the top-k (so `poses` may hold fewer than `topk` rows).
 
+Scene filter (`scene_points`): the scene cloud minus the points within `TARGET_RADIUS` of the
+target cloud (the target is what the fingers must touch), subsampled or padded (by repetition, which
+changes no distance) to `SCENE_POINTS`, against `GRIPPER_POINTS` points on the gripper's collision
+geometry at its open state (`Gripper.surface_points`; pass `gripper_points` with a raw
+descriptor); a grasp with any gripper point within `collision_threshold` (2 cm, the official
+value) of the scene is dropped (`experts.scene_collision_free`, chunked JAX).
+
 `opening` is what to command before closing: for a `procgrip.Gripper` (anything with `q` and
 `open`), its open joint values q(0) (K, J); for a raw descriptor, the jaw opening ext_open[0] in m
 (K, 1). Frames: grasps come back as `T_caller_grasp`, in the frame of the input points.
@@ -40,6 +47,9 @@ OUTLIER_DISTANCE = 0.014  # m, mean L1 distance to the nearest neighbours (the o
 EXPERTS = ("diffusion", "obb")
 PLANNERS = ("moe", "diffusion", "obb")
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
+SCENE_POINTS = 8192  # the official cap on the scene cloud
+GRIPPER_POINTS = 2000  # points on the gripper for the scene filter (official)
+TARGET_RADIUS = 0.005  # m: scene points this close to the target cloud belong to the target
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -183,12 +193,17 @@ def sample(
     threshold: float | None = None,
     planner: str = "moe",
     gravity=(0.0, 0.0, -1.0),
+    scene_points=None,
+    gripper_points=None,
+    collision_threshold: float = 0.02,
 ) -> Grasps:
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
     num_grasps: diffusion samples; topk: grasps kept (over the union of the experts); threshold:
     drop grasps scoring below it; planner: "moe" (diffusion + bounding box), "diffusion" or "obb";
-    gravity: (3,) the world's down direction for the box expert (z-up by default).
+    gravity: (3,) the world's down direction for the box expert (z-up by default);
+    scene_points: (S, 3) scene cloud in the same frame (module docstring) to drop colliding grasps;
+    gripper_points: (M, 3) points on the open gripper in its base frame (default: the Gripper's own).
     Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
     """
     if planner not in PLANNERS:
@@ -207,6 +222,9 @@ def sample(
     keep = jnp.isfinite(logits)
     if threshold is not None:
         keep = keep & (scores >= threshold)
+    if scene_points is not None:
+        keep = keep & _collision_free(poses, gripper, gripper_points, scene_points, points, collision_threshold,
+                                      np.random.default_rng([int(w) for w in seed] + [7]))
     keep = np.asarray(keep)
     n = int(keep.sum())
     return Grasps(
@@ -215,3 +233,21 @@ def sample(
         expert=expert[keep],
         opening=jnp.broadcast_to(jnp.asarray(opening), (n, len(opening))),
     )
+
+
+def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, rng) -> jax.Array:
+    """(K,) bool: no gripper point of a grasp within `threshold` of the scene (target removed)."""
+    if gripper_points is None:
+        if not hasattr(gripper, "surface_points"):
+            raise ValueError("the scene filter needs gripper_points (M, 3) when the gripper is a raw descriptor")
+        gripper_points = gripper.surface_points(GRIPPER_POINTS)
+    gripper_points = np.asarray(gripper_points, np.float32)
+    scene = np.asarray(scene_points, np.float64)
+    if scene.ndim != 2 or scene.shape[1] != 3 or not np.all(np.isfinite(scene)):
+        raise ValueError(f"scene_points must be a finite (S, 3) array, got shape {scene.shape}")
+    scene = experts.remove_target(scene, np.asarray(target, np.float64), TARGET_RADIUS)
+    if len(scene) == 0:
+        return jnp.ones(poses.shape[0], bool)
+    idx = rng.choice(len(scene), SCENE_POINTS, replace=len(scene) < SCENE_POINTS)
+    return experts.scene_collision_free(poses, jnp.asarray(gripper_points), jnp.asarray(scene[idx], jnp.float32),
+                                        threshold=float(threshold))

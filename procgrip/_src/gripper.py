@@ -112,6 +112,26 @@ class Gripper:
         """qpos addresses of `joints` in `model` (names as in this gripper's own MJCF)."""
         return np.array([model.jnt_qposadr[model.joint(j).id] for j in self.joints])
 
+    def surface_points(self, n: int = 2000, s: float = 0.0, seed: int = 0) -> np.ndarray:
+        """(n, 3) points on the collision geometry (each geom's convex hull) at closing state s,
+        in the base frame, metres, area-weighted and deterministic in `seed`: what the scene
+        collision filter of `gxjax.sample` checks against a scene cloud."""
+        import trimesh
+        from scipy.spatial import ConvexHull
+
+        from procgrip._src.geometry import collision_geoms, forward, geom_points
+
+        model = self.model()
+        data = forward(model, self.joint_qpos_indices(model), self.q(s))
+        hulls = []
+        for g in collision_geoms(model):
+            pts = geom_points(model, data, int(g))
+            hull = ConvexHull(pts)
+            hulls.append(trimesh.Trimesh(pts, hull.simplices, process=True).convex_hull)
+        mesh = trimesh.util.concatenate(hulls)
+        points, _ = trimesh.sample.sample_surface(mesh, int(n), seed=int(seed))
+        return np.asarray(points, dtype=np.float64)
+
     # ---- persistence --------------------------------------------------------------------------
     def metadata(self) -> dict[str, Any]:
         """Everything but the MJCF and the meshes, JSON-ready (this is `gripper.json`)."""
