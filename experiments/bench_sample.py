@@ -1,0 +1,83 @@
+"""Latency of `gxjax.sample` (whole call: input checks, outlier filter, resampling, experts,
+discriminator ranking, top-k), for 200 and 2000 grasps, MoE on and off, compile time apart.
+
+  python -m experiments.bench_sample --workdir runs/small --out out/bench_sample
+  python -m experiments.bench_sample --preset full --out out/bench_sample   # untrained weights
+
+Speed does not depend on the weights, so without --workdir the preset's networks are initialised
+at random (kappa 4). The cloud is a 3000-point box surface. Median of --repeats calls after one
+warm-up call per configuration; results to <out>/bench_sample.json and a Markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+import gxjax
+from gxjax._src import models
+from gxjax._src.sample import Model
+from gxjax._src.train import TrainConfig
+
+DESCRIPTOR = np.array([0.08, 0.02, 0.02, 0.0, 0.0, 0.1, 0.04, 0.02, 0.02, 0.0, 0.0, 0.1], np.float32)
+
+
+def box_cloud(n: int = 3000, seed: int = 0) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    half = np.array([0.03, 0.02, 0.04])
+    p = rng.uniform(-1, 1, (n, 3)) * half
+    face = rng.integers(0, 3, n)
+    p[np.arange(n), face] = np.sign(p[np.arange(n), face]) * half[face]
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m experiments.bench_sample", description=__doc__.splitlines()[0])
+    parser.add_argument("--workdir", type=Path, default=None, help="a training workdir (default: random weights)")
+    parser.add_argument("--preset", default="full", choices=["ci", "small", "full"])
+    parser.add_argument("--grasps", type=int, nargs="+", default=[200, 2000])
+    parser.add_argument("--repeats", type=int, default=10)
+    parser.add_argument("--out", type=Path, default=Path("out/bench_sample"))
+    args = parser.parse_args(argv)
+    if args.workdir is not None:
+        model = gxjax.load(args.workdir)
+    else:
+        cfg = TrainConfig.preset(args.preset)
+        model = Model(params=models.init_params(cfg.model, jax.random.key(0), 4.0, 4.0), config=cfg.model,
+                      num_points=cfg.data.num_points, source=f"random {args.preset}")
+    cloud = box_cloud()
+    rows = []
+    for n in args.grasps:
+        for planner in ("diffusion", "moe"):
+            t0 = time.perf_counter()
+            jax.block_until_ready(gxjax.sample(model, cloud, DESCRIPTOR, 0, num_grasps=n, topk=n, planner=planner).poses)
+            first = time.perf_counter() - t0
+            times = []
+            for r in range(args.repeats):
+                t0 = time.perf_counter()
+                jax.block_until_ready(gxjax.sample(model, cloud, DESCRIPTOR, r + 1, num_grasps=n, topk=n,
+                                                   planner=planner).poses)
+                times.append(time.perf_counter() - t0)
+            median = float(np.median(times))
+            rows.append({"grasps": n, "planner": planner, "first_call_seconds": first, "median_seconds": median,
+                         "grasps_per_second": n / median, "device": str(jax.devices()[0].device_kind),
+                         "model": model.source, "points": model.num_points})
+            print(json.dumps(rows[-1]), flush=True)
+    args.out.mkdir(parents=True, exist_ok=True)
+    (args.out / "bench_sample.json").write_text(json.dumps({"host": platform.node(), "results": rows}, indent=1) + "\n")
+    print("| grasps | planner | device | first call s (compile) | median ms | grasps/s |")
+    print("| ---: | --- | --- | ---: | ---: | ---: |")
+    for r in rows:
+        print(f"| {r['grasps']} | {r['planner']} | {r['device']} | {r['first_call_seconds']:.1f} | "
+              f"{1000 * r['median_seconds']:.1f} | {r['grasps_per_second']:.0f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
