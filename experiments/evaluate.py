@@ -1,0 +1,496 @@
+"""Evaluate a grasp method on held-out grippers and objects, every prediction labelled in simulation.
+
+  python -m experiments.evaluate --model DIR|obb|antipodal --grippers procedural:25:5 --objects 10 \\
+      --gt-grasps 200 --pred-grasps 100 --out eval/ [--backend c|mjx|auto] [--seed 0]
+
+Test set (REFERENCE.md "Evaluation"):
+  grippers  `--grippers procedural:OFFSET:N`: N procedural grippers in the training mix (40% parallel_2f,
+            40% revolute_2f, 20% revolute_3f, largest remainders), procgrip seeds OFFSET.. in each
+            family. `experiments.label.make_grippers(n)` uses seeds 0.. per family, so an offset of
+            25 keeps every test gripper out of any training set of up to 62 grippers (its largest
+            family then holds 25 seeds, 0..24). Or a comma list of real names (`procgrip.real_gripper`).
+  objects   the first M procedural objects whose `mjx_label.split_of` is "test" (the held-out 20%).
+
+Ground truth: `mjx_label.label_run` with `--gt-grasps` antipodal candidates per (gripper, object)
+into <out>/ground_truth; its successful grasps are the positives. label_run resumes, so a rerun (or
+another method evaluated into the same <out>) reuses the shards and only labels what is missing.
+
+Methods (predictions per pair, on the object's 2048 surface samples in the object frame):
+  DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=K, topk=K, planner=--planner)`:
+             the discriminator's scores rank the grasps.
+  obb        the bounding-box expert alone (`experts.obb_candidates`, top face, 36 yaws x 5 depths,
+             valid candidates only, so at most 180 grasps). With `--ranker DIR` the model's
+             discriminator ranks them (`gxjax.sample(..., planner="obb")`); without a model there is
+             nothing to score with, so a fixed order ranks them: yaws in van der Corput order (0,
+             180, 90, 270, 45, ... degrees, so any prefix spreads over the turn instead of
+             clustering at yaw 0), and for each yaw the depths in the expert's order (0, -2, -4,
+             -6, -8 cm). The order does not look at the object, so it is a floor for the ranking.
+  antipodal  the labeller's own sampler (`mjx_label.sample_candidates`, K candidates) with a uniform
+             random score: the data-generating distribution without any learned ranking. Its key
+             is a separate stream from the ground truth's, so it does not replay the GT candidates.
+Every prediction is labelled by the same simulator and protocol as the ground truth
+(`mjx_label.label_batch`) and cached as <out>/predictions/<tag>/g{gi:04d}_{gripper}_o{oi:05d}.npz;
+a rerun reuses every cache whose metadata matches (no relabelling).
+
+Keys: the pair (gi, oi) samples its ground truth with `run.pair_key(seed, gi, oi)` (label_run's own
+rule) and its predictions with `fold_in(pair_key(seed, gi, oi), 1)`; the object cloud is the same
+for every method. Everything is deterministic given `--seed`.
+
+Outputs in <out> (tag = "antipodal", "obb", "obb-ranked" or "model-<planner>", or `--tag`):
+  ground_truth/            label_run shards, manifest.json, summary.json
+  predictions/<tag>/*.npz  per pair: poses (K, 4, 4) float64 T_obj_grasp, scores (K,) float64,
+                           success (K,) bool, initial_collision (K,) bool, meta (JSON string:
+                           method, seed, K, backend, protocol version, gripper, object name and hash)
+  <tag>.json               {"config", "pairs": one row per (gripper, object) with the metrics below,
+                           "per_gripper": {gripper: means}, "categories": {family | "all": means},
+                           "mAUC"}; NaN is written as null
+  <tag>.md                 the per-gripper table (one column per gripper, like the paper's Table A1)
+                           and the category table (parallel_2f / revolute_2f / revolute_3f / all,
+                           like Table 1), both from `metrics.summarize`
+  <tag>_pc_<family>.png    precision (y) over coverage (x) of every pair of that family, one line each
+  <tag>_gallery_<gripper>.png
+                           per test gripper, one 3-D panel per object: the cloud and the approach
+                           axes (+Z from the base origin to the open-box centre depth) of the top-5
+                           predictions, green where the simulator held the object, red where not
+Per-pair metrics (`gxjax._src.metrics`; the rows' means are the tables' cells):
+  auc         area under the precision-coverage curve, coverage radius 2 cm (mAUC = its mean over
+              pairs with at least one GT positive; pairs without positives are NaN and left out)
+  top10, top100
+              simulated success rate of the 10 / 100 best-scored predictions (all if fewer)
+  trans_err   median over predictions of the distance (m) to the nearest GT positive
+  rot_err     median over predictions of the geodesic angle (rad) to that same positive, modulo the
+              180-degree turn about Z for two-finger families
+  recall_1cm  share of GT positives with a prediction within 1 cm
+  success_rate  simulated success rate of all predictions; predictions, positives: counts
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+import mjx_label
+import procgrip
+from experiments.gripper_coverage import family_counts
+from gxjax._src import metrics
+
+OBB_YAWS = 36
+TOP_GALLERY = 5
+COVERAGE_RADIUS = 0.02  # m, REFERENCE.md
+RECALL_RADIUS = 0.01  # m, REFERENCE.md
+PREDICTION_FORMAT = "gxjax-eval-prediction-1"
+
+
+# ----------------------------------------------------------------------------------------------
+# Test set
+
+
+def parse_grippers(spec: str) -> list:
+    """Test grippers of a `--grippers` value: "procedural:OFFSET:N" or a comma list of real names."""
+    if spec.startswith("procedural:"):
+        parts = spec.split(":")
+        if len(parts) != 3:
+            raise ValueError(f"--grippers {spec!r}: expected procedural:OFFSET:N")
+        offset, n = int(parts[1]), int(parts[2])
+        if offset < 0 or n < 1:
+            raise ValueError(f"--grippers {spec!r}: OFFSET must be >= 0 and N >= 1")
+        # the mix and the family-major order of make_grippers, seeds shifted off the training ones
+        return [procgrip.generate(f, offset + s) for f, k in family_counts(n).items() for s in range(k)]
+    names = [s.strip() for s in spec.split(",") if s.strip()]
+    if not names:
+        raise ValueError("--grippers is empty")
+    return [procgrip.real_gripper(name) for name in names]
+
+
+def test_objects(m: int, source: str = "procedural") -> list:
+    """The first `m` objects of `source` (index order) whose split is "test"."""
+    out, i = [], 0
+    while len(out) < m:
+        obj = mjx_label.load_object(source, i)
+        if mjx_label.split_of(obj) == "test":
+            out.append(obj)
+        i += 1
+    return out
+
+
+def is_symmetric(gripper) -> bool:
+    """Two-finger grippers: a grasp and its half turn about Z are one grasp (DESIGN.md)."""
+    return str(gripper.family).endswith("_2f")
+
+
+# ----------------------------------------------------------------------------------------------
+# Ground truth
+
+
+def ground_truth(out_dir, grippers, objects, grasps: int, seed: int, backend: str, threads=None,
+                 progress: bool = False) -> dict:
+    """Label the GT candidates (resumable) and return {(gi, oi): positives (Q, 4, 4) float64}."""
+    out_dir = Path(out_dir)
+    mjx_label.label_run(out_dir, grippers, objects, grasps_per_pair=grasps, seed=seed, backend=backend,
+                        threads=threads, progress=progress)
+    manifest = json.loads((out_dir / "manifest.json").read_text())
+    positives = {}
+    for rec in manifest["shards"]:
+        shard = mjx_label.read_shard(out_dir / rec["file"])
+        gi, (start, end) = rec["gripper_index"], rec["objects"]
+        for j in range(end - start):
+            mask = (shard["object_index"] == j) & shard["success"]
+            positives[(gi, start + j)] = np.asarray(shard["poses"][mask], np.float64)
+    return positives
+
+
+# ----------------------------------------------------------------------------------------------
+# Methods: each returns (poses (K', 4, 4) T_obj_grasp, scores (K',), collides (K',) bool or None)
+
+
+def _pair_key(seed: int, gi: int, oi: int):
+    import jax
+
+    from mjx_label._src.run import pair_key
+
+    # stream 1 of the GT pair key: independent of the GT candidates, same rule for every method
+    return jax.random.fold_in(pair_key(seed, gi, oi), 1)
+
+
+def _key_ints(key) -> list[int]:
+    import jax
+
+    return [int(w) for w in np.asarray(jax.random.key_data(key), np.uint32).ravel()]
+
+
+def van_der_corput_order(n: int) -> np.ndarray:
+    """0..n-1 in the order floor(n * radical_inverse_2(k)), k = 0, 1, ..., duplicates dropped."""
+    order, seen, k = [], set(), 0
+    while len(order) < n:
+        r, f, x = 0.0, 0.5, k
+        while x:
+            r += f * (x & 1)
+            x >>= 1
+            f *= 0.5
+        i = int(r * n)
+        if i not in seen:
+            seen.add(i)
+            order.append(i)
+        k += 1
+    return np.asarray(order)
+
+
+def obb_fixed_scores(yaws: int, depths: int) -> np.ndarray:
+    """(yaws * depths,) scores of the expert's candidates (index yaw * depths + depth) for the fixed
+    order (module docstring): higher first, distinct, in (0, 1]."""
+    position = np.empty(yaws * depths)
+    for rank, yaw in enumerate(van_der_corput_order(yaws)):
+        for d in range(depths):
+            position[yaw * depths + d] = rank * depths + d
+    return 1.0 - position / (yaws * depths)
+
+
+def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"):
+    """(tag, predict, identity) for `--model`: predict(gripper, obj, cloud, k, key) -> (poses, scores,
+    collides); identity (a JSON dict: the model's workdir, step and planner) goes into the cache
+    metadata, so a retrained model never reuses an older model's predictions."""
+    if name == "antipodal":
+        def predict(gripper, obj, cloud, k, key):
+            cands = mjx_label.sample_candidates(gripper, obj, k, key)
+            rng = np.random.default_rng(_key_ints(key))
+            return np.asarray(cands.poses, np.float64), rng.random(len(cands.poses)), cands.collides
+        return "antipodal", predict, {}
+
+    if name == "obb" and ranker_dir is None:
+        import jax.numpy as jnp
+
+        from gxjax._src import experts
+
+        depths = len(experts.DEFAULT_DEPTHS)
+        fixed = obb_fixed_scores(OBB_YAWS, depths)
+
+        def predict(gripper, obj, cloud, k, key):
+            poses, valid = experts.obb_candidates(jnp.asarray(cloud, jnp.float32),
+                                                  jnp.asarray(gripper.descriptor, jnp.float32), yaws=OBB_YAWS)
+            poses, valid = np.asarray(poses, np.float64), np.asarray(valid)
+            idx = np.flatnonzero(valid)
+            idx = idx[np.argsort(-fixed[idx], kind="stable")][:k]
+            return poses[idx], fixed[idx], None
+        return "obb", predict, {"obb_yaws": OBB_YAWS}
+
+    import gxjax
+
+    model = gxjax.load(ranker_dir if name == "obb" else model_dir)
+    planner = "obb" if name == "obb" else planner
+
+    def predict(gripper, obj, cloud, k, key):
+        g = gxjax.sample(model, cloud, gripper, key, num_grasps=k, topk=k, planner=planner)
+        return np.asarray(g.poses, np.float64), np.asarray(g.scores, np.float64), None
+    identity = {"model": model.source, "step": model.step, "planner": planner}
+    return ("obb-ranked" if name == "obb" else f"model-{planner}"), predict, identity
+
+
+def oracle_predictions(gt_positives) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A perfect method for sanity checks: the GT positives themselves, scored in input order
+    (1, 1 - 1/Q, ...), all successful by construction (they are the simulator's own positives).
+    Returns (poses (Q, 4, 4), scores (Q,), success (Q,)); `pair_metrics` of them gives AUC 1."""
+    gt = np.asarray(gt_positives, np.float64).reshape(-1, 4, 4)
+    q = len(gt)
+    return gt.copy(), 1.0 - np.arange(q) / max(q, 1), np.ones(q, bool)
+
+
+# ----------------------------------------------------------------------------------------------
+# Predictions, labelled and cached
+
+
+def _write_npz(path: Path, **arrays) -> None:
+    """Atomic: a killed run leaves the old file or none, never half of one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            np.savez(f, **arrays)
+        os.chmod(tmp, 0o644)  # mkstemp makes it owner-only; caches are plain readable outputs
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def _read_cache(path: Path, meta: dict):
+    """(poses, scores, success) of the cache at `path`, or None when it is missing, unreadable
+    (a killed or corrupted write: redone, like a corrupted shard) or made with other settings."""
+    if not path.exists():
+        return None
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if json.loads(str(z["meta"])) != meta:
+                return None
+            return z["poses"], z["scores"], z["success"]
+    except Exception:  # noqa: BLE001 - zipfile, EOF, missing-member and JSON errors alike
+        return None
+
+
+def labelled_predictions(path: Path, meta: dict, predict, gripper, obj, cloud, k, key, backend, threads=None):
+    """The cached predictions of one pair at `path` if its meta matches, else predict, label, write.
+    Returns (poses, scores, success, reused)."""
+    cached = _read_cache(path, meta)
+    if cached is not None:
+        return (*cached, True)
+    poses, scores, collides = predict(gripper, obj, cloud, k, key)
+    poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+    scores = np.asarray(scores, np.float64).reshape(len(poses))
+    if len(poses):
+        label = mjx_label.label_batch(gripper, [obj], [poses], backend,
+                                      collides=None if collides is None else [collides], threads=threads)[0]
+        success, initial = np.asarray(label.success, bool), np.asarray(label.initial_collision, bool)
+    else:
+        success, initial = np.zeros(0, bool), np.zeros(0, bool)
+    _write_npz(path, poses=poses, scores=scores, success=success, initial_collision=initial,
+               meta=np.asarray(json.dumps(meta, sort_keys=True)))
+    return poses, scores, success, False
+
+
+# ----------------------------------------------------------------------------------------------
+# Metrics and reports
+
+
+def pair_metrics(poses, scores, success, gt_positives, symmetric: bool) -> tuple[dict, dict]:
+    """Metrics of one pair (module docstring) and its precision-coverage curve."""
+    poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
+    gt = np.asarray(gt_positives, np.float64).reshape(-1, 4, 4)
+    success = np.asarray(success, bool)
+    pc = metrics.precision_coverage(poses, scores, success, gt, radius=COVERAGE_RADIUS, symmetric=symmetric)
+    trans, rot = metrics.nearest_errors(poses, gt, symmetric=symmetric)
+    k = len(poses)
+
+    def median(x):
+        x = x[~np.isnan(x)]
+        return float(np.median(x)) if len(x) else math.nan
+
+    row = {
+        "auc": pc["auc"],
+        "top10": metrics.topk_success(scores, success, 10) if k else math.nan,
+        "top100": metrics.topk_success(scores, success, 100) if k else math.nan,
+        "trans_err": median(trans),
+        "rot_err": median(rot),
+        "recall_1cm": metrics.recall(poses, gt, radius=RECALL_RADIUS, symmetric=symmetric),
+        "success_rate": float(success.mean()) if k else math.nan,
+        "predictions": k,
+        "positives": len(gt),
+    }
+    return row, {"precision": pc["precision"], "coverage": pc["coverage"], "order": pc["order"]}
+
+
+def _json_safe(x):
+    if isinstance(x, dict):
+        return {str(k): _json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_json_safe(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return None if math.isnan(float(x)) else float(x)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def plot_precision_coverage(path: Path, family: str, curves: list[tuple[str, dict]], mauc: float) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 4))
+    for label, c in curves:
+        if len(c["coverage"]) and not np.all(np.isnan(c["coverage"])):
+            ax.plot(np.concatenate([[0.0], c["coverage"]]), np.concatenate([c["precision"][:1], c["precision"]]),
+                    lw=1, alpha=0.7, label=label)
+    ax.set(xlim=(0, 1), ylim=(0, 1.02), xlabel="coverage (2 cm)", ylabel="precision",
+           title=f"{family}: mAUC {mauc:.3f}")
+    if len(curves) <= 10:
+        ax.legend(fontsize=6)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_gallery(path: Path, gripper, panels: list[tuple[str, np.ndarray, np.ndarray, np.ndarray]]) -> None:
+    """panels: (object name, cloud (P, 3), top poses (<=5, 4, 4), their success (<=5,))."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    # the approach axis is drawn up to the open box's centre depth: where the fingers close
+    length = float(abs(np.asarray(gripper.descriptor)[5])) or 0.1
+    n = max(1, len(panels))
+    fig = plt.figure(figsize=(3.2 * n, 3.4))
+    for i, (name, cloud, poses, success) in enumerate(panels):
+        ax = fig.add_subplot(1, n, i + 1, projection="3d")
+        ax.scatter(cloud[:, 0], cloud[:, 1], cloud[:, 2], s=1, c="0.6", depthshade=False)
+        for T, ok in zip(poses, success):
+            a, b = T[:3, 3], T[:3, 3] + length * T[:3, 2]
+            ax.plot(*zip(a, b), c="tab:green" if ok else "tab:red", lw=2)
+            ax.scatter(*a, c="k", s=8)
+        pts = np.concatenate([cloud, poses[:, :3, 3]]) if len(poses) else cloud
+        centre, half = pts.mean(0), 0.5 * float(np.max(np.ptp(pts, 0))) + 1e-3
+        ax.set(xlim=(centre[0] - half, centre[0] + half), ylim=(centre[1] - half, centre[1] + half),
+               zlim=(centre[2] - half, centre[2] + half))
+        ax.set_title(name, fontsize=7)
+        ax.tick_params(labelsize=5)
+    fig.suptitle(f"{gripper.name} ({gripper.family}): top-{TOP_GALLERY}", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_grasps: int, seed: int = 0,
+             backend: str = "c", threads=None, progress: bool = False, config: dict | None = None,
+             identity: dict | None = None) -> dict:
+    """The whole harness (module docstring); returns the <tag>.json record (plus "timing": seconds
+    for the ground truth and the predictions, and how many prediction caches were reused)."""
+    out = Path(out)
+    t0 = time.perf_counter()
+    positives = ground_truth(out / "ground_truth", grippers, objects, gt_grasps, seed, backend, threads, progress)
+    t_gt = time.perf_counter() - t0
+    protocol_version = mjx_label.PROTOCOL_VERSION
+    rows, curves, galleries = [], {}, {}
+    reused = 0
+    t1 = time.perf_counter()
+    for gi, g in enumerate(grippers):
+        for oi, obj in enumerate(objects):
+            cloud = np.asarray(obj.surface_points, np.float64)
+            meta = {"format": PREDICTION_FORMAT, "method": tag, "seed": int(seed), "k": int(pred_grasps),
+                    "backend": backend, "protocol_version": protocol_version, "gripper": g.name,
+                    "gripper_index": gi, "object": obj.name, "object_hash": obj.hash, "object_index": oi,
+                    **(identity or {})}
+            path = out / "predictions" / tag / f"g{gi:04d}_{g.name}_o{oi:05d}.npz"
+            poses, scores, success, hit = labelled_predictions(
+                path, meta, predict, g, obj, cloud, pred_grasps, _pair_key(seed, gi, oi), backend, threads)
+            reused += hit
+            row, curve = pair_metrics(poses, scores, success, positives.get((gi, oi), np.zeros((0, 4, 4))),
+                                      is_symmetric(g))
+            rows.append({"gripper": g.name, "family": g.family, "object": obj.name, **row})
+            curves.setdefault(g.family, []).append((f"{g.name} / {obj.name}", curve))
+            top = curve["order"][:TOP_GALLERY]
+            galleries.setdefault(gi, []).append((obj.name, cloud, np.asarray(poses)[top], np.asarray(success)[top]))
+    t_pred = time.perf_counter() - t1
+
+    numeric = [{k: v for k, v in r.items() if k != "object"} for r in rows]
+    per_gripper, gripper_md = metrics.summarize([{k: v for k, v in r.items() if k != "family"} for r in numeric],
+                                                key="gripper")
+    categories, category_md = metrics.summarize([{k: v for k, v in r.items() if k != "gripper"} for r in numeric],
+                                                key="family")
+    mauc = metrics.mean_auc(r["auc"] for r in rows)
+    record = {
+        "config": {"method": tag, "grippers": [g.name for g in grippers], "objects": [o.name for o in objects],
+                   "gt_grasps": int(gt_grasps), "pred_grasps": int(pred_grasps), "seed": int(seed),
+                   "backend": backend, "protocol_version": protocol_version, **(config or {})},
+        "mAUC": mauc,
+        "pairs": rows,
+        "per_gripper": per_gripper,
+        "categories": categories,
+        "timing": {"ground_truth_seconds": t_gt, "predictions_seconds": t_pred, "predictions_reused": reused,
+                   "pairs": len(rows)},
+    }
+    (out / f"{tag}.json").write_text(json.dumps(_json_safe(record), indent=1) + "\n")
+    (out / f"{tag}.md").write_text(
+        f"# {tag}: mAUC {mauc:.3f}\n\n{len(grippers)} grippers x {len(objects)} held-out objects, "
+        f"{gt_grasps} GT candidates and {pred_grasps} predictions per pair, seed {seed}, backend {backend}.\n\n"
+        f"## Per gripper\n\n{gripper_md}\n## Per category\n\n{category_md}")
+    for family, cs in curves.items():
+        plot_precision_coverage(out / f"{tag}_pc_{family}.png", family, cs, categories[family]["auc"])
+    for gi, panels in galleries.items():
+        plot_gallery(out / f"{tag}_gallery_{grippers[gi].name}.png", grippers[gi], panels)
+    return record
+
+
+# ----------------------------------------------------------------------------------------------
+# CLI
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.evaluate", description=__doc__.split("\n")[0])
+    p.add_argument("--model", required=True, help="a training workdir, or the baseline obb or antipodal")
+    p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe", help="with a model (default moe)")
+    p.add_argument("--ranker", default=None, help="with --model obb: a workdir whose discriminator ranks the boxes")
+    p.add_argument("--grippers", default="procedural:25:5", help="procedural:OFFSET:N or real names, comma separated")
+    p.add_argument("--objects", type=int, default=10, help="the first M held-out procedural objects (default 10)")
+    p.add_argument("--gt-grasps", type=int, default=200, help="GT candidates per pair (default 200)")
+    p.add_argument("--pred-grasps", type=int, default=100, help="predictions per pair (default 100)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
+    p.add_argument("--tag", default=None, help="name of the outputs (default from the method)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    for name in ("objects", "gt_grasps", "pred_grasps"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.ranker is not None and args.model != "obb":
+        p.error("--ranker goes with --model obb")
+    return args
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    from mjx_label._src.protocol import resolve_backend
+
+    backend = resolve_backend(args.backend)
+    grippers = parse_grippers(args.grippers)
+    objects = test_objects(args.objects)
+    name = args.model if args.model in ("obb", "antipodal") else "model"
+    tag, predict, identity = make_method(name, model_dir=args.model, ranker_dir=args.ranker, planner=args.planner)
+    tag = args.tag or tag
+    record = evaluate(args.out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
+                      backend, args.threads, progress=not args.no_progress, config={"cli": vars(args), **identity},
+                      identity=identity)
+    print(Path(args.out, f"{tag}.md").read_text())
+    return record
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,105 @@
+"""experiments.evaluate: the antipodal and obb baselines end to end on a tiny test set (C backend).
+
+One procedural test gripper (offset 28: parallel_2f_0028, whose 16 GT candidates give positives on
+both of the first two held-out objects, a box and a capsule; offsets 25 and 26 give none on the
+capsule) x 2 held-out objects, 16 GT candidates and 8 predictions per pair.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import mjx_label
+from experiments import evaluate
+
+ARGS = ["--grippers", "procedural:28:1", "--objects", "2", "--gt-grasps", "16", "--pred-grasps", "8",
+        "--backend", "c", "--threads", "2", "--seed", "0", "--no-progress"]
+METHODS = ("antipodal", "obb")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("eval")
+    records = {m: evaluate.main(["--model", m, "--out", str(out), *ARGS]) for m in METHODS}
+    return out, records
+
+
+def _cache_mtimes(out):
+    files = sorted(out.glob("ground_truth/*.npz")) + sorted(out.glob("predictions/*/*.npz"))
+    return {str(f): f.stat().st_mtime_ns for f in files}
+
+
+def test_outputs_exist(run):
+    out, _ = run
+    assert len(list(out.glob("ground_truth/*.npz"))) == 1
+    assert (out / "ground_truth" / "manifest.json").exists()
+    for m in METHODS:
+        assert len(list((out / "predictions" / m).glob("*.npz"))) == 2
+        record = json.loads((out / f"{m}.json").read_text())
+        assert set(record) >= {"config", "mAUC", "pairs", "per_gripper", "categories"}
+        md = (out / f"{m}.md").read_text()
+        assert "| auc |" in md and "parallel_2f_0028" in md and "parallel_2f" in md
+        for png in (out / f"{m}_pc_parallel_2f.png", out / f"{m}_gallery_parallel_2f_0028.png"):
+            assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_metrics_in_range(run):
+    _, records = run
+    for m, record in records.items():
+        assert len(record["pairs"]) == 2
+        assert 0.0 <= record["mAUC"] <= 1.0
+        for row in record["pairs"]:
+            assert row["positives"] > 0, row  # the chosen gripper has GT on both objects
+            assert 0 <= row["predictions"] <= 8
+            if row["predictions"] == 0:
+                assert row["auc"] == 0.0
+                continue
+            for name in ("auc", "top10", "top100", "recall_1cm", "success_rate"):
+                assert 0.0 <= row[name] <= 1.0, (m, name, row)
+            assert row["trans_err"] >= 0.0 and 0.0 <= row["rot_err"] <= math.pi
+        assert record["categories"]["all"]["n"] == 2
+        # the category mean of the AUCs is the mAUC
+        assert record["categories"]["parallel_2f"]["auc"] == pytest.approx(record["mAUC"])
+
+
+def test_rerun_reuses_caches_and_is_deterministic(run, monkeypatch):
+    out, records = run
+    before = _cache_mtimes(out)
+
+    def no_labelling(*args, **kwargs):
+        raise AssertionError("a rerun must not simulate anything")
+
+    # label_run holds its own reference; evaluate goes through the package attribute
+    monkeypatch.setattr(mjx_label, "label_batch", no_labelling)
+    monkeypatch.setattr("mjx_label._src.run.label_batch", no_labelling)
+    for m in METHODS:
+        again = evaluate.main(["--model", m, "--out", str(out), *ARGS])
+        assert again["timing"]["predictions_reused"] == 2
+        assert json.dumps(evaluate._json_safe(again["pairs"])) == json.dumps(evaluate._json_safe(records[m]["pairs"]))
+    assert _cache_mtimes(out) == before
+
+
+def test_perfect_oracle_scores_auc_one(run):
+    out, _ = run
+    grippers = evaluate.parse_grippers("procedural:28:1")
+    objects = evaluate.test_objects(2)
+    positives = evaluate.ground_truth(out / "ground_truth", grippers, objects, 16, 0, "c")
+    for oi in range(2):
+        gt = positives[(0, oi)]
+        row, _ = evaluate.pair_metrics(*evaluate.oracle_predictions(gt), gt, evaluate.is_symmetric(grippers[0]))
+        assert row["auc"] == pytest.approx(1.0)
+        assert row["top10"] == 1.0 and row["recall_1cm"] == 1.0 and row["trans_err"] == 0.0
+
+
+def test_test_set_and_fixed_order():
+    grippers = evaluate.parse_grippers("procedural:25:5")
+    assert [g.family for g in grippers] == ["parallel_2f"] * 2 + ["revolute_2f"] * 2 + ["revolute_3f"]
+    assert min(g.seed for g in grippers) == 25
+    assert all(mjx_label.split_of(o) == "test" for o in evaluate.test_objects(3))
+    order = evaluate.van_der_corput_order(36)
+    assert sorted(order) == list(range(36)) and list(order[:4]) == [0, 18, 9, 27]
+    scores = evaluate.obb_fixed_scores(36, 5)
+    assert len(np.unique(scores)) == 180 and scores.max() == 1.0 and scores.min() > 0
+    assert np.argmax(scores) == 0 and np.argsort(-scores)[5] == 18 * 5  # yaw 180 degrees comes second
