@@ -13,7 +13,7 @@ Public surface (metres, radians; grasps are 4x4 `T_frame_grasp`, the gripper bas
   TrainConfig, TrainState, train, load_state
                        the resumable, data-parallel training run in a workdir
                        (`python -m experiments.train`)
-  load, sample, Grasps, Model
+  load, sample, sample_batch, Grasps, Model
                        grasps for a cloud and a gripper (Gripper or 12-d descriptor): diffusion
                        and bounding-box experts ranked by the discriminator, top-k, opening
   pose_to_vector, vector_to_pose
@@ -29,7 +29,7 @@ from gxjax._src.models import (
     init_params,
     score,
 )
-from gxjax._src.sample import Grasps, Model, load, sample
+from gxjax._src.sample import Grasps, Model, load, sample, sample_batch
 from gxjax._src.se3 import pose_to_vector, vector_to_pose
 from gxjax._src.train import TrainConfig, TrainState, load_state, train
 
@@ -49,6 +49,7 @@ __all__ = [
     "load_state",
     "pose_to_vector",
     "sample",
+    "sample_batch",
     "score",
     "train",
     "vector_to_pose",

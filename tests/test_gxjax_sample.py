@@ -118,3 +118,20 @@ def test_scene_filter_drops_grasps_inside_clutter(model):
     assert len(boxed) == 0
     with pytest.raises(ValueError, match="gripper_points"):
         gxjax.sample(model, cloud, DESCRIPTOR, 3, scene_points=far)
+
+
+def test_batched_sampling_matches_single_calls(model):
+    import procgrip
+
+    clouds = [_box_cloud(seed=1), _box_cloud(n=250, seed=2, offset=(0.1, 0.0, 0.0))]
+    grippers = [DESCRIPTOR, procgrip.generate("revolute_2f", 0)]
+    key = jax.random.key(9)
+    batch = gxjax.sample_batch(model, clouds, grippers, key, num_grasps=8, topk=6)
+    assert len(batch) == 2
+    for i, (c, g) in enumerate(zip(clouds, grippers)):
+        one = gxjax.sample(model, c, g, jax.random.fold_in(key, i), num_grasps=8, topk=6)
+        np.testing.assert_allclose(np.asarray(batch[i].poses), np.asarray(one.poses), atol=1e-4)
+        np.testing.assert_allclose(np.asarray(batch[i].scores), np.asarray(one.scores), atol=1e-5)
+        assert batch[i].opening.shape == one.opening.shape
+    with pytest.raises(ValueError, match="equal counts"):
+        gxjax.sample_batch(model, clouds, [DESCRIPTOR] * 3, key)

@@ -210,10 +210,7 @@ def sample(
         raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
     if num_grasps < 1 or topk < 1:
         raise ValueError("num_grasps and topk must be >= 1")
-    key = jax.random.key(int(key)) if isinstance(key, (int, np.integer)) else key
-    seed = np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()
-    cloud = prepare_points(points, model.num_points, np.random.default_rng([int(w) for w in seed]))
-    descriptor, family, opening = _descriptor_of(gripper)
+    key, seed, cloud, descriptor, family, opening = _prepare(model, points, gripper, key)
     poses, logits, expert = _core(
         model.params, model.config, jnp.asarray(cloud), jnp.asarray(descriptor), jnp.int32(family), key,
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
@@ -233,6 +230,66 @@ def sample(
         expert=expert[keep],
         opening=jnp.broadcast_to(jnp.asarray(opening), (n, len(opening))),
     )
+
+
+def _prepare(model: Model, points, gripper, key):
+    """Host side of one (cloud, gripper): (key, seed words, cloud (P, 3), descriptor, family, opening)."""
+    key = jax.random.key(int(key)) if isinstance(key, (int, np.integer)) else key
+    seed = np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()
+    cloud = prepare_points(points, model.num_points, np.random.default_rng([int(w) for w in seed]))
+    descriptor, family, opening = _descriptor_of(gripper)
+    return key, seed, cloud, descriptor, family, opening
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
+def _core_batch(params, cfg, points, descriptor, family, keys, *, num_grasps, topk, planner, gravity):
+    def one(p, d, f, k):
+        return _core(params, cfg, p, d, f, k, num_grasps=num_grasps, topk=topk, planner=planner, gravity=gravity)
+
+    return jax.vmap(one)(points, descriptor, family, keys)
+
+
+def sample_batch(
+    model: Model,
+    points,
+    grippers,
+    key,
+    num_grasps: int = 200,
+    topk: int = 100,
+    threshold: float | None = None,
+    planner: str = "moe",
+    gravity=(0.0, 0.0, -1.0),
+) -> list[Grasps]:
+    """`sample` for B (cloud, gripper) pairs in one jitted, vmapped call.
+
+    points: a sequence of B clouds (N_i, 3) (or one cloud for all grippers); grippers: a sequence of
+    B grippers or descriptors (or one for all clouds). Pair i uses the key `fold_in(key, i)`, so it
+    gets exactly what `sample(..., key=fold_in(key, i))` gives. The scene filter is per call
+    (`sample`). Returns B `Grasps`.
+    """
+    if planner not in PLANNERS:
+        raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
+    clouds = [points] if isinstance(points, np.ndarray) and np.ndim(points) == 2 else list(points)
+    grips = list(grippers) if isinstance(grippers, (list, tuple)) else [grippers]
+    b = max(len(clouds), len(grips))
+    if len(clouds) not in (1, b) or len(grips) not in (1, b):
+        raise ValueError(f"{len(clouds)} clouds and {len(grips)} grippers: give equal counts or one of either")
+    clouds, grips = clouds * (b // len(clouds)), grips * (b // len(grips))
+    key = jax.random.key(int(key)) if isinstance(key, (int, np.integer)) else key
+    prepared = [_prepare(model, c, g, jax.random.fold_in(key, i)) for i, (c, g) in enumerate(zip(clouds, grips))]
+    stack = lambda j, dtype=None: jnp.asarray(np.stack([np.asarray(p[j]) for p in prepared]), dtype)
+    poses, logits, expert = _core_batch(
+        model.params, model.config, stack(2), stack(3), stack(4, jnp.int32), jnp.stack([p[0] for p in prepared]),
+        num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+    )
+    out = []
+    for i, p in enumerate(prepared):
+        scores = jax.nn.sigmoid(logits[i])
+        keep = np.asarray(jnp.isfinite(logits[i]) & (scores >= threshold if threshold is not None else True))
+        opening = jnp.asarray(p[5])
+        out.append(Grasps(poses=poses[i][keep], scores=scores[keep], expert=expert[i][keep],
+                          opening=jnp.broadcast_to(opening, (int(keep.sum()), len(opening)))))
+    return out
 
 
 def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, rng) -> jax.Array:
