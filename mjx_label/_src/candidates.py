@@ -10,7 +10,11 @@ friction cone of both normals (angle(x, -n1) and angle(x, n2) <= atan(mu); the f
 construction) and MIN_WIDTH < |p2 - p1| < stroke - STROKE_MARGIN. A candidate is an accepted pair
 (drawn with replacement), a uniform roll about x giving the approach z (perpendicular to x), and one
 of `DEPTH_FRACTIONS` approach depths: the pair midpoint c lands at (ctr_x, ctr_y, ctr_z + f ext_z)
-in the base frame, (ext, ctr) = `gripper.open_box`, so it lies inside the open swept box.
+in the base frame, (ext, ctr) = `gripper.open_box`, so it lies inside the open swept box. A depth
+that would push the object into the palm (its surface samples reaching below the open box's floor,
+`PALM_CLEARANCE` included) is raised until the object clears the floor, when that still keeps c
+inside the box: with the sampled depths alone, 50-80% of the parallel grippers' candidates hit the
+palm on the procedural objects (all of their collisions, measured), negatives that cost samples.
 
 3-finger grippers (revolute_3f, "other" with one +X pad and several -X pads): a surface sample p with
 outward normal n whose ray through the object (exit p2) spans less than the open width; the base X
@@ -40,6 +44,7 @@ DEPTH_FRACTIONS = (-0.375, -0.125, 0.125, 0.375)  # approach depths, fractions o
 THUMB_SHIFT = 0.5  # the object's centre moves up to this share of the spare open width along X
 THUMB_JITTER = np.deg2rad(5.0)  # rad: tilt of the 3F closing axis away from the contact normal
 PENETRATION = 0.001  # m: contact depth beyond which the open gripper collides
+PALM_CLEARANCE = 0.002  # m: the object stays this far in front of the open box's floor (2F depths)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -175,6 +180,14 @@ def _antipodal(gripper, obj, n: int, rng: np.random.Generator, mu: float):
     a, b = p1[idx], p2[idx]
     x = (b - a) / np.linalg.norm(b - a, axis=1, keepdims=True)
     rot = _frames(x, roll)
+    # how far the object reaches from the pair midpoint back towards the palm (along -approach)
+    mid = 0.5 * (a + b)
+    surface = np.asarray(obj.surface_points, dtype=np.float64)
+    approach = rot[:, :, 2]
+    behind = np.einsum("nj,nj->n", mid, approach) - np.min(surface @ approach.T, axis=0)
+    floor, top = ctr[2] - 0.5 * ext[2], ctr[2] + 0.5 * ext[2]
+    needed = floor + behind + PALM_CLEARANCE
+    depth = np.where(needed <= top, np.maximum(depth, needed), depth)
     local = np.stack([np.full(n, ctr[0]), np.full(n, ctr[1]), depth], axis=1)
     return _poses(rot, 0.5 * (a + b), local), np.stack([a, b], axis=1), acceptance
 
