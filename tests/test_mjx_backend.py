@@ -34,26 +34,6 @@ def gripper():
     return procgrip.generate("parallel_2f", 1)
 
 
-@pytest.fixture(scope="module")
-def box_factory(tmp_path_factory):
-    import trimesh
-
-    folder = tmp_path_factory.mktemp("mjx_boxes")
-
-    def make(extents, density=150.0, name="box"):
-        path = folder / f"{name}.stl"
-        trimesh.creation.box(extents=extents).export(path)
-        return mjx_label.Object.from_mesh(path, density=density, name=name)
-
-    return make
-
-
-def centred(gripper) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, 3] = -np.asarray(gripper.open_box[1])
-    return pose[None]
-
-
 # ---- fixed-topology convex pieces ---------------------------------------------------------------
 @pytest.mark.parametrize("kind", ["box", "cylinder", "random"])
 def test_convex_template_is_exact_and_fixed_shape(kind):
@@ -98,9 +78,9 @@ def test_convex_template_rejects_bad_pieces():
 
 # ---- sanity cases on the MJX backend; one compile for all objects -------------------------------
 @pytest.fixture(scope="module")
-def compiled(gripper, box_factory):
+def compiled(gripper, box_factory, centred):
     """Label the centred box once (compiles); returns the compile count after it."""
-    labels = label_grasps(gripper, box_factory(BOX), centred(gripper), **MJX)
+    labels = label_grasps(gripper, box_factory(BOX), centred, **MJX)
     return mjx_backend.compile_count(), labels
 
 
@@ -113,7 +93,7 @@ def test_centred_box_is_held(compiled):
     assert labels.time_held[0] == pytest.approx(SHORT.duration - SHORT.close_time)
 
 
-def test_sanity_cases_and_no_recompilation_across_objects(gripper, box_factory, compiled):
+def test_sanity_cases_and_no_recompilation_across_objects(gripper, box_factory, compiled, centred):
     count, _ = compiled
     far = np.eye(4)
     far[:3, 3] = (0.0, 0.0, 0.5)
@@ -121,12 +101,12 @@ def test_sanity_cases_and_no_recompilation_across_objects(gripper, box_factory, 
     assert air.success.tolist() == [False] and np.all(air.contacts_per_side == 0)
 
     wide = box_factory((gripper.stroke + 0.02, 0.04, 0.04), name="wide")
-    w = label_grasps(gripper, wide, centred(gripper), **MJX)
+    w = label_grasps(gripper, wide, centred, **MJX)
     assert w.success.tolist() == [False]
     assert w.initial_collision[0] or np.any(w.contacts_per_side == 0)
 
     heavy = box_factory(BOX, density=150.0 * 2000, name="heavy")
-    h = label_grasps(gripper, heavy, centred(gripper), **MJX)
+    h = label_grasps(gripper, heavy, centred, **MJX)
     assert h.success.tolist() == [False]
     assert h.slip_translation[0] > SHORT.max_slip_translation
 
@@ -156,11 +136,11 @@ def test_mjx_agrees_with_c(gripper, compiled):
     assert agree / total >= 0.8, f"MJX and C agree on {agree}/{total}"
 
 
-def test_objects_with_more_pieces_than_the_template_are_refused(gripper, compiled):
+def test_objects_with_more_pieces_than_the_template_are_refused(gripper, compiled, centred):
     mug = mjx_label.load_object("procedural", 8)
     assert int(np.sum(mug.piece_mask)) > 1
     with pytest.raises(ValueError, match="max_pieces"):
-        label_grasps(gripper, mug, centred(gripper), **MJX)
+        label_grasps(gripper, mug, centred, **MJX)
 
 
 def test_label_run_on_mjx_compiles_once_per_gripper(tmp_path, gripper, compiled):

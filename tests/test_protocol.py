@@ -24,27 +24,6 @@ def gripper():
     return g
 
 
-@pytest.fixture(scope="module")
-def box_factory(tmp_path_factory):
-    import trimesh
-
-    folder = tmp_path_factory.mktemp("boxes")
-
-    def make(extents, density=150.0, name="box"):
-        path = folder / f"{name}.stl"
-        trimesh.creation.box(extents=extents).export(path)
-        return mjx_label.Object.from_mesh(path, density=density, name=name)
-
-    return make
-
-
-def centred(gripper) -> np.ndarray:
-    """T_obj_grasp putting the box centre (its frame origin) at the open box centre, faces on the pads."""
-    pose = np.eye(4)
-    pose[:3, 3] = -np.asarray(gripper.open_box[1])
-    return pose[None]
-
-
 # ---- the schedule --------------------------------------------------------------------------------
 def test_schedule_phases():
     p = Protocol()
@@ -75,8 +54,8 @@ def test_schedule_phases():
 
 
 # ---- sanity cases with known answers ----------------------------------------------------------
-def test_centred_box_is_held(gripper, box_factory):
-    labels = label_grasps(gripper, box_factory(BOX), centred(gripper), threads=1)
+def test_centred_box_is_held(gripper, box_factory, centred):
+    labels = label_grasps(gripper, box_factory(BOX), centred, threads=1)
     assert isinstance(labels, Labels)
     assert labels.success.tolist() == [True]
     assert not labels.initial_collision[0]
@@ -95,25 +74,25 @@ def test_closing_on_air_fails(gripper, box_factory):
     assert np.all(labels.contacts_per_side == 0)
 
 
-def test_wider_than_stroke_collides_or_fails(gripper, box_factory):
+def test_wider_than_stroke_collides_or_fails(gripper, box_factory, centred):
     wide = box_factory((gripper.stroke + 0.02, 0.04, 0.04), name="wide")
-    labels = label_grasps(gripper, wide, centred(gripper), threads=1)
+    labels = label_grasps(gripper, wide, centred, threads=1)
     assert labels.success.tolist() == [False]
     assert labels.initial_collision[0] or np.any(labels.contacts_per_side == 0)
 
 
-def test_too_heavy_slips(gripper, box_factory):
+def test_too_heavy_slips(gripper, box_factory, centred):
     # 2000 x ACRONYM's density: 24 kg, a weight (235 N) above what 40 N drives can hold by friction
     heavy = box_factory(BOX, density=150.0 * 2000, name="heavy")
-    labels = label_grasps(gripper, heavy, centred(gripper), threads=1)
+    labels = label_grasps(gripper, heavy, centred, threads=1)
     assert labels.success.tolist() == [False]
     assert labels.slip_translation[0] > Protocol().max_slip_translation
     assert labels.time_held[0] < Protocol().duration - Protocol().close_time
 
 
-def test_unknown_backend_is_refused(gripper, box_factory):
+def test_unknown_backend_is_refused(gripper, box_factory, centred):
     with pytest.raises(ValueError, match="unknown backend"):
-        label_grasps(gripper, box_factory(BOX), centred(gripper), backend="isaac")
+        label_grasps(gripper, box_factory(BOX), centred, backend="isaac")
 
 
 def test_auto_backend_is_c_on_cpu():
