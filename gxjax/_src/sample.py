@@ -31,6 +31,7 @@ import dataclasses
 import functools
 import json
 from pathlib import Path
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -206,39 +207,60 @@ def sample(
     gripper_points: (M, 3) points on the open gripper in its base frame (default: the Gripper's own).
     Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
     """
+    _check_call(planner, num_grasps, topk)
+    one = _prepare(model, points, gripper, _as_key(key))
+    poses, logits, expert = _core(
+        model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
+        one.key, num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+    )
+    collision_free = None
+    if scene_points is not None:
+        collision_free = _collision_free(poses, gripper, gripper_points, scene_points, points, collision_threshold,
+                                         np.random.default_rng([int(w) for w in one.seed] + [7]))
+    return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
+
+
+def _check_call(planner: str, num_grasps: int, topk: int) -> None:
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
     if num_grasps < 1 or topk < 1:
         raise ValueError("num_grasps and topk must be >= 1")
-    key, seed, cloud, descriptor, family, opening = _prepare(model, points, gripper, key)
-    poses, logits, expert = _core(
-        model.params, model.config, jnp.asarray(cloud), jnp.asarray(descriptor), jnp.int32(family), key,
-        num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
-    )
+
+
+def _as_key(key) -> jax.Array:
+    return jax.random.key(int(key)) if isinstance(key, (int, np.integer)) else key
+
+
+class _Prepared(NamedTuple):
+    """Host side of one (cloud, gripper)."""
+
+    key: jax.Array
+    seed: np.ndarray  # uint32 words of fold_in(key, 1): the resampling and scene draws
+    cloud: np.ndarray  # (P, 3) float32
+    descriptor: np.ndarray  # (12,)
+    family: int
+    opening: np.ndarray  # (J,) or (1,)
+
+
+def _prepare(model: Model, points, gripper, key: jax.Array) -> _Prepared:
+    seed = np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()
+    cloud = prepare_points(points, model.num_points, np.random.default_rng([int(w) for w in seed]))
+    descriptor, family, opening = _descriptor_of(gripper)
+    return _Prepared(key, seed, cloud, descriptor, family, opening)
+
+
+def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> Grasps:
+    """The kept rows of one ranked candidate set: finite score, >= threshold, collision free."""
     scores = jax.nn.sigmoid(logits)
     keep = jnp.isfinite(logits)
     if threshold is not None:
         keep = keep & (scores >= threshold)
-    if scene_points is not None:
-        keep = keep & _collision_free(poses, gripper, gripper_points, scene_points, points, collision_threshold,
-                                      np.random.default_rng([int(w) for w in seed] + [7]))
+    if collision_free is not None:
+        keep = keep & collision_free
     keep = np.asarray(keep)
-    n = int(keep.sum())
-    return Grasps(
-        poses=poses[keep],
-        scores=scores[keep],
-        expert=expert[keep],
-        opening=jnp.broadcast_to(jnp.asarray(opening), (n, len(opening))),
-    )
-
-
-def _prepare(model: Model, points, gripper, key):
-    """Host side of one (cloud, gripper): (key, seed words, cloud (P, 3), descriptor, family, opening)."""
-    key = jax.random.key(int(key)) if isinstance(key, (int, np.integer)) else key
-    seed = np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()
-    cloud = prepare_points(points, model.num_points, np.random.default_rng([int(w) for w in seed]))
-    descriptor, family, opening = _descriptor_of(gripper)
-    return key, seed, cloud, descriptor, family, opening
+    opening = jnp.asarray(opening)
+    return Grasps(poses=poses[keep], scores=scores[keep], expert=expert[keep],
+                  opening=jnp.broadcast_to(opening, (int(keep.sum()), len(opening))))
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
@@ -267,29 +289,24 @@ def sample_batch(
     gets exactly what `sample(..., key=fold_in(key, i))` gives. The scene filter is per call
     (`sample`). Returns B `Grasps`.
     """
-    if planner not in PLANNERS:
-        raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
+    _check_call(planner, num_grasps, topk)
     clouds = [points] if isinstance(points, np.ndarray) and np.ndim(points) == 2 else list(points)
     grips = list(grippers) if isinstance(grippers, (list, tuple)) else [grippers]
     b = max(len(clouds), len(grips))
     if len(clouds) not in (1, b) or len(grips) not in (1, b):
         raise ValueError(f"{len(clouds)} clouds and {len(grips)} grippers: give equal counts or one of either")
     clouds, grips = clouds * (b // len(clouds)), grips * (b // len(grips))
-    key = jax.random.key(int(key)) if isinstance(key, (int, np.integer)) else key
+    key = _as_key(key)
     prepared = [_prepare(model, c, g, jax.random.fold_in(key, i)) for i, (c, g) in enumerate(zip(clouds, grips))]
-    stack = lambda j, dtype=None: jnp.asarray(np.stack([np.asarray(p[j]) for p in prepared]), dtype)
     poses, logits, expert = _core_batch(
-        model.params, model.config, stack(2), stack(3), stack(4, jnp.int32), jnp.stack([p[0] for p in prepared]),
+        model.params, model.config,
+        jnp.asarray(np.stack([p.cloud for p in prepared])),
+        jnp.asarray(np.stack([p.descriptor for p in prepared])),
+        jnp.asarray([p.family for p in prepared], jnp.int32),
+        jnp.stack([p.key for p in prepared]),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
     )
-    out = []
-    for i, p in enumerate(prepared):
-        scores = jax.nn.sigmoid(logits[i])
-        keep = np.asarray(jnp.isfinite(logits[i]) & (scores >= threshold if threshold is not None else True))
-        opening = jnp.asarray(p[5])
-        out.append(Grasps(poses=poses[i][keep], scores=scores[keep], expert=expert[i][keep],
-                          opening=jnp.broadcast_to(opening, (int(keep.sum()), len(opening)))))
-    return out
+    return [_grasps(poses[i], logits[i], expert[i], p.opening, threshold) for i, p in enumerate(prepared)]
 
 
 def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, rng) -> jax.Array:
