@@ -22,21 +22,14 @@ import jax
 import numpy as np
 
 from gxjax._src import models
+from gxjax._src.data import uniform_rotations
 from gxjax._src.train import TrainConfig, init_state, train_step
 
 
 def _batch(rng: np.random.Generator, b: int, g: int, p: int, labels: bool) -> dict:
     points = rng.normal(scale=0.03, size=(b, p, 3)).astype(np.float32)
-    q = rng.normal(size=(b, g, 4))
-    q /= np.linalg.norm(q, axis=-1, keepdims=True)
-    w, x, y, z = np.moveaxis(q, -1, 0)
-    rot = np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
     grasps = np.zeros((b, g, 4, 4), np.float32)
-    grasps[..., :3, :3] = rot
+    grasps[..., :3, :3] = uniform_rotations(rng, b * g).reshape(b, g, 3, 3)
     grasps[..., :3, 3] = rng.normal(scale=0.05, size=(b, g, 3))
     grasps[..., 3, 3] = 1.0
     out = {"points": points, "grasps": grasps, "descriptor": rng.uniform(0.01, 0.1, (b, 12)).astype(np.float32),

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from gxjax._src.data import uniform_rotations
 from gxjax._src.metrics import (
     geodesic_angle,
     mean_auc,
@@ -36,20 +37,9 @@ def pose(t, R=None) -> np.ndarray:
     return T
 
 
-def random_rotations(rng, n) -> np.ndarray:
-    q = rng.normal(size=(n, 4))
-    q /= np.linalg.norm(q, axis=1, keepdims=True)
-    w, x, y, z = q.T
-    return np.stack([
-        np.stack([1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)], -1),
-        np.stack([2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)], -1),
-        np.stack([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)], -1),
-    ], -2)
-
-
 def random_poses(rng, n, scale=0.1) -> np.ndarray:
     T = np.tile(np.eye(4), (n, 1, 1))
-    T[:, :3, :3] = random_rotations(rng, n)
+    T[:, :3, :3] = uniform_rotations(rng, n)
     T[:, :3, 3] = rng.uniform(-scale, scale, size=(n, 3))
     return T
 
@@ -171,7 +161,7 @@ def test_topk_success():
 
 def test_geodesic_matches_se3_and_closed_form():
     rng = np.random.default_rng(3)
-    R1, R2 = random_rotations(rng, 64), random_rotations(rng, 64)
+    R1, R2 = uniform_rotations(rng, 64), uniform_rotations(rng, 64)
     jnp = pytest.importorskip("jax.numpy")
     from gxjax._src import se3
 
@@ -183,7 +173,7 @@ def test_geodesic_matches_se3_and_closed_form():
 
 def test_symmetric_rotation_error_of_half_turn_about_z():
     rng = np.random.default_rng(4)
-    R = random_rotations(rng, 16)
+    R = uniform_rotations(rng, 16)
     flipped = R @ rot("z", math.pi)  # the grasp's own Z (right-multiplied)
     np.testing.assert_allclose(rotation_error(flipped, R, symmetric=True), 0.0, atol=1e-7)
     np.testing.assert_allclose(rotation_error(flipped, R, symmetric=False), math.pi, atol=1e-7)

@@ -40,8 +40,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from gxjax._src import models, se3
+from gxjax._src import models
 from gxjax._src.data import DataConfig, GraspDataset
+from gxjax._src.metrics import nearest_errors
 
 # keys of the loader's batches that the losses read (the rest are for mapping back and logging)
 _GEN_KEYS = ("points", "grasps", "descriptor", "family")
@@ -186,17 +187,6 @@ def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
     return float(precision[hits].mean())
 
 
-def nearest_positive_errors(generated: np.ndarray, positives: np.ndarray, symmetric: bool):
-    """For each generated grasp (G, 4, 4), the translation error (m) to the nearest positive (Q, 4, 4)
-    and the rotation error (rad) to that positive (the 180-degree turn about Z counts as the same
-    grasp when `symmetric`)."""
-    d = np.linalg.norm(generated[:, None, :3, 3] - positives[None, :, :3, 3], axis=-1)
-    nearest = d.argmin(1)
-    rot_fn = se3.symmetric_min_rotation_error if symmetric else se3.geodesic_angle
-    rot = np.asarray(rot_fn(jnp.asarray(generated[:, :3, :3]), jnp.asarray(positives[nearest, :3, :3])))
-    return d[np.arange(len(d)), nearest], rot
-
-
 def evaluate(cfg: TrainConfig, state: TrainState, test: GraspDataset, step: int, generate_fn, score_fn) -> dict:
     """Held-out metrics: discriminator AP on a test discriminator batch, and the errors of generated
     grasps to the nearest positive on test pairs (batch frame: both come from the same batch)."""
@@ -209,7 +199,7 @@ def evaluate(cfg: TrainConfig, state: TrainState, test: GraspDataset, step: int,
     key = jax.random.fold_in(jax.random.key(cfg.seed + 1), step)
     grasps = np.asarray(generate_fn(params, gen["points"], gen["descriptor"], gen["family"], key))
     for b in range(len(grasps)):
-        t, r = nearest_positive_errors(grasps[b], gen["grasps"][b], symmetric=int(gen["family"][b]) < 2)
+        t, r = nearest_errors(grasps[b], gen["grasps"][b], symmetric=int(gen["family"][b]) < 2)
         trans.append(t)
         rot.append(r)
     out["eval_translation_error"] = float(np.median(np.concatenate(trans)))
