@@ -21,7 +21,7 @@ import mujoco
 import mujoco.rollout
 import numpy as np
 
-from mjx_label._src.protocol import Protocol, empty_outcomes, relative_pose, slip
+from mjx_label._src.protocol import Protocol, empty_outcomes, relative_pose, slip, verdict
 from mjx_label._src.scene import Scene, place
 
 CONTROL_SPEC = int(
@@ -141,11 +141,5 @@ def simulate(
                     touching = (side >= 0) & (scratch.contact.dist[:nc] < 0)
                     pairs = np.unique(np.stack([g1, g2, side], 1)[touching], axis=0)
                     out["contacts_per_side"][i] = np.bincount(pairs[:, 2], minlength=len(sides))
-    finite = np.isfinite(out["slip_translation"]) & np.isfinite(out["slip_rotation"])
-    out["success"] = (
-        finite
-        & (np.nan_to_num(out["slip_translation"], nan=np.inf) <= protocol.max_slip_translation)
-        & (np.nan_to_num(out["slip_rotation"], nan=np.inf) <= protocol.max_slip_rotation)
-        & np.all(out["contacts_per_side"] > 0, axis=1)
-    )
+    out["success"] = verdict(protocol, out["slip_translation"], out["slip_rotation"], out["contacts_per_side"])
     return out

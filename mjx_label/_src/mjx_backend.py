@@ -43,7 +43,7 @@ from mujoco import mjx
 
 from mjx_label._src.convex import convex_template
 from mjx_label._src.objects import MAX_PIECE_VERTICES, MAX_PIECES
-from mjx_label._src.protocol import Protocol, relative_pose
+from mjx_label._src.protocol import Protocol, relative_pose, verdict
 from mjx_label._src.scene import Scene, build_scene, place
 
 MAX_OBJECTS_PER_CALL = 16  # M: objects one compiled batch can mix
@@ -188,13 +188,19 @@ def object_fields(template: Template, scene: Scene) -> dict:
             f"object {obj.name!r} has {len(pieces)} convex pieces, the MJX template only "
             f"{len(template.object_geoms)}: build the Labeller with max_pieces >= {len(pieces)}"
         )
+    # the object's own pieces; parked template slots reuse piece 0's mesh (far away, it never touches)
+    local = [piece - com for piece in pieces]
+    meshes = [
+        mesh_type(**{key: np.asarray(v, np.int32 if key == "edge" else np.float32)
+                     for key, v in convex_template(points, MAX_PIECE_VERTICES).items()})
+        for points in local
+    ]
     for k, geom in enumerate(template.object_geoms):
-        points = (pieces[k] if k < len(pieces) else pieces[0]) - com
-        c = convex_template(points, MAX_PIECE_VERTICES)
-        convex.append(mesh_type(**{key: np.asarray(v, np.int32 if key == "edge" else np.float32) for key, v in c.items()}))
+        j = k if k < len(local) else 0
+        convex.append(meshes[j])
         geom_quat[geom] = (1.0, 0.0, 0.0, 0.0)
-        geom_pos[geom] = (0.0, 0.0, 0.0) if k < len(pieces) else (0.0, 0.0, _PARKED + k)
-        geom_rbound[geom] = np.linalg.norm(points, axis=1).max()
+        geom_pos[geom] = (0.0, 0.0, 0.0) if j == k else (0.0, 0.0, _PARKED + k)
+        geom_rbound[geom] = np.linalg.norm(local[j], axis=1).max()
     fields.update(geom_pos=geom_pos, geom_quat=geom_quat, geom_rbound=geom_rbound)
     fields["object_convex"] = tuple(convex)
     return fields
@@ -441,14 +447,12 @@ def _outcomes(p: Protocol, template: Template, qpos, trans, rot, held, contacts,
     disturb = p.duration - p.close_time
     finite = np.isfinite(trans) & np.isfinite(rot) & np.isfinite(qpos).all(axis=1)
     contacts = np.asarray(contacts, dtype=np.int64)
+    trans, rot = np.where(finite, trans, np.nan), np.where(finite, rot, np.nan)
     return {
-        "success": finite
-        & (np.nan_to_num(trans, nan=np.inf) <= p.max_slip_translation)
-        & (np.nan_to_num(rot, nan=np.inf) <= p.max_slip_rotation)
-        & np.all(contacts > 0, axis=1),
+        "success": verdict(p, trans, rot, contacts),
         "contacts_per_side": contacts,
-        "slip_translation": np.where(finite, trans, np.nan),
-        "slip_rotation": np.where(finite, rot, np.nan),
+        "slip_translation": trans,
+        "slip_rotation": rot,
         "time_held": np.minimum(np.asarray(held) * p.timestep, disturb),
         "final_relative_pose": relative_pose(qpos[:, hq : hq + 7], qpos[:, oq : oq + 7], scene.obj.com),
     }

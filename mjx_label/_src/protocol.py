@@ -286,6 +286,21 @@ def slip(reference: np.ndarray, pose: np.ndarray, com: np.ndarray) -> tuple[np.n
     return trans, np.arccos(np.clip(cos, -1.0, 1.0))
 
 
+def verdict(protocol: Protocol, slip_translation, slip_rotation, contacts_per_side) -> np.ndarray:
+    """(N,) bool, the success rule both backends apply to their end-of-protocol outcomes: finite
+    slips within `max_slip_translation` (m) and `max_slip_rotation` (rad), and every finger side
+    (columns of `contacts_per_side` (N, S)) touching the object. NaN slips fail."""
+    trans = np.asarray(slip_translation, dtype=np.float64)
+    rot = np.asarray(slip_rotation, dtype=np.float64)
+    return (
+        np.isfinite(trans)
+        & np.isfinite(rot)
+        & (np.nan_to_num(trans, nan=np.inf) <= protocol.max_slip_translation)
+        & (np.nan_to_num(rot, nan=np.inf) <= protocol.max_slip_rotation)
+        & np.all(np.asarray(contacts_per_side) > 0, axis=1)
+    )
+
+
 BACKENDS = ("auto", "c", "mjx")
 
 
