@@ -50,9 +50,12 @@ def bench(backend: str, grippers, objects, grasps: int, seed: int, threads: int 
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     keys = ("labelled_grasps", "grasps_per_second", "compile_seconds", "compiles", "sample_seconds",
-            "sim_seconds", "write_seconds", "positive_rate", "device")
-    return {"backend": backend, "batch_size": batch_size, "available": True, "wall_seconds": wall,
-            **{k: summary.get(k) for k in keys}}
+            "sim_seconds", "write_seconds", "positive_rate", "device", "simulated_grasps")
+    row = {"backend": backend, "batch_size": batch_size, "available": True, "wall_seconds": wall,
+           **{k: summary.get(k) for k in keys}}
+    # the folder is fresh, so all its grasps are this run's: rollouts per second, compile apart
+    row["simulated_per_second"] = row["simulated_grasps"] / max(wall - row["compile_seconds"], 1e-9)
+    return row
 
 
 def agreement(grippers, objects, n: int, seed: int, batch_size=None, max_pieces=None) -> dict:
@@ -101,6 +104,7 @@ def agreement(grippers, objects, n: int, seed: int, batch_size=None, max_pieces=
         },
         "per_family": per_family,
         "disagreements": [r for r in rows if r["c"] != r["mjx"]],
+        "rows": rows,  # every compared grasp, so other success bounds can be checked offline
     }
 
 
@@ -145,17 +149,17 @@ def main(argv: list[str] | None = None) -> int:
         agree = agreement(grippers, objects, args.agreement, args.seed, args.batch_sizes[0], args.max_pieces)
         agree["seconds"] = time.perf_counter() - start
         (args.out / "agreement.json").write_text(json.dumps(agree, indent=1) + "\n")
-        result["agreement"] = {k: v for k, v in agree.items() if k != "disagreements"}
+        result["agreement"] = {k: v for k, v in agree.items() if k not in ("disagreements", "rows")}
     (args.out / "bench_label.json").write_text(json.dumps(result, indent=1, default=str) + "\n")
-    print("| backend | batch | device | labelled grasps | grasps/s | compiles | compile s | wall s | positives |")
-    print("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("| backend | batch | device | labelled grasps | grasps/s | simulated/s | compiles | compile s | wall s | positives |")
+    print("| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for row in rows:
         if not row["available"]:
-            print(f"| {row['backend']} | | not available: {row['reason']} | | | | | | |")
+            print(f"| {row['backend']} | | not available: {row['reason']} | | | | | | | |")
             continue
         print(
             f"| {row['backend']} | {row['batch_size'] or 'default'} | {row['device']} | {row['labelled_grasps']} | "
-            f"{row['grasps_per_second']:.1f} | {row['compiles']} | {row['compile_seconds']:.1f} | "
+            f"{row['grasps_per_second']:.1f} | {row['simulated_per_second']:.1f} | {row['compiles']} | {row['compile_seconds']:.1f} | "
             f"{row['wall_seconds']:.1f} | {row['positive_rate']:.3f} |"
         )
     if args.agreement:

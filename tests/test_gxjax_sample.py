@@ -41,8 +41,26 @@ DESCRIPTOR = np.array([0.08, 0.02, 0.02, 0.0, 0.0, 0.1, 0.04, 0.02, 0.02, 0.0, 0
 def test_load_reads_the_workdir(model):
     assert model.step == 1 and model.num_points == TrainConfig.ci().data.num_points
     assert float(model.params["kappa_gen"]) > 0
-    with pytest.raises(FileNotFoundError, match="shipped"):
-        gxjax.load()
+    with pytest.raises(FileNotFoundError, match="neither a training workdir"):
+        gxjax.load(model.source + "/checkpoints")
+
+
+def test_save_model_round_trip_and_damage(model, tmp_path):
+    folder = gxjax.save_model(model, tmp_path / "exported", {"note": "test"})
+    back = gxjax.load(folder)
+    assert back.config == model.config and back.num_points == model.num_points and back.step == model.step
+    for a, b in zip(jax.tree_util.tree_leaves(model.params), jax.tree_util.tree_leaves(back.params)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    key = jax.random.key(3)
+    g0 = gxjax.sample(model, _box_cloud(), DESCRIPTOR, key, num_grasps=16, topk=8)
+    g1 = gxjax.sample(back, _box_cloud(), DESCRIPTOR, key, num_grasps=16, topk=8)
+    np.testing.assert_allclose(np.asarray(g0.poses), np.asarray(g1.poses), atol=1e-6)
+    with pytest.raises(ValueError, match="exported model"):
+        gxjax.load(folder, step=1)
+    params = folder / "params.msgpack"
+    params.write_bytes(params.read_bytes()[:-10])
+    with pytest.raises(ValueError, match="truncated"):
+        gxjax.load(folder)
 
 
 def test_sample_shapes_frames_and_no_recompilation(model):

@@ -79,46 +79,112 @@ class Grasps:
         return int(self.poses.shape[0])
 
 
-def _model_config(record: dict) -> models.ModelConfig:
-    """Rebuild the `ModelConfig` of a workdir's config.json (JSON turned tuples into lists)."""
+def _model_config(model: dict) -> models.ModelConfig:
+    """Rebuild a `ModelConfig` from its `dataclasses.asdict` form (JSON turned tuples into lists)."""
 
     def tuples(d: dict) -> dict:
         return {k: tuple(tuple(x) if isinstance(x, list) else x for x in v) if isinstance(v, list) else v
                 for k, v in d.items()}
 
-    m = dict(record["train"]["model"])
+    m = dict(model)
     m["pointnet"] = PointNetConfig(**tuples(m["pointnet"]))
     m["disc_pointnet"] = PointNetConfig(**tuples(m["disc_pointnet"]))
     m["diffusion"] = DiffusionConfig(**m["diffusion"])
     return models.ModelConfig(**m)
 
 
+MODEL_FORMAT = "gxjax-model-1"
+SHIPPED = Path(__file__).resolve().parent.parent / "weights" / "default"
+
+
 def load(path=None, step: int | None = None) -> Model:
-    """The model of a training workdir (`python -m experiments.train --workdir`), latest checkpoint
-    unless `step` is given. `path=None` asks for the shipped checkpoint, which is not published yet."""
+    """A model for `sample`.
+
+    path: None for the shipped default model (`gxjax/weights/default`, made by
+      `python -m experiments.ship`; its model.json says how it was trained); a folder written by
+      `save_model` (model.json + params.msgpack); or a training workdir
+      (`python -m experiments.train --workdir`), whose latest checkpoint is read unless `step` is
+      given.
+    """
+    folder = SHIPPED if path is None else Path(path).resolve()
+    if (folder / "model.json").exists():
+        if step is not None:
+            raise ValueError(f"{folder} is an exported model (one step); step= applies to training workdirs")
+        return _load_exported(folder)
     if path is None:
-        raise FileNotFoundError("no shipped gxjax checkpoint yet: pass a training workdir "
-                                "(python -m experiments.train --workdir DIR)")
+        raise FileNotFoundError(f"the shipped gxjax model is missing from {folder}: reinstall gxjax, or pass a "
+                                "training workdir (python -m experiments.train --workdir DIR)")
     import orbax.checkpoint as ocp
 
     from gxjax._src import train as train_mod
 
-    workdir = Path(path).resolve()
-    config_path = workdir / "config.json"
+    config_path = folder / "config.json"
     if not config_path.exists():
-        raise FileNotFoundError(f"{workdir} is not a training workdir (no config.json)")
+        raise FileNotFoundError(f"{folder} is neither a training workdir (no config.json) nor an exported model "
+                                "(no model.json)")
     record = json.loads(config_path.read_text())
-    cfg = _model_config(record)
-    manager = ocp.CheckpointManager(workdir / "checkpoints")
+    cfg = _model_config(record["train"]["model"])
+    manager = ocp.CheckpointManager(folder / "checkpoints")
     step = manager.latest_step() if step is None else step
     if step is None:
-        raise FileNotFoundError(f"{workdir} has no checkpoint")
+        raise FileNotFoundError(f"{folder} has no checkpoint")
     tcfg = dataclasses.replace(train_mod.TrainConfig.ci(), model=cfg)
     abstract = jax.eval_shape(lambda: train_mod.init_state(tcfg, record["kappa_gen"], record["kappa_disc"]))
     state = manager.restore(step, args=ocp.args.StandardRestore(abstract))
     manager.close()
     num_points = int(record["train"]["data"]["num_points"])
-    return Model(params=state.model_params(), config=cfg, num_points=num_points, step=int(step), source=str(workdir))
+    return Model(params=state.model_params(), config=cfg, num_points=num_points, step=int(step), source=str(folder))
+
+
+def save_model(model: Model, folder, info: dict | None = None) -> Path:
+    """Write `model` as an exported folder that `load(folder)` reads without orbax or the optimizer
+    state: model.json (format, network config, cloud size P, step, `info` such as provenance) and
+    params.msgpack (float32 parameters and both kappas, flax msgpack). Returns the folder."""
+    import flax.serialization
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    params = jax.tree_util.tree_map(lambda a: np.asarray(a, np.float32), model.params)
+    payload = flax.serialization.msgpack_serialize(params)
+    record = {
+        "format": MODEL_FORMAT,
+        "model": json.loads(json.dumps(dataclasses.asdict(model.config))),
+        "num_points": int(model.num_points),
+        "step": int(model.step),
+        "source": model.source,
+        "params_bytes": len(payload),
+        "info": info or {},
+    }
+    # params first, then the json: a folder with a model.json always has its parameters
+    tmp = folder / "params.msgpack.tmp"
+    tmp.write_bytes(payload)
+    tmp.replace(folder / "params.msgpack")
+    (folder / "model.json.tmp").write_text(json.dumps(record, indent=1) + "\n")
+    (folder / "model.json.tmp").replace(folder / "model.json")
+    return folder
+
+
+def _load_exported(folder: Path) -> Model:
+    import flax.serialization
+
+    record = json.loads((folder / "model.json").read_text())
+    if record.get("format") != MODEL_FORMAT:
+        raise ValueError(f"{folder}/model.json has format {record.get('format')!r}, expected {MODEL_FORMAT!r}")
+    payload = (folder / "params.msgpack").read_bytes()
+    if len(payload) != record["params_bytes"]:
+        raise ValueError(f"{folder}/params.msgpack has {len(payload)} bytes, model.json says "
+                         f"{record['params_bytes']}: the file is truncated or from another export")
+    cfg = _model_config(record["model"])
+    params = flax.serialization.msgpack_restore(payload)
+    expected = jax.eval_shape(lambda: models.init_params(cfg, jax.random.key(0), 1.0, 1.0))
+    got = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(np.shape(a), np.asarray(a).dtype), params)
+    if jax.tree_util.tree_structure(got) != jax.tree_util.tree_structure(expected) or any(
+        a.shape != b.shape for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(expected))
+    ):
+        raise ValueError(f"{folder}/params.msgpack does not match the network config in model.json")
+    params = jax.tree_util.tree_map(jnp.asarray, params)
+    return Model(params=params, config=cfg, num_points=int(record["num_points"]), step=int(record["step"]),
+                 source=str(folder))
 
 
 def _descriptor_of(gripper) -> tuple[np.ndarray, int, np.ndarray]:

@@ -414,6 +414,8 @@ def label_run(
         # end to end (sampling + simulation + writing), compile time apart
         "grasps_per_second": labelled / max(wall - compile_s, 1e-9) if labelled else 0.0,
         "total_grasps": total,
+        # all grasps of the folder that needed a rollout (initial collisions are labelled without one)
+        "simulated_grasps": total - sum(r["initial_collisions"] for r in records.values()),
         "positive_rate": positives / total if total else None,
         "per_family": per_family,
         "shards": {"items": len(mine), **counts},

@@ -1,0 +1,99 @@
+"""Export a training run as the shipped default model (`gxjax.load()` with no path).
+
+  python -m experiments.ship --workdir runs/ship --out gxjax/weights/default [--step N]
+
+Writes <out>/model.json + params.msgpack (`gxjax.save_model`: parameters and kappas only, no
+optimizer state) and <out>/MANIFEST.md. model.json's "info" holds the provenance a user needs to
+trust or reproduce the model: the training config and command line, the final metrics line of
+metrics.jsonl, and the data manifest of every label folder the run read (grippers by family,
+objects, labelled grasps, positives rate, protocol version, backend, label throughput), taken
+from the folders' summary.json files written by `mjx_label.label_run`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import gxjax
+
+
+def data_manifest(data_dirs) -> list[dict]:
+    """One entry per label folder: what `label_run` recorded in its summary*.json."""
+    out = []
+    for folder in map(Path, data_dirs):
+        summaries = sorted(folder.glob("summary*.json"))
+        if not summaries:
+            raise FileNotFoundError(f"{folder} has no summary.json: not a complete label_run folder")
+        for path in summaries:
+            s = json.loads(path.read_text())
+            cfg = s.get("config", {})
+            out.append({
+                "folder": str(folder),
+                "summary": path.name,
+                "protocol": cfg.get("protocol_version"),
+                "backend": s.get("backend"),
+                "device": s.get("device"),
+                "grippers": len(cfg.get("grippers", [])),
+                "objects": len(cfg.get("objects", [])),
+                "gripper_names": cfg.get("grippers"),
+                "object_names": cfg.get("objects"),
+                "grasps_per_pair": cfg.get("grasps_per_pair"),
+                "total_grasps": s.get("total_grasps"),
+                "positive_rate": s.get("positive_rate"),
+                "per_family": s.get("per_family"),
+                "grasps_per_second": s.get("grasps_per_second"),
+                "wall_seconds": s.get("wall_seconds"),
+            })
+    return out
+
+
+def main(argv: list[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(prog="python -m experiments.ship", description=__doc__.splitlines()[0])
+    p.add_argument("--workdir", type=Path, required=True, help="a training workdir")
+    p.add_argument("--out", type=Path, default=Path("gxjax/weights/default"))
+    p.add_argument("--step", type=int, default=None, help="checkpoint step (default: the latest)")
+    p.add_argument("--note", default="", help="free text for MANIFEST.md (hardware, wall time, command)")
+    args = p.parse_args(argv)
+
+    model = gxjax.load(args.workdir, step=args.step)
+    record = json.loads((args.workdir / "config.json").read_text())
+    metrics = [json.loads(ln) for ln in (args.workdir / "metrics.jsonl").read_text().splitlines() if ln.strip()]
+    last = [m for m in metrics if m["step"] <= model.step]
+    evals = [m for m in last if any(k.startswith("eval") for k in m)]
+    info = {
+        "train_config": record["train"],
+        "kappa_gen": record["kappa_gen"],
+        "kappa_disc": record["kappa_disc"],
+        "versions": record.get("versions"),
+        "last_metrics": last[-1] if last else None,
+        "last_eval": evals[-1] if evals else None,
+        "data": data_manifest(record["data_dirs"]),
+        "note": args.note,
+    }
+    gxjax.save_model(model, args.out, info)
+    lines = [
+        "# The shipped gxjax model",
+        "",
+        f"- exported from `{args.workdir}` at step {model.step} (`python -m experiments.ship`)",
+        f"- networks: {json.dumps(record['train']['model']['gripper_encoding'])} gripper encoding, "
+        f"{model.num_points} cloud points, kappa_gen {record['kappa_gen']:.3f}",
+        f"- note: {args.note}" if args.note else "",
+        "",
+        "| label folder | protocol | backend | grippers | objects | grasps | positives |",
+        "| --- | --- | --- | ---: | ---: | ---: | ---: |",
+    ]
+    for d in info["data"]:
+        rate = d["positive_rate"]
+        lines.append(f"| {Path(d['folder']).name} | {d['protocol']} | {d['backend']} | {d['grippers']} | "
+                     f"{d['objects']} | {d['total_grasps']} | {rate if rate is None else f'{rate:.3f}'} |")
+    if info["last_eval"]:
+        lines += ["", "Last evaluation on the held-out objects: `" + json.dumps(info["last_eval"]) + "`"]
+    (args.out / "MANIFEST.md").write_text("\n".join(ln for ln in lines if ln is not None) + "\n")
+    print(f"wrote {args.out} ({(args.out / 'params.msgpack').stat().st_size / 1e6:.1f} MB)")
+    return info
+
+
+if __name__ == "__main__":
+    main()
