@@ -77,8 +77,8 @@ def main(argv: list[str] | None = None) -> dict:
         "# The shipped gxjax model",
         "",
         f"- exported from `{args.workdir}` at step {model.step} (`python -m experiments.ship`)",
-        f"- networks: {json.dumps(record['train']['model']['gripper_encoding'])} gripper encoding, "
-        f"{model.num_points} cloud points, kappa_gen {record['kappa_gen']:.3f}",
+        (f"- networks: {json.dumps(record['train']['model']['gripper_encoding'])} gripper encoding, "
+         f"{model.num_points} cloud points, kappa_gen {record['kappa_gen']:.3f}"),
         f"- note: {args.note}" if args.note else "",
         "",
         "| label folder | protocol | backend | grippers | objects | grasps | positives |",

@@ -3,7 +3,12 @@
   python -m experiments.train --preset ci --data data/labels --workdir runs/ci
   python -m experiments.train --preset small --data data/labels --workdir runs/small   # one GPU
 
-Rerunning the same command resumes from the last checkpoint in --workdir, with the same data order.
+  python -m experiments.train --preset ci --data data/labels --workdir runs/ft \
+      --init-from runs/ci --grippers parallel_2f_0000          # fine-tune one gripper
+  python -m experiments.train --preset ci --data data/labels --workdir runs/box --encoding open_box
+
+Rerunning the same command resumes from the last checkpoint in --workdir, with the same data order
+(a fine-tune run resumes from its own checkpoint, not from --init-from again).
 The summary (steps/s, compile time apart, kappa, last metrics) is printed and written to
 <workdir>/summary.json; per-step metrics are in <workdir>/metrics.jsonl and <workdir>/tb.
 """
@@ -16,6 +21,11 @@ from pathlib import Path
 from typing import Literal
 
 import tyro
+
+from gxjax._src.encoders import GRIPPER_ENCODINGS
+
+# tyro turns a Literal into choices; built from the registry so a new encoding needs no CLI edit
+Encoding = Literal[GRIPPER_ENCODINGS]  # type: ignore[valid-type]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -36,6 +46,13 @@ class Args:
     """Folders of on-generator labelled shards for the discriminator mix."""
     stop_at: int | None = None
     """Stop (with a checkpoint) at this step, e.g. at the end of a job's time slice."""
+    init_from: Path | None = None
+    """Start from another training workdir's latest checkpoint (its parameters and kappas, a fresh
+    optimiser; the widths and --encoding must match)."""
+    grippers: tuple[str, ...] | None = None
+    """Train (and evaluate) only on the pairs of these gripper names (default: every gripper)."""
+    encoding: Encoding | None = None
+    """Gripper encoding of both networks (default: the preset's, swept_volume)."""
     distributed: bool = False
     """Call jax.distributed.initialize() first (several hosts)."""
     no_progress: bool = False
@@ -51,9 +68,13 @@ def main(argv: list[str] | None = None) -> dict:
 
     cfg = TrainConfig.preset(args.preset)
     overrides = {k: v for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None}
+    if args.encoding is not None:
+        overrides["model"] = dataclasses.replace(cfg.model, gripper_encoding=args.encoding)
+    if args.grippers is not None:
+        overrides["data"] = dataclasses.replace(cfg.data, grippers=args.grippers)
     cfg = dataclasses.replace(cfg, **overrides)
     summary = train(cfg, args.data, args.workdir, onpolicy_dirs=args.onpolicy, stop_at=args.stop_at,
-                    progress=not args.no_progress)
+                    progress=not args.no_progress, init_from=args.init_from)
     summary["preset"] = args.preset
     if jax.process_index() == 0:
         (args.workdir / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")

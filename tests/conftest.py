@@ -1,4 +1,4 @@
-"""Fixtures shared by the protocol tests of both labelling backends."""
+"""Fixtures shared by several test modules (the protocol tests of both labelling backends; a ci model)."""
 
 from __future__ import annotations
 
@@ -30,3 +30,24 @@ def centred(gripper) -> np.ndarray:
     pose = np.eye(4)
     pose[:3, 3] = -np.asarray(gripper.open_box[1])
     return pose[None]
+
+
+@pytest.fixture(scope="session")
+def ci_model_dir(tmp_path_factory):
+    """A ci-preset training workdir (1 of 2 steps) on a real labelled folder: one gripper
+    (`experiments.label.make_grippers(1)`, parallel_2f_0000) x 6 procedural objects x 16 grasps,
+    C backend. Session-scoped: the zero-shot and non-graspable tests share one training."""
+    import dataclasses
+
+    import gxjax
+    from experiments.label import make_grippers
+    from gxjax._src.train import TrainConfig
+
+    data = tmp_path_factory.mktemp("ci_labels")
+    objects = [mjx_label.load_object("procedural", i) for i in range(6)]
+    mjx_label.label_run(
+        data, make_grippers(1), objects, 16, seed=0, backend="c", objects_per_shard=6, progress=False
+    )
+    workdir = tmp_path_factory.mktemp("ci_model") / "run"
+    gxjax.train(dataclasses.replace(TrainConfig.ci(), steps=2), data, workdir, stop_at=1, progress=False)
+    return workdir

@@ -92,6 +92,9 @@ class DataConfig:
       the official 25/24/1/25/25 becomes 50/48/2 (and 0/96/4 for an object with no positives).
     free_space_margin: m, free-space poses are uniform in the object's bounding sphere grown by this.
     split: "train" or "test" (by object hash, `mjx_label.split_of`).
+    grippers: None (every gripper of the data) or the names of the grippers whose pairs are used
+      (fine-tuning on one gripper, ablations over gripper subsets); both splits apply it, and so
+      does kappa. A name the data lacks is an error that lists the data's grippers.
     """
 
     objects_per_batch: int = 8
@@ -111,6 +114,7 @@ class DataConfig:
     # size plus 0.2 m covers the same poses for the 5-20 cm objects we label.
     free_space_margin: float = 0.2
     split: str = "train"
+    grippers: tuple[str, ...] | None = None
 
     def __post_init__(self):
         for name in ("objects_per_batch", "grasps_per_object", "discriminator_grasps_per_object", "num_points"):
@@ -133,6 +137,13 @@ class DataConfig:
             raise ValueError("DataConfig.point_noise, table_margin and free_space_margin must be >= 0")
         if self.split not in ("train", "test"):
             raise ValueError(f"DataConfig.split must be 'train' or 'test', got {self.split!r}")
+        if self.grippers is not None:
+            if isinstance(self.grippers, str) or not all(isinstance(n, str) and n for n in self.grippers):
+                raise ValueError(f"DataConfig.grippers must be None or a tuple of gripper names, got {self.grippers!r}")
+            if not self.grippers:
+                raise ValueError("DataConfig.grippers is empty: pass None to use every gripper")
+            # a tuple whatever came in (a list from JSON or a CLI), so the config stays hashable
+            object.__setattr__(self, "grippers", tuple(self.grippers))
 
     @classmethod
     def ci(cls) -> DataConfig:
@@ -356,6 +367,8 @@ class GraspDataset:
         A pair with one positive adds zero extents, as in the official code. NaN when no pair has
         two distinct positives. Train the model with the train split's kappa.
       num_pairs, num_objects (distinct hashes), num_grippers, num_grasps, num_positives.
+      available_grippers: sorted names of every gripper in the data (any split, before the
+        `DataConfig.grippers` filter).
       gripper_names: (K,) sorted; gripper_descriptors (K, 12) float32; gripper_families (K,) int32
         (index into `FAMILIES`).
       pairs: this process's pairs as (shard path, object index within the shard), batch key "pair"
@@ -376,13 +389,17 @@ class GraspDataset:
         empty = np.zeros((0, 4, 4), np.float32)
         surfaces: dict[str, _Surface] = {}
         grippers: dict[str, tuple[np.ndarray, int, Path]] = {}
-        extents, pairs, hashes = [], [], set()
+        extents, pairs, hashes, available = [], [], set(), set()
+        wanted = None if config.grippers is None else set(config.grippers)
         self.num_grasps = self.num_positives = 0
         position = 0
         for folder in _as_dirs(data_dirs):
             for path, recorded in _shard_files(folder):
                 shard = _read(path, recorded)
                 name, family, descriptor = self._gripper_of(path, shard)
+                available.add(name)
+                if wanted is not None and name not in wanted:
+                    continue
                 if name in grippers and not np.array_equal(grippers[name][0], descriptor):
                     raise ValueError(f"{path}: gripper {name!r} has a different descriptor in {grippers[name][2]}")
                 success = np.asarray(shard["success"], bool)
@@ -410,6 +427,10 @@ class GraspDataset:
                             generator_positives=gen_pos, generator_negatives=gen_neg,
                         ))
                     position += 1
+        self.available_grippers = tuple(sorted(available))
+        if wanted is not None and wanted - available:
+            raise ValueError(f"DataConfig.grippers: {sorted(wanted - available)} not in {_as_dirs(data_dirs)}; "
+                             f"the data has {list(self.available_grippers)}")
         self.num_pairs, self.num_objects, self.num_grippers = position, len(hashes), len(grippers)
         mean_extent = float(np.mean(extents)) if extents else 0.0
         self.kappa = 1.0 / mean_extent if mean_extent > 0 else float("nan")
@@ -462,6 +483,18 @@ class GraspDataset:
         """
         chosen = self._pick(self._with_positives, step, _STREAM_GENERATOR)
         return self._batch(chosen, step, _STREAM_GENERATOR, self._generator_example)
+
+    def positives_of(self, batch: dict, b: int) -> np.ndarray:
+        """Every labelled positive of example `b` of a batch of this dataset, in that example's batch
+        frame (rotated by batch["rotation"][b], centred by batch["centre"][b]): (Q, 4, 4) float64, m.
+        The ground truth that errors and recall of generated grasps are measured against (a batch's
+        own "grasps" are a draw with replacement from these)."""
+        pair = self._pairs[int(batch["pair"][b])]
+        rot = np.asarray(batch["rotation"][b], np.float64)
+        out = pair.positives.astype(np.float64)
+        out[:, :3, :] = np.einsum("ij,njk->nik", rot, out[:, :3, :])
+        out[:, :3, 3] -= np.asarray(batch["centre"][b], np.float64)
+        return out
 
     def discriminator_batch(self, step: int) -> dict[str, np.ndarray]:
         """The discriminator's batch of `step`: `generator_batch`'s keys (G = discriminator_grasps_per_object)

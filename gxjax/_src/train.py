@@ -1,8 +1,8 @@
 """Training the generator and the discriminator from labeller shards, resumable, data-parallel.
 
 One run = one workdir:
-  config.json        the resolved `TrainConfig`, the data folders and both kappas (written once;
-                     a rerun with another config in the same workdir is refused)
+  config.json        the resolved `TrainConfig`, the data folders, both kappas and `init_from`
+                     (written once; a rerun with another config in the same workdir is refused)
   checkpoints/       orbax `CheckpointManager` (the `TrainState`: step, parameters, optimiser state)
   metrics.jsonl      one JSON object per logged step (losses, discriminator metrics, steps/s) and per
                      evaluation (held-out AP, errors of generated grasps to the nearest positive)
@@ -18,6 +18,16 @@ Resume: the batch of step k is a pure function of (data, config, seed, k) (`Gras
 step's PRNG key is `fold_in(key(seed), k)`, so a run killed after its checkpoint at step k and
 restarted with the same command continues exactly as an uninterrupted run (tested: equal
 parameters). Metrics lines after the restored step, left by the killed run, are dropped.
+
+Fine-tuning (`train(..., init_from=SOURCE)`): step 0 starts from the generator and discriminator
+parameters of SOURCE's latest checkpoint (another training workdir) instead of random ones, with a
+fresh optimiser state. The run keeps SOURCE's kappas, not those of its own data: the networks learnt
+their weights on points and translations scaled by SOURCE's kappa, and another scale would shift
+every input they see (a fine-tune on a smaller gripper's data would otherwise start far from where
+the source model works). Parameter shapes must match (same widths and gripper encoding); settings
+that do not change shapes (diffusion steps, hard mining) may differ. config.json records the source
+workdir and step; once the fine-tune run has a checkpoint, a rerun resumes from it and never reads
+the source again (a rerun before its first checkpoint re-initialises from the recorded source step).
 
 Data parallelism: a 1-d mesh over all devices with axis "data"; parameters and optimiser state are
 replicated, each batch is sharded along its objects axis (B must divide by the local device count).
@@ -42,7 +52,7 @@ import optax
 
 from gxjax._src import models
 from gxjax._src.data import DataConfig, GraspDataset
-from gxjax._src.metrics import nearest_errors
+from gxjax._src.metrics import nearest_errors, recall
 
 # keys of the loader's batches that the losses read (the rest are for mapping back and logging)
 _GEN_KEYS = ("points", "grasps", "descriptor", "family")
@@ -124,6 +134,39 @@ class TrainState:
         return {**self.params, "kappa_gen": self.kappa_gen, "kappa_disc": self.kappa_disc}
 
 
+def _shapes(tree) -> dict:
+    return {jax.tree_util.keystr(path): tuple(np.shape(x)) for path, x in jax.tree_util.tree_leaves_with_path(tree)}
+
+
+def init_state_from(cfg: TrainConfig, source, step: int | None = None) -> tuple[TrainState, dict]:
+    """A step-0 `TrainState` holding the generator and discriminator parameters of `source`'s latest
+    (or given) checkpoint, SOURCE's kappas and a fresh optimiser state for `cfg` (module docstring).
+
+    Returns (state, record): record {"workdir": resolved source, "step": its checkpoint step,
+    "kappa_gen", "kappa_disc"}. Raises FileNotFoundError when `source` is not a workdir with a
+    checkpoint, ValueError (naming both networks' differing parameters) when the shapes differ from
+    `cfg.model`'s.
+    """
+    from gxjax._src.sample import load  # rebuilds the source's own ModelConfig from its config.json
+
+    source = Path(source).resolve()
+    model = load(source, step)
+    params = {"generator": model.params["generator"], "discriminator": model.params["discriminator"]}
+    kappa_gen, kappa_disc = float(model.params["kappa_gen"]), float(model.params["kappa_disc"])
+    want = jax.eval_shape(lambda: init_state(cfg, kappa_gen, kappa_disc)).params
+    have, need = _shapes(params), _shapes(want)
+    if have != need:
+        diff = sorted(k for k in have.keys() | need.keys() if have.get(k) != need.get(k))
+        shown = "; ".join(f"{k}: source {have.get(k)} vs run {need.get(k)}" for k in diff[:6])
+        raise ValueError(f"init_from {source} (encoding {model.config.gripper_encoding!r}) has other parameter "
+                         f"shapes than this run's model (encoding {cfg.model.gripper_encoding!r}): {shown}"
+                         f"{' ...' if len(diff) > 6 else ''}. Use the source's --preset and --encoding")
+    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
+    state = TrainState(step=jnp.int32(0), params=params, opt_state=optimizer(cfg).init(params),
+                       kappa_gen=jnp.float32(kappa_gen), kappa_disc=jnp.float32(kappa_disc))
+    return state, {"workdir": str(source), "step": model.step, "kappa_gen": kappa_gen, "kappa_disc": kappa_disc}
+
+
 def _decayed(params):
     """Weight decay on kernels only, not on biases or norm scales (as the official trainer does)."""
     return jax.tree_util.tree_map(lambda x: jnp.ndim(x) > 1, params)
@@ -187,41 +230,65 @@ def average_precision(scores: np.ndarray, labels: np.ndarray) -> float:
     return float(precision[hits].mean())
 
 
+RECALL_RADIUS = 0.01  # m, REFERENCE.md's recall tolerance
+
+
 def evaluate(cfg: TrainConfig, state: TrainState, test: GraspDataset, step: int, generate_fn, score_fn) -> dict:
-    """Held-out metrics: discriminator AP on a test discriminator batch, and the errors of generated
-    grasps to the nearest positive on test pairs (batch frame: both come from the same batch)."""
+    """Held-out metrics of `state` on the test split, in the batch frame.
+
+    The pairs and clouds are those of the test split's batch 0 at every evaluation, so the values of
+    one run (and of runs with the same data and seed) are comparable step to step; the generation
+    noise is folded with `step`. Returns:
+      eval_disc_ap: discriminator average precision on a test discriminator batch.
+      eval_translation_error (m), eval_rotation_error (rad): medians over the `cfg.eval_grasps`
+        generated grasps of each of the `cfg.eval_objects` pairs of the errors to the nearest of
+        the pair's labelled positives (`metrics.nearest_errors`; modulo the half turn about Z for
+        two-finger families).
+      eval_recall_1cm: mean over those pairs of the share of their positives with a generated grasp
+        within 1 cm (`metrics.recall`).
+    """
     params = state.model_params()
-    disc = test.discriminator_batch(step)
+    disc = test.discriminator_batch(0)
     logits = np.asarray(score_fn(params, disc["points"], disc["descriptor"], disc["family"], disc["grasps"]))
     out = {"eval_disc_ap": average_precision(logits.ravel(), disc["labels"].ravel())}
-    trans, rot = [], []
-    gen = test.generator_batch(step)
+    trans, rot, recalls = [], [], []
+    gen = test.generator_batch(0)
     key = jax.random.fold_in(jax.random.key(cfg.seed + 1), step)
     grasps = np.asarray(generate_fn(params, gen["points"], gen["descriptor"], gen["family"], key))
     for b in range(len(grasps)):
-        t, r = nearest_errors(grasps[b], gen["grasps"][b], symmetric=int(gen["family"][b]) < 2)
+        positives, symmetric = test.positives_of(gen, b), int(gen["family"][b]) < 2
+        t, r = nearest_errors(grasps[b], positives, symmetric=symmetric)
         trans.append(t)
         rot.append(r)
+        recalls.append(recall(grasps[b], positives, radius=RECALL_RADIUS, symmetric=symmetric))
     out["eval_translation_error"] = float(np.median(np.concatenate(trans)))
     out["eval_rotation_error"] = float(np.median(np.concatenate(rot)))
+    out["eval_recall_1cm"] = float(np.mean(recalls))
     return out
 
 
 # ---- the run -------------------------------------------------------------------------------------
-def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: float) -> dict:
+# module-level jits with the model config static: runs of one process with the same networks (the
+# arms of a fine-tuning comparison, the variants of an ablation) compile the evaluation once
+_generate = jax.jit(models.generate, static_argnames=("cfg", "num_grasps"))
+_score = jax.jit(models.score, static_argnames=("cfg",))
+
+
+def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: float,
+                   init_from: dict | None = None) -> dict:
     return {
         "train": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
         "data_dirs": [str(Path(d).resolve()) for d in data_dirs],
         "kappa_gen": kappa_gen,
         "kappa_disc": kappa_disc,
+        "init_from": init_from,
         "versions": {"jax": jax.__version__, "flax": flax.__version__, "optax": optax.__version__},
     }
 
 
 def _same_run(saved: dict, now: dict) -> bool:
-    keys = ("train", "data_dirs")
     strip = {**now["train"], "steps": None}
-    return {**saved["train"], "steps": None} == strip and all(saved[k] == now[k] for k in keys[1:])
+    return {**saved["train"], "steps": None} == strip and saved["data_dirs"] == now["data_dirs"]
 
 
 def _device_batch(batch: dict, keys, sharding) -> dict:
@@ -236,13 +303,19 @@ def train(
     onpolicy_dirs=(),
     stop_at: int | None = None,
     progress: bool = True,
+    init_from=None,
 ) -> dict:
     """Train (or resume) in `workdir` until `cfg.steps` (or `stop_at`, e.g. a job's time slice).
 
+    `init_from`: another training workdir whose latest checkpoint starts this run (module docstring,
+    "Fine-tuning"); recorded in config.json, so a rerun may pass it again or leave it out.
+    With `cfg.eval_every` > 0 a fresh run also evaluates at step 0 (the starting point of a curve).
+
     Returns a summary: steps done in this call, final step, compile and run seconds, steps/s, the
-    last metrics. Raises ValueError when the data has no positives or the workdir holds another run.
+    last metrics, the kappa in use and `init_from`. Raises ValueError when the data has no positives,
+    the workdir holds another run (or was started from another source), or `init_from`'s parameter
+    shapes differ from `cfg.model`'s.
     """
-    import orbax.checkpoint as ocp
     from tqdm import tqdm
 
     data_dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
@@ -252,7 +325,8 @@ def train(
     train_data = GraspDataset(data_dirs, "train", pid, nproc, config=cfg.data, seed=cfg.seed,
                               onpolicy_dirs=onpolicy_dirs)
     if not math.isfinite(train_data.kappa) or train_data.num_positives == 0:
-        raise ValueError(f"the train split of {data_dirs} has no pair with two distinct positive grasps: "
+        only = f" (grippers {list(cfg.data.grippers)})" if cfg.data.grippers is not None else ""
+        raise ValueError(f"the train split of {data_dirs}{only} has no pair with two distinct positive grasps: "
                          "label more grasps or objects")
     kappa = float(train_data.kappa)
     test_config = dataclasses.replace(cfg.data, objects_per_batch=cfg.eval_objects, partial_fraction=0.0,
@@ -260,10 +334,35 @@ def train(
     test_data = GraspDataset(data_dirs, "test", pid, nproc, config=test_config, seed=cfg.seed)
     has_test = test_data.num_positives > 0 and len(test_data.pairs) > 0
 
-    record = _config_record(cfg, data_dirs, kappa, kappa)
+    import orbax.checkpoint as ocp
+
     config_path = workdir / "config.json"
-    if config_path.exists():
-        saved = json.loads(config_path.read_text())
+    saved = json.loads(config_path.read_text()) if config_path.exists() else None
+    saved_source = (saved or {}).get("init_from")
+    if init_from is not None and saved is not None and Path(init_from).resolve() != Path(
+            (saved_source or {}).get("workdir", "")):
+        raise ValueError(f"{workdir} was started from {saved_source['workdir'] if saved_source else 'scratch'}, "
+                         f"not from init_from {Path(init_from).resolve()}; use a new --workdir")
+    manager = ocp.CheckpointManager(
+        workdir / "checkpoints",
+        options=ocp.CheckpointManagerOptions(max_to_keep=cfg.max_to_keep, create=True),
+    )
+    latest = manager.latest_step()
+    source = None
+    if latest is not None:  # resuming: the checkpoint holds the parameters, the source is not read
+        source = saved_source
+        kappa_gen, kappa_disc = (saved["kappa_gen"], saved["kappa_disc"]) if saved else (kappa, kappa)
+        state = init_state(cfg, kappa_gen, kappa_disc)
+    elif init_from is not None or saved_source is not None:
+        # before the first checkpoint a rerun starts again from the source step it recorded
+        where, at = (init_from, None) if saved_source is None else (saved_source["workdir"], saved_source["step"])
+        state, source = init_state_from(cfg, where, at)
+    else:
+        state = init_state(cfg, kappa, kappa)
+    kappa_gen, kappa_disc = float(state.kappa_gen), float(state.kappa_disc)
+
+    record = _config_record(cfg, data_dirs, kappa_gen, kappa_disc, source)
+    if saved is not None:
         if not _same_run(saved, record):
             raise ValueError(f"{workdir} holds a run with another config or data; use a new --workdir")
     elif pid == 0:
@@ -277,13 +376,8 @@ def train(
         raise ValueError(f"objects_per_batch {cfg.data.objects_per_batch} must divide by the "
                          f"{jax.local_device_count()} local devices")
 
-    state = jax.device_put(init_state(cfg, kappa, kappa), replicated)
-    manager = ocp.CheckpointManager(
-        workdir / "checkpoints",
-        options=ocp.CheckpointManagerOptions(max_to_keep=cfg.max_to_keep, create=True),
-    )
+    state = jax.device_put(state, replicated)
     start_step = 0
-    latest = manager.latest_step()
     if latest is not None:
         abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, state)
         state = manager.restore(latest, args=ocp.args.StandardRestore(abstract))
@@ -292,7 +386,9 @@ def train(
 
     metrics_path = workdir / "metrics.jsonl"
     if pid == 0 and metrics_path.exists():  # drop what a killed run logged after its last checkpoint
-        keep = [ln for ln in metrics_path.read_text().splitlines() if ln and json.loads(ln)["step"] <= start_step]
+        # (a fresh start drops everything, its step-0 evaluation included: it is redone)
+        keep = [ln for ln in metrics_path.read_text().splitlines()
+                if ln and start_step and json.loads(ln)["step"] <= start_step]
         metrics_path.write_text("".join(k + "\n" for k in keep))
     writer = None
     if pid == 0:
@@ -304,8 +400,11 @@ def train(
             writer = None
 
     step_fn = None
-    generate_fn = jax.jit(lambda p, pts, d, f, k: models.generate(p, cfg.model, pts, d, f, k, cfg.eval_grasps))
-    score_fn = jax.jit(lambda p, pts, d, f, g: models.score(p, cfg.model, pts, d, f, g))
+    def generate_fn(p, pts, d, f, k):
+        return _generate(p, cfg.model, pts, d, f, k, cfg.eval_grasps)
+
+    def score_fn(p, pts, d, f, g):
+        return _score(p, cfg.model, pts, d, f, g)
 
     def log(entry: dict) -> None:
         if pid != 0:
@@ -321,6 +420,10 @@ def train(
     last: dict = {}
     run_start = time.perf_counter()
     window_start, window_steps = time.perf_counter(), 0
+    if has_test and cfg.eval_every and start_step == 0 and end > 0:
+        t0 = time.perf_counter()
+        log({"step": 0, **evaluate(cfg, state, test_data, 0, generate_fn, score_fn)})
+        eval_seconds += time.perf_counter() - t0
     with tqdm(total=max(0, end - start_step), disable=not progress or pid != 0, unit="step", desc="training",
               dynamic_ncols=True) as bar:
         for step in range(start_step, end):
@@ -364,7 +467,9 @@ def train(
         "run_seconds": run_seconds,
         "eval_seconds": eval_seconds,
         "steps_per_second": steps_done / run_seconds if steps_done and run_seconds > 0 else 0.0,
-        "kappa": kappa,
+        "kappa": kappa_gen,
+        "data_kappa": kappa,
+        "init_from": source,
         "train_pairs": train_data.num_pairs,
         "test_pairs": test_data.num_pairs,
         "devices": jax.device_count(),
