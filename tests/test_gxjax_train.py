@@ -46,7 +46,9 @@ def ci_run(shards, tmp_path_factory):
 
 def test_ci_run_writes_checkpoints_metrics_and_evaluates(ci_run):
     workdir, summary, traces = ci_run
-    assert traces == 1  # the step is traced once, whatever the batch
+    # the step is traced at most once, whatever the batch (0 when an earlier test of this process
+    # compiled the same step: `_step_config` shares the jit cache between runs)
+    assert traces <= 1
     assert summary["steps_done"] == 6 and summary["final_step"] == 6 and summary["compile_seconds"] > 0
     assert np.isfinite(summary["kappa"]) and summary["kappa"] > 0
     lines = [json.loads(x) for x in (workdir / "metrics.jsonl").read_text().splitlines()]

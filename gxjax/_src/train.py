@@ -291,6 +291,14 @@ def _same_run(saved: dict, now: dict) -> bool:
     return {**saved["train"], "steps": None} == strip and saved["data_dirs"] == now["data_dirs"]
 
 
+def _step_config(cfg: TrainConfig) -> TrainConfig:
+    """`cfg` with every field `train_step` does not read set to the ci preset's: runs that differ only
+    in length, logging, data selection or evaluation (fine-tuning arms, gripper-subset ablations, a
+    resumed run) then share one jit cache entry, i.e. one compile per process."""
+    return dataclasses.replace(TrainConfig.ci(), model=cfg.model, learning_rate=cfg.learning_rate,
+                               weight_decay=cfg.weight_decay, grad_clip=cfg.grad_clip, seed=cfg.seed)
+
+
 def _device_batch(batch: dict, keys, sharding) -> dict:
     return {k: jax.make_array_from_process_local_data(sharding, np.asarray(batch[k])) for k in keys}
 
@@ -431,7 +439,8 @@ def train(
             disc = _device_batch(train_data.discriminator_batch(step), _DISC_KEYS, sharded)
             if step_fn is None:  # compiled ahead of time, so its cost is reported apart
                 t0 = time.perf_counter()
-                step_fn = jax.jit(train_step, static_argnums=0, donate_argnums=1).lower(cfg, state, gen, disc).compile()
+                step_fn = jax.jit(train_step, static_argnums=0, donate_argnums=1).lower(
+                    _step_config(cfg), state, gen, disc).compile()
                 compile_seconds = time.perf_counter() - t0
                 window_start = time.perf_counter()
             state, metrics = step_fn(state, gen, disc)
