@@ -364,7 +364,10 @@ def train(
     elif init_from is not None or saved_source is not None:
         # before the first checkpoint a rerun starts again from the source step it recorded
         where, at = (init_from, None) if saved_source is None else (saved_source["workdir"], saved_source["step"])
-        state, source = init_state_from(cfg, where, at)
+        try:
+            state, source = init_state_from(cfg, where, at)
+        except ValueError as e:
+            raise ValueError(f"cannot start {workdir} from {Path(where).resolve()}: {e}") from None
     else:
         state = init_state(cfg, kappa, kappa)
     kappa_gen, kappa_disc = float(state.kappa_gen), float(state.kappa_disc)

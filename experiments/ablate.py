@@ -1,0 +1,246 @@
+"""Ablations (paper Fig. 6 / Table 2): the gripper encoding, and which grippers the model trains on.
+
+  python -m experiments.ablate encoding --data data/labels --preset small --steps 20000 --out abl/
+  python -m experiments.ablate grippers --data data/labels --subsets real proc:25 proc:50 --out abl/
+
+Every variant trains with the same preset, steps and seed on the same data (its own workdir
+<out>/runs/<kind>-<variant>, resumable: a rerun continues), then is evaluated by the harness of
+`experiments.evaluate` on the same test grippers and held-out objects (`--test-grippers`,
+`--objects`), with the ground truth labelled once into <out>/eval/ground_truth and shared by all
+variants (and by any other method evaluated into <out>/eval).
+
+  encoding  one model per name of `GRIPPER_ENCODINGS` (or `--encodings`): swept_volume (the 12-d
+            open and half-closed boxes), open_box (6-d, open box only), type_onehot (the family
+            alone), z_offset (the retarget offset), type_swept (family + the 12-d boxes).
+  grippers  one model per `--subsets` entry, each a training-gripper selection of the data:
+              all            every gripper of the data
+              real           every non-procedural gripper of the data (e.g. franka_panda, wsg_50)
+              real:A,B       / names:A,B   exactly these gripper names
+              proc:N         the first N procedural grippers in `experiments.label.make_grippers(N)`
+                             order (the 40/40/20 family mix, seeds 0.. per family)
+            Every named gripper must be in the data (the error lists what the data has).
+
+Outputs in <out>: ablate_<kind>.json {"kind", "config", "variants": {variant: {"spec", "encoding",
+"grippers" (training names, null = all), "workdir", "tag", "mAUC", "categories": {family | "all":
+mAUC}, "train_pairs", "final_step"}}, "winners": {family | "all": variant with the highest mAUC}},
+ablate_<kind>.md (the table of mAUC per variant and category, and the winners) and ablate_<kind>.png
+(grouped bars: mAUC per category, one bar per variant). The per-variant harness outputs
+(<tag>.json/.md/.png, prediction caches) are in <out>/eval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import re
+from pathlib import Path
+
+KINDS = ("encoding", "grippers")
+
+
+def _procedural_names(n: int) -> list[str]:
+    """Names of `experiments.label.make_grippers(n)` without building the grippers."""
+    from experiments.gripper_coverage import family_counts
+
+    return [f"{family}_{seed:04d}" for family, k in family_counts(n).items() for seed in range(k)]
+
+
+def _is_procedural(name: str) -> bool:
+    import procgrip
+
+    return re.fullmatch(rf"(?:{'|'.join(procgrip.family_names())})_\d{{4}}", name) is not None
+
+
+def resolve_subset(spec: str, available) -> tuple[str, ...] | None:
+    """The training grippers of one `--subsets` entry (module docstring); None means all of them.
+    `available`: the data's gripper names. Raises ValueError for a bad spec or a missing name."""
+    available = tuple(available)
+    kind, _, rest = spec.partition(":")
+    if spec == "all":
+        return None
+    if spec == "real":
+        names = [n for n in available if not _is_procedural(n)]
+        if not names:
+            raise ValueError(f"subset 'real': the data has no non-procedural gripper (it has {list(available)})")
+        return tuple(names)
+    if kind in ("real", "names") and rest:
+        names = [n.strip() for n in rest.split(",") if n.strip()]
+    elif kind == "proc" and rest:
+        try:
+            n = int(rest)
+        except ValueError:
+            raise ValueError(f"subset {spec!r}: proc:N needs an integer N") from None
+        if n < 1:
+            raise ValueError(f"subset {spec!r}: N must be >= 1")
+        names = _procedural_names(n)
+    else:
+        raise ValueError(f"subset {spec!r}: use all, real, real:A,B, names:A,B or proc:N")
+    missing = [n for n in names if n not in available]
+    if missing:
+        raise ValueError(f"subset {spec!r}: {missing} not in the data, which has {list(available)}")
+    return tuple(names)
+
+
+def variant_tag(kind: str, label: str) -> str:
+    """A file-name-safe tag of a variant (the evaluation's <tag>.json and the workdir name)."""
+    return f"{kind}-" + re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
+
+
+def winners(variants: dict) -> dict:
+    """{category: the variant with the highest mAUC there} over the categories of any variant
+    (NaN values never win; a category where all are NaN gets None)."""
+    cats = []
+    for v in variants.values():
+        cats += [c for c in v["categories"] if c not in cats]
+    out = {}
+    for c in cats:
+        scored = [(v["categories"].get(c), name) for name, v in variants.items()]
+        scored = [(s, name) for s, name in scored if s is not None and not math.isnan(s)]
+        out[c] = max(scored)[1] if scored else None
+    return out
+
+
+def _fmt(x) -> str:
+    return "nan" if x is None or math.isnan(x) else f"{x:.3f}"
+
+
+def report(record: dict) -> str:
+    cats = list(record["winners"])
+    lines = [f"# Ablation: {record['kind']}", "",
+             f"{record['config']['preset']} preset, {record['config']['steps']} steps, seed {record['config']['seed']}; "
+             f"test grippers {record['config']['test_grippers']}, {record['config']['objects']} held-out objects. "
+             "Cells: mAUC (precision-coverage, 2 cm).", "",
+             "| variant | " + " | ".join(cats) + " |", "|---|" + "---:|" * len(cats)]
+    for name, v in record["variants"].items():
+        cells = [_fmt(v["categories"].get(c)) + (" **best**" if record["winners"][c] == name else "") for c in cats]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", "Winners: " + ", ".join(f"{c}: {w}" for c, w in record["winners"].items()), ""]
+    return "\n".join(lines)
+
+
+def plot(path: Path, record: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    cats, names = list(record["winners"]), list(record["variants"])
+    width = 0.8 / max(1, len(names))
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(cats), 3.6))
+    for i, name in enumerate(names):
+        vals = [record["variants"][name]["categories"].get(c) for c in cats]
+        vals = [np.nan if v is None else v for v in vals]
+        ax.bar(np.arange(len(cats)) + (i - (len(names) - 1) / 2) * width, vals, width, label=name)
+    ax.set_xticks(np.arange(len(cats)), cats)
+    ax.set(ylabel="mAUC", ylim=(0, 1), title=f"ablation: {record['kind']}")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(kind: str, data, out, *, variants=None, preset: str = "ci", steps: int | None = None, seed: int = 0,
+        test_grippers: str = "procedural:25:5", objects: int = 10, gt_grasps: int = 200, pred_grasps: int = 100,
+        backend: str = "c", threads=None, planner: str = "diffusion", progress: bool = False) -> dict:
+    """Train and evaluate every variant of one ablation (module docstring); returns the record.
+    `variants`: encodings (kind "encoding", default all of GRIPPER_ENCODINGS) or subset specs
+    (kind "grippers", required)."""
+    from experiments import evaluate
+    from gxjax._src.data import DataConfig, GraspDataset
+    from gxjax._src.encoders import GRIPPER_ENCODINGS
+    from gxjax._src.train import TrainConfig, train
+
+    if kind not in KINDS:
+        raise ValueError(f"unknown ablation {kind!r}; use one of {KINDS}")
+    data = [data] if isinstance(data, (str, Path)) else list(data)
+    out = Path(out)
+    base = TrainConfig.preset(preset)
+    base = dataclasses.replace(base, seed=seed, **({"steps": steps} if steps is not None else {}))
+    specs = {}
+    if kind == "encoding":
+        for name in variants or GRIPPER_ENCODINGS:
+            if name not in GRIPPER_ENCODINGS:
+                raise ValueError(f"unknown encoding {name!r}; choose from {GRIPPER_ENCODINGS}")
+            specs[name] = dataclasses.replace(base, model=dataclasses.replace(base.model, gripper_encoding=name))
+    else:
+        if not variants:
+            raise ValueError("the grippers ablation needs --subsets (e.g. real proc:25 proc:50)")
+        available = GraspDataset(data, "train", config=DataConfig.ci()).available_grippers
+        for spec in variants:
+            specs[spec] = dataclasses.replace(base, data=dataclasses.replace(
+                base.data, grippers=resolve_subset(spec, available)))
+
+    grippers, test_objs = evaluate.parse_grippers(test_grippers), evaluate.test_objects(objects)
+    results = {}
+    for label, cfg in specs.items():
+        tag = variant_tag(kind, label)
+        summary = train(cfg, data, out / "runs" / tag, progress=progress)
+        _, predict, identity = evaluate.make_method("model", model_dir=out / "runs" / tag, planner=planner)
+        rec = evaluate.evaluate(out / "eval", grippers, test_objs, predict, tag, gt_grasps, pred_grasps, seed,
+                                backend, threads, config={"ablation": kind, "variant": label, **identity},
+                                identity=identity)
+        results[label] = {"spec": label, "encoding": cfg.model.gripper_encoding,
+                          "grippers": None if cfg.data.grippers is None else list(cfg.data.grippers),
+                          "workdir": str(out / "runs" / tag), "tag": tag, "mAUC": rec["mAUC"],
+                          "categories": {c: m["auc"] for c, m in rec["categories"].items()},
+                          "train_pairs": summary["train_pairs"], "final_step": summary["final_step"]}
+    record = {"kind": kind,
+              "config": {"data": [str(Path(d).resolve()) for d in data], "preset": preset, "steps": base.steps,
+                         "seed": seed, "test_grippers": test_grippers, "objects": objects, "gt_grasps": gt_grasps,
+                         "pred_grasps": pred_grasps, "backend": backend, "planner": planner},
+              "variants": results, "winners": winners(results)}
+    out.mkdir(parents=True, exist_ok=True)
+    safe = evaluate._json_safe(record)  # NaN -> null, as the harness writes its records
+    (out / f"ablate_{kind}.json").write_text(json.dumps(safe, indent=1) + "\n")
+    (out / f"ablate_{kind}.md").write_text(report(record))
+    plot(out / f"ablate_{kind}.png", record)
+    return record
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.ablate", description=__doc__.split("\n")[0])
+    p.add_argument("kind", choices=KINDS)
+    p.add_argument("--data", nargs="+", required=True, help="labeller output folder(s)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--encodings", nargs="+", default=None, help="encoding: the variants (default: all)")
+    p.add_argument("--subsets", nargs="+", default=None, help="grippers: all | real | real:A,B | names:A,B | proc:N")
+    p.add_argument("--preset", choices=("ci", "small", "full"), default="ci")
+    p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--test-grippers", default="procedural:25:5", help="as experiments.evaluate --grippers")
+    p.add_argument("--objects", type=int, default=10, help="the first M held-out procedural objects")
+    p.add_argument("--gt-grasps", type=int, default=200)
+    p.add_argument("--pred-grasps", type=int, default=100)
+    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
+    p.add_argument("--threads", type=int, default=None)
+    p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="diffusion",
+                   help="how the models propose grasps (default diffusion: the generator under ablation)")
+    p.add_argument("--no-progress", action="store_true")
+    a = p.parse_args(argv)
+    if a.kind == "encoding" and a.subsets:
+        p.error("--subsets goes with the grippers ablation")
+    if a.kind == "grippers" and (a.encodings or not a.subsets):
+        p.error("the grippers ablation takes --subsets (and no --encodings)")
+    for name in ("objects", "gt_grasps", "pred_grasps"):
+        if getattr(a, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    return a
+
+
+def main(argv=None) -> dict:
+    a = parse_args(argv)
+    from mjx_label._src.protocol import resolve_backend
+
+    record = run(a.kind, a.data, a.out, variants=a.encodings if a.kind == "encoding" else a.subsets,
+                 preset=a.preset, steps=a.steps, seed=a.seed, test_grippers=a.test_grippers, objects=a.objects,
+                 gt_grasps=a.gt_grasps, pred_grasps=a.pred_grasps, backend=resolve_backend(a.backend),
+                 threads=a.threads, planner=a.planner, progress=not a.no_progress)
+    print(Path(a.out, f"ablate_{a.kind}.md").read_text())
+    return record
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,197 @@
+"""Fine-tuning to a new gripper (paper Fig. 7): a cross-embodiment start against a single-gripper
+start and against training from scratch, on one gripper's data only.
+
+  python -m experiments.finetune --gripper revolute_2f_0003 --data data/labels \\
+      --pretrained runs/cross --single runs/single --steps 2000 --eval-every 200 --preset small --out ft/
+
+Arms (same preset, steps, seed and batches: they differ only in their starting parameters):
+  pretrained  from the latest checkpoint of --pretrained (a model trained on many grippers)
+  single      from the latest checkpoint of --single (a model trained on one other gripper)
+  scratch     random initialisation
+Every arm trains only on the pairs of --gripper (`DataConfig.grippers`), each from its own workdir
+<out>/arms/<arm> (`gxjax.train(..., init_from=...)`, which keeps the source's kappas), so a rerun
+resumes every arm where it stopped, and a larger --steps extends them.
+
+Every --eval-every steps (and at step 0) the training evaluation (`gxjax._src.train.evaluate`)
+scores the arm on --gripper's held-out (test split) objects, the same pairs and clouds at every
+evaluation: the median translation error (m) and geodesic rotation error (rad) of generated grasps
+to their nearest labelled positive, and the recall at 1 cm (share of the positives with a generated
+grasp within 1 cm, mean over pairs).
+
+Outputs in <out>:
+  finetune.json  {"config", "arms": {arm: {"source", "curve": {"step", "translation_error",
+                 "rotation_error", "recall_1cm"} (lists), "final": {...}, "first_step_to_scratch_final"}},
+                 "target": {"scratch_final_translation_error", "scratch_steps", "max_steps" (a fifth of
+                 them), "pretrained_first_step", "met"}}
+  finetune.md    the table of final errors and recall per arm, and the target: the pretrained arm
+                 reaches the scratch arm's final translation error in at most a fifth of its steps
+  finetune.png   translation error, rotation error and recall over steps, one line per arm
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+ARMS = ("pretrained", "single", "scratch")
+TARGET_FRACTION = 0.2  # the issue's target: pretrained matches scratch in a fifth of the steps
+_CURVE_KEYS = {"translation_error": "eval_translation_error", "rotation_error": "eval_rotation_error",
+               "recall_1cm": "eval_recall_1cm"}
+
+
+def read_curve(workdir) -> dict:
+    """The evaluation curve of a training workdir's metrics.jsonl: {"step": [...], "translation_error"
+    (m), "rotation_error" (rad), "recall_1cm": [...]} sorted by step (one entry per step: the last)."""
+    by_step = {}
+    path = Path(workdir) / "metrics.jsonl"
+    for line in path.read_text().splitlines() if path.exists() else []:
+        entry = json.loads(line)
+        if "eval_translation_error" in entry:
+            by_step[int(entry["step"])] = entry
+    steps = sorted(by_step)
+    curve = {"step": steps}
+    for name, key in _CURVE_KEYS.items():
+        curve[name] = [float(by_step[s].get(key, math.nan)) for s in steps]
+    return curve
+
+
+def first_step_at_most(curve: dict, threshold: float, key: str = "translation_error") -> int | None:
+    """The first evaluated step whose `key` is <= `threshold` (None if none is, or it is NaN)."""
+    for step, value in zip(curve["step"], curve[key]):
+        if value <= threshold:
+            return int(step)
+    return None
+
+
+def target(curves: dict, fraction: float = TARGET_FRACTION) -> dict:
+    """Did the pretrained arm reach the scratch arm's final translation error within `fraction` of
+    the scratch arm's steps? `curves`: {arm: read_curve(...)} with "pretrained" and "scratch"."""
+    scratch = curves["scratch"]
+    if not scratch["step"]:
+        raise ValueError("the scratch arm has no evaluation: is there a test split for the gripper?")
+    final, steps = scratch["translation_error"][-1], scratch["step"][-1]
+    first = first_step_at_most(curves["pretrained"], final)
+    limit = fraction * steps
+    return {"scratch_final_translation_error": final, "scratch_steps": steps, "fraction": fraction,
+            "max_steps": limit, "pretrained_first_step": first, "met": first is not None and first <= limit}
+
+
+def arm_config(preset: str, gripper: str, steps: int, eval_every: int, seed: int):
+    """The `TrainConfig` every arm shares: the preset on `gripper`'s pairs only."""
+    from gxjax._src.train import TrainConfig
+
+    cfg = TrainConfig.preset(preset)
+    return dataclasses.replace(cfg, steps=steps, eval_every=eval_every, seed=seed,
+                               data=dataclasses.replace(cfg.data, grippers=(gripper,)))
+
+
+def _fmt(x, spec=".4f") -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
+
+
+def report(record: dict) -> str:
+    t = record["target"]
+    lines = [f"# Fine-tuning to {record['config']['gripper']} ({record['config']['steps']} steps, "
+             f"preset {record['config']['preset']}, seed {record['config']['seed']})", "",
+             "Held-out (test split) objects of the gripper; errors are medians over generated grasps to the "
+             "nearest labelled positive.", "",
+             "| arm | start | final translation error (m) | final rotation error (rad) | final recall@1cm | "
+             "first step at scratch's final translation error |", "|---|---|---:|---:|---:|---:|"]
+    for arm, a in record["arms"].items():
+        f = a["final"]
+        lines.append(f"| {arm} | {a['source'] or 'random'} | {_fmt(f['translation_error'])} | "
+                     f"{_fmt(f['rotation_error'], '.3f')} | {_fmt(f['recall_1cm'], '.3f')} | "
+                     f"{_fmt(a['first_step_to_scratch_final'], 'd')} |")
+    verdict = "MET" if t["met"] else "MISSED"
+    lines += ["", f"Target: the pretrained arm reaches the scratch arm's final translation error "
+              f"({_fmt(t['scratch_final_translation_error'])} m at step {t['scratch_steps']}) within "
+              f"{t['fraction']:.0%} of its steps (<= {t['max_steps']:g}): first at step "
+              f"{_fmt(t['pretrained_first_step'], 'd')}: **{verdict}**.", ""]
+    return "\n".join(lines)
+
+
+def plot(path: Path, curves: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, (name, label) in zip(axes, (("translation_error", "translation error (m)"),
+                                        ("rotation_error", "rotation error (rad)"),
+                                        ("recall_1cm", "recall at 1 cm"))):
+        for arm, c in curves.items():
+            ax.plot(c["step"], c[name], marker="o", ms=3, label=arm)
+        ax.set(xlabel="step", ylabel=label)
+        ax.grid(alpha=0.3)
+    final = curves["scratch"]["translation_error"][-1]
+    axes[0].axhline(final, ls="--", c="0.5", lw=1, label="scratch final")
+    axes[0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def run(gripper: str, data, pretrained, single, steps: int, eval_every: int, preset: str, out, seed: int = 0,
+        progress: bool = False) -> dict:
+    """Train (or resume) the three arms and write the outputs (module docstring); returns the record."""
+    from gxjax._src.train import train
+
+    if steps < 1 or eval_every < 1:
+        raise ValueError(f"--steps and --eval-every must be >= 1, got {steps} and {eval_every}")
+    out = Path(out)
+    cfg = arm_config(preset, gripper, steps, eval_every, seed)
+    sources = {"pretrained": Path(pretrained).resolve(), "single": Path(single).resolve(), "scratch": None}
+    arms, curves = {}, {}
+    for arm in ARMS:
+        workdir = out / "arms" / arm
+        summary = train(cfg, data, workdir, init_from=sources[arm], progress=progress)
+        curves[arm] = read_curve(workdir)
+        if not curves[arm]["step"]:
+            raise ValueError(f"{gripper} has no held-out pair with positives in {data}: nothing to evaluate")
+        arms[arm] = {"source": None if sources[arm] is None else str(sources[arm]), "workdir": str(workdir),
+                     "curve": curves[arm], "final": {k: v[-1] for k, v in curves[arm].items()},
+                     "kappa": summary["kappa"], "train_pairs": summary["train_pairs"],
+                     "test_pairs": summary["test_pairs"]}
+    goal = target(curves)
+    for arm in ARMS:
+        arms[arm]["first_step_to_scratch_final"] = first_step_at_most(curves[arm], goal["scratch_final_translation_error"])
+    record = {"config": {"gripper": gripper, "data": [str(Path(d).resolve()) for d in data], "steps": steps,
+                         "eval_every": eval_every, "preset": preset, "seed": seed,
+                         "train": json.loads(json.dumps(dataclasses.asdict(cfg), default=str))},
+              "arms": arms, "target": goal}
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "finetune.json").write_text(json.dumps(record, indent=1, allow_nan=True) + "\n")
+    (out / "finetune.md").write_text(report(record))
+    plot(out / "finetune.png", curves)
+    return record
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.finetune", description=__doc__.split("\n")[0])
+    p.add_argument("--gripper", required=True, help="the new gripper's name in the data")
+    p.add_argument("--data", nargs="+", required=True, help="labeller output folder(s)")
+    p.add_argument("--pretrained", required=True, help="training workdir of the cross-embodiment model")
+    p.add_argument("--single", required=True, help="training workdir of a single-gripper model")
+    p.add_argument("--steps", type=int, required=True)
+    p.add_argument("--eval-every", type=int, required=True)
+    p.add_argument("--preset", choices=("ci", "small", "full"), default="ci")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", required=True)
+    p.add_argument("--no-progress", action="store_true")
+    return p.parse_args(argv)
+
+
+def main(argv=None) -> dict:
+    a = parse_args(argv)
+    record = run(a.gripper, a.data, a.pretrained, a.single, a.steps, a.eval_every, a.preset, a.out, a.seed,
+                 progress=not a.no_progress)
+    print(Path(a.out, "finetune.md").read_text())
+    return record
+
+
+if __name__ == "__main__":
+    main()
