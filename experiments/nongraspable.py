@@ -1,0 +1,227 @@
+"""Non-graspable check: does the discriminator score a cube wider than the gripper's opening below one that fits?
+
+  python -m experiments.nongraspable --model DIR --out OUT [--families parallel_2f,revolute_2f,revolute_3f]
+      [--seed-offset 25] [--real franka_panda,...] [--grasps 64] [--points 2048] [--seed 0]
+
+Grippers: one procedural gripper per family in `--families`, procgrip seed `--seed-offset` (25: out of
+the training sets of `experiments.label.make_grippers`, as in `experiments.evaluate`), plus the
+real grippers named by `--real`.
+
+Cubes, per gripper: the maximum opening is the widest side of the gripper's fully open box in its
+closing plane, max(open_box extents x, y) (m; x is the closing axis, so for two fingers it is the
+stroke). Every cross-section of a cube is at least its side wide, so a cube of side
+`--wide-factor` (default 1.5) x that opening cannot be held by any grasp; a cube of side
+`--fit-fraction` (default 0.5) x the open box's x extent fits between the fingers with room to
+spare. Each cloud is `--points` samples, uniform over the cube's surface, centred at the origin
+(object frame = cloud frame, z up), deterministic in `--seed`.
+
+Scores: `gxjax.sample(model, cloud, gripper, key, num_grasps=--grasps, topk=--grasps, planner=--planner)`;
+each grasp's score is the discriminator's success probability in [0, 1]. Per cube: n (grasps
+returned), mean, max and share above 0.5 of the scores (NaN / null when n = 0).
+
+Rule (per gripper): pass when the wide cube's scores are clearly lower, i.e. mean(wide) < mean(fit)
+and mean(wide) < 0.5; a wide cube that gets no grasp at all (n = 0) while the fitting cube gets some
+also passes (nothing proposed is the right answer). The check passes when every gripper passes.
+It is meaningful only for a trained model: a barely trained one scores both cubes about alike.
+
+Outputs in OUT: nongraspable.json {"config", "rule", "grippers": {name: {"family", "max_opening",
+"fit_side", "wide_side" (m), "fit": stats, "wide": stats, "pass"}}, "pass"} (NaN as null) and
+nongraspable.md (one row per gripper and cube).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+import procgrip
+
+FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
+THRESHOLD = 0.5  # a score above it is a predicted success
+
+
+def max_opening(gripper) -> float:
+    """Widest open-box side in the closing plane, max(extents x, y) of `gripper.open_box` (m)."""
+    ext = np.asarray(gripper.open_box[0], np.float64)
+    return float(max(ext[0], ext[1]))
+
+
+def cube_cloud(side: float, n: int, seed: int) -> np.ndarray:
+    """(n, 3) points uniform over the surface of an axis-aligned cube of `side` m centred at the origin."""
+    if not side > 0 or n < 1:
+        raise ValueError(f"side must be > 0 and n >= 1, got side={side}, n={n}")
+    rng = np.random.default_rng(seed)
+    p = rng.uniform(-0.5, 0.5, (n, 3))
+    axis = rng.integers(0, 3, n)  # six faces of equal area: pick an axis, then a sign
+    p[np.arange(n), axis] = np.where(rng.random(n) < 0.5, -0.5, 0.5)
+    return p * float(side)
+
+
+def score_stats(scores) -> dict:
+    """{"n", "mean", "max", "share_above_0.5"} of (K,) scores in [0, 1]; NaN statistics for K = 0."""
+    s = np.asarray(scores, np.float64).ravel()
+    if len(s) == 0:
+        return {"n": 0, "mean": math.nan, "max": math.nan, "share_above_0.5": math.nan}
+    return {
+        "n": len(s),
+        "mean": float(s.mean()),
+        "max": float(s.max()),
+        "share_above_0.5": float(np.mean(s > THRESHOLD)),
+    }
+
+
+def verdict(fit: dict, wide: dict) -> bool:
+    """The rule of the module docstring on two `score_stats` results."""
+    if wide["n"] == 0:
+        return fit["n"] > 0
+    if fit["n"] == 0:
+        return False
+    return bool(wide["mean"] < fit["mean"] and wide["mean"] < THRESHOLD)
+
+
+def check_gripper(
+    model,
+    gripper,
+    key,
+    grasps: int,
+    points: int,
+    seed: int,
+    planner: str = "moe",
+    wide_factor: float = 1.5,
+    fit_fraction: float = 0.5,
+) -> dict:
+    """The per-gripper record of nongraspable.json (both cubes sampled with independent keys)."""
+    import jax
+
+    import gxjax
+
+    opening = max_opening(gripper)
+    sides = {"fit": fit_fraction * float(np.asarray(gripper.open_box[0])[0]), "wide": wide_factor * opening}
+    row = {
+        "family": gripper.family,
+        "max_opening": opening,
+        "fit_side": sides["fit"],
+        "wide_side": sides["wide"],
+    }
+    for i, (which, side) in enumerate(sides.items()):
+        g = gxjax.sample(
+            model,
+            cube_cloud(side, points, seed + i),
+            gripper,
+            jax.random.fold_in(key, i),
+            num_grasps=grasps,
+            topk=grasps,
+            planner=planner,
+        )
+        row[which] = score_stats(np.asarray(g.scores))
+    row["pass"] = verdict(row["fit"], row["wide"])
+    return row
+
+
+def _cell(x) -> str:
+    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def markdown(record: dict) -> str:
+    lines = [
+        f"# Non-graspable check: {'pass' if record['pass'] else 'fail'}",
+        "",
+        record["rule"],
+        "",
+        "| gripper | family | cube | side (m) | n | mean | max | share > 0.5 | pass |",
+        "|---|---|---|---:|---:|---:|---:|---:|---|",
+    ]
+    for name, r in record["grippers"].items():
+        for which in ("fit", "wide"):
+            s = r[which]
+            lines.append(
+                f"| {name} | {r['family']} | {which} | {r[which + '_side']:.4f} | {s['n']} | {_cell(s['mean'])} "
+                f"| {_cell(s['max'])} | {_cell(s['share_above_0.5'])} | {'yes' if r['pass'] else 'no'} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.nongraspable", description=__doc__.split("\n")[0])
+    p.add_argument("--model", required=True, help="a training workdir or exported model")
+    p.add_argument("--out", required=True)
+    p.add_argument(
+        "--families", default=",".join(FAMILIES), help="procedural families, one gripper each ('' for none)"
+    )
+    p.add_argument("--seed-offset", type=int, default=25, help="procgrip seed of the procedural grippers")
+    p.add_argument("--real", default="", help="real gripper names, comma separated")
+    p.add_argument("--grasps", type=int, default=64, help="grasps sampled (and kept) per cube")
+    p.add_argument("--points", type=int, default=2048, help="cloud points per cube")
+    p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe")
+    p.add_argument("--wide-factor", type=float, default=1.5, help="wide side / max opening (> 1)")
+    p.add_argument(
+        "--fit-fraction", type=float, default=0.5, help="fitting side / open box x extent (in (0, 1))"
+    )
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    if args.grasps < 1 or args.points < 1:
+        p.error("--grasps and --points must be >= 1")
+    if not args.wide_factor > 1.0:
+        p.error("--wide-factor must be > 1 (the wide cube must exceed the opening)")
+    if not 0.0 < args.fit_fraction < 1.0:
+        p.error("--fit-fraction must be in (0, 1)")
+    families = [f.strip() for f in args.families.split(",") if f.strip()]
+    unknown = sorted(set(families) - set(procgrip.family_names()))
+    if unknown:
+        p.error(f"unknown families {unknown}; choose from {procgrip.family_names()}")
+    if args.seed_offset < 0:
+        p.error("--seed-offset must be >= 0")
+    args.families = families
+    args.real = [r.strip() for r in args.real.split(",") if r.strip()]
+    if not families and not args.real:
+        p.error("no gripper: give --families or --real")
+    return args
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    import jax
+
+    import gxjax
+
+    model = gxjax.load(args.model)
+    grippers = [procgrip.generate(f, args.seed_offset) for f in args.families]
+    grippers += [procgrip.real_gripper(name) for name in args.real]
+    key = jax.random.key(args.seed)
+    rows = {
+        g.name: check_gripper(
+            model,
+            g,
+            jax.random.fold_in(key, i),
+            args.grasps,
+            args.points,
+            args.seed,
+            args.planner,
+            args.wide_factor,
+            args.fit_fraction,
+        )
+        for i, g in enumerate(grippers)
+    }
+    record = {
+        "config": {"cli": vars(args), "model": model.source, "step": model.step},
+        "rule": f"per gripper: mean(wide) < mean(fit) and mean(wide) < {THRESHOLD} (or no grasp on the wide cube); "
+        "pass when every gripper passes",
+        "grippers": rows,
+        "pass": all(r["pass"] for r in rows.values()),
+    }
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    from experiments.evaluate import _json_safe
+
+    (out / "nongraspable.json").write_text(json.dumps(_json_safe(record), indent=1) + "\n")
+    (out / "nongraspable.md").write_text(markdown(record))
+    print((out / "nongraspable.md").read_text())
+    return record
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,387 @@
+"""Zero-shot transfer to novel grippers and objects: gxjax against single-gripper baselines (paper Tables 1, A1).
+
+  python -m experiments.zero_shot --model DIR --dtr DIR [--dtr-gripper NAME] --grippers procedural:25:5 \\
+      --objects 10 --gt-grasps 200 --pred-grasps 100 --out zs/ [--backend c|mjx|auto] [--seed 0]
+
+Every method goes through `experiments.evaluate.evaluate` into the same <out>, so all of them are
+scored against one ground truth (labelled once, <out>/ground_truth) and each keeps its own
+prediction caches (<out>/predictions/<tag>/); a rerun relabels nothing.
+
+Methods (tags):
+  gxjax      the cross-embodiment model `--model`, planner moe, conditioned on the test gripper.
+  dtr        "direct transfer": `--dtr`, the same architecture trained on one gripper only, used as is:
+             it is conditioned on its own training gripper's descriptor (what it knows), never on
+             the test gripper's, and its grasps are labelled with the test gripper. Planner
+             `--dtr-planner` (default moe, so that gxjax and dtr differ only in their training data).
+  rtg        "retargeted": dtr's grasps (same key, same scores, so the same ranking), each moved along
+             its approach axis by the fingertip-depth difference (below).
+  obb        the bounding-box expert alone, in its fixed order (`evaluate.make_method("obb")`).
+  antipodal  the labeller's antipodal sampler alone, randomly scored.
+
+RTG shift, sign convention: the grasp frame is the gripper's base frame, +Z the approach (base ->
+fingertips), and `Gripper.depth` is the base-to-fingertip distance along +Z (m). A grasp of the
+training gripper puts its fingertips at p + depth_train z. To keep the test gripper's fingertips at
+that same point, its base goes to p' = p - delta z with delta = depth_test - depth_train: a test
+gripper with longer fingers (delta > 0) stands further off the object, shorter ones come closer.
+The orientation is unchanged.
+
+DTR's training gripper: `--dtr-gripper NAME` (a real name or `{family}_{seed:04d}`), or else read
+from the DTR workdir: config.json names its data folders, whose manifests list the gripper of every
+shard; it must be exactly one gripper (a DTR trained on several is not a single-gripper baseline).
+
+Outputs in <out> (besides each method's own <tag>.json / .md / plots from `evaluate`):
+  zero_shot.json  {"config", "dtr_gripper": {name, family, depth}, "rtg_shift": {test gripper:
+                  delta m}, "methods": {tag: {"mAUC", "per_gripper": {gripper: mAUC},
+                  "categories": {family | "all": mAUC}}}, "ratios": {"gxjax/rtg" | "gxjax/dtr":
+                  {category: ratio}}, "targets": {"gxjax_vs_rtg", "gxjax_vs_dtr"}}; NaN as null
+  zero_shot.md    per-gripper mAUC (rows methods, columns test grippers: Table A1), per-category
+                  mAUC (Table 1), the ratios and one met/missed line per target
+  zero_shot.png   grouped bars: one group per category (families present, then all), one bar per method
+
+Targets (issue 6), judged from the numbers:
+  gxjax_vs_rtg   mAUC(gxjax, all) >= 1.25 mAUC(rtg, all): "on average" is the all-pairs mean, the
+                 paper's "all" column (its numbers: 0.506 / 0.398 = 1.27).
+  gxjax_vs_dtr   mAUC(gxjax, c) >= 3 mAUC(dtr, c) in every family category c of the test set.
+  A comparison a >= f b is met only when a > 0 (0 >= f 0 is no win) and both are numbers (a
+  category without GT positives has NaN mAUC: missed). A ratio a / b is null when b is 0 or NaN.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+import procgrip
+from experiments import evaluate as ev
+
+METHODS = ("gxjax", "dtr", "rtg", "obb", "antipodal")
+RTG_TARGET = 1.25  # gxjax / RTG, all pairs
+DTR_TARGET = 3.0  # gxjax / DTR, every category
+_PROCEDURAL_NAME = re.compile(r"^(?P<family>[a-z0-9_]+)_(?P<seed>\d{4,})$")
+
+
+# ----------------------------------------------------------------------------------------------
+# The RTG shift
+
+
+def rtg_delta(test_gripper, train_gripper) -> float:
+    """delta = depth_test - depth_train (m): how far RTG backs a grasp off along -Z (module docstring)."""
+    return float(test_gripper.depth) - float(train_gripper.depth)
+
+
+def rtg_shift(poses, delta: float) -> np.ndarray:
+    """poses (K, 4, 4) T_obj_grasp -> (K, 4, 4) with each origin moved by -delta (m) along its own +Z
+    (the approach axis); rotations unchanged. delta > 0 (longer test fingers) moves the base away
+    from the object, so the fingertips end where the training gripper's did."""
+    poses = np.asarray(poses, np.float64)
+    if poses.ndim != 3 or poses.shape[1:] != (4, 4):
+        raise ValueError(f"poses must be (K, 4, 4), got {poses.shape}")
+    if not math.isfinite(delta):
+        raise ValueError(f"delta must be finite, got {delta}")
+    out = poses.copy()
+    out[:, :3, 3] -= float(delta) * poses[:, :3, 2]
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# DTR's training gripper
+
+
+def gripper_by_name(name: str):
+    """A procgrip gripper from its name: a shipped real gripper, or `{family}_{seed:04d}` procedural."""
+    if name in procgrip.real_gripper_names():
+        return procgrip.real_gripper(name)
+    m = _PROCEDURAL_NAME.match(name)
+    if m and m["family"] in procgrip.family_names():
+        return procgrip.generate(m["family"], int(m["seed"]))
+    raise ValueError(
+        f"unknown gripper {name!r}: not a real gripper {procgrip.real_gripper_names()} nor "
+        f"a procedural {{family}}_{{seed:04d}} with family in {procgrip.family_names()}"
+    )
+
+
+def training_gripper_names(workdir) -> list[str]:
+    """Sorted names of the grippers in the data of training workdir `workdir` (config.json's
+    data_dirs, then each folder's manifest*.json shard records)."""
+    workdir = Path(workdir)
+    config = workdir / "config.json"
+    if not config.exists():
+        raise ValueError(f"{workdir} has no config.json (an exported model?): pass --dtr-gripper NAME")
+    names = set()
+    for folder in json.loads(config.read_text()).get("data_dirs", []):
+        manifests = sorted(Path(folder).glob("manifest*.json"))
+        if not manifests:
+            raise ValueError(
+                f"{workdir}: its data folder {folder} has no manifest.json: pass --dtr-gripper NAME"
+            )
+        for path in manifests:
+            names.update(rec["gripper"] for rec in json.loads(path.read_text())["shards"])
+    if not names:
+        raise ValueError(f"{workdir}: config.json names no labelled data: pass --dtr-gripper NAME")
+    return sorted(names)
+
+
+def dtr_gripper(workdir, name: str | None = None):
+    """The gripper DTR was trained on: `name` if given, else the single gripper of its data."""
+    if name is None:
+        names = training_gripper_names(workdir)
+        if len(names) != 1:
+            raise ValueError(
+                f"DTR {workdir} was trained on {len(names)} grippers ({', '.join(names[:8])}"
+                f"{', ...' if len(names) > 8 else ''}), not one: pass --dtr-gripper NAME"
+            )
+        name = names[0]
+    return gripper_by_name(name)
+
+
+# ----------------------------------------------------------------------------------------------
+# Methods
+
+
+def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe") -> dict:
+    """{tag: (predict, identity)} of the five methods (module docstring); predict(gripper, obj, cloud,
+    k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants."""
+    _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe")
+    _, dtr_base, dtr_base_id = ev.make_method("model", model_dir=dtr_dir, planner=dtr_planner)
+    _, obb_predict, obb_id = ev.make_method("obb")
+    _, anti_predict, anti_id = ev.make_method("antipodal")
+
+    def dtr_predict(gripper, obj, cloud, k, key):
+        # used as is: the test gripper is hidden from it, only the labeller sees it
+        return dtr_base(train_gripper, obj, cloud, k, key)
+
+    def rtg_predict(gripper, obj, cloud, k, key):
+        poses, scores, _ = dtr_predict(gripper, obj, cloud, k, key)
+        return (
+            rtg_shift(np.asarray(poses, np.float64).reshape(-1, 4, 4), rtg_delta(gripper, train_gripper)),
+            scores,
+            None,
+        )
+
+    trained_on = {"dtr_gripper": train_gripper.name, "dtr_gripper_depth": float(train_gripper.depth)}
+    return {
+        "gxjax": (gx_predict, gx_id),
+        "dtr": (dtr_predict, {**dtr_base_id, **trained_on}),
+        "rtg": (rtg_predict, {**dtr_base_id, **trained_on, "rtg": "approach shift by depth difference"}),
+        "obb": (obb_predict, obb_id),
+        "antipodal": (anti_predict, anti_id),
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# Comparison
+
+
+def ratio(a: float, b: float) -> float | None:
+    """a / b, or None when it is undefined (b zero or either NaN)."""
+    if a is None or b is None or math.isnan(a) or math.isnan(b) or b == 0:
+        return None
+    return float(a) / float(b)
+
+
+def at_least(a: float, b: float, factor: float) -> bool:
+    """a >= factor b with a > 0, both numbers (module docstring)."""
+    if a is None or b is None or math.isnan(a) or math.isnan(b):
+        return False
+    return bool(a > 0 and a >= factor * b)
+
+
+def _auc(means: dict, category: str) -> float:
+    value = means.get(category, {}).get("auc", math.nan)
+    return math.nan if value is None else float(value)
+
+
+def compare(records: dict) -> dict:
+    """From the `evaluate` records {tag: record}: the zero_shot.json "methods", "ratios", "targets"."""
+    methods = {
+        tag: {
+            "mAUC": r["mAUC"],
+            "per_gripper": {g: _auc(r["per_gripper"], g) for g in r["per_gripper"] if g != "all"},
+            "categories": {c: _auc(r["categories"], c) for c in r["categories"]},
+        }
+        for tag, r in records.items()
+    }
+    cats = list(methods["gxjax"]["categories"])
+    families = [c for c in cats if c != "all"]
+    gx = methods["gxjax"]["categories"]
+    ratios = {
+        f"gxjax/{b}": {c: ratio(gx[c], methods[b]["categories"][c]) for c in cats} for b in ("rtg", "dtr")
+    }
+    rtg_all, gx_all = methods["rtg"]["categories"]["all"], gx["all"]
+    per_cat = {c: at_least(gx[c], methods["dtr"]["categories"][c], DTR_TARGET) for c in families}
+    targets = {
+        "gxjax_vs_rtg": {
+            "rule": f"mAUC(gxjax, all) >= {RTG_TARGET} mAUC(rtg, all)",
+            "factor": RTG_TARGET,
+            "gxjax": gx_all,
+            "rtg": rtg_all,
+            "ratio": ratio(gx_all, rtg_all),
+            "met": at_least(gx_all, rtg_all, RTG_TARGET),
+        },
+        "gxjax_vs_dtr": {
+            "rule": f"mAUC(gxjax, c) >= {DTR_TARGET} mAUC(dtr, c) in every category c",
+            "factor": DTR_TARGET,
+            "per_category": {
+                c: {
+                    "gxjax": gx[c],
+                    "dtr": methods["dtr"]["categories"][c],
+                    "ratio": ratios["gxjax/dtr"][c],
+                    "met": per_cat[c],
+                }
+                for c in families
+            },
+            "met": bool(families) and all(per_cat.values()),
+        },
+    }
+    return {"methods": methods, "ratios": ratios, "targets": targets}
+
+
+def _cell(x) -> str:
+    return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def _table(rows: dict[str, dict], cols: list[str]) -> str:
+    lines = ["| method | " + " | ".join(cols) + " |", "|---|" + "---:|" * len(cols)]
+    lines += [
+        f"| {name} | " + " | ".join(_cell(vals.get(c)) for c in cols) + " |" for name, vals in rows.items()
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def markdown(result: dict, header: str) -> str:
+    methods, ratios, targets = result["methods"], result["ratios"], result["targets"]
+    grippers = list(methods["gxjax"]["per_gripper"])
+    cats = list(methods["gxjax"]["categories"])
+    per_gripper = {t: {**m["per_gripper"], "all": m["categories"]["all"]} for t, m in methods.items()}
+    per_cat = {t: m["categories"] for t, m in methods.items()}
+    t_rtg, t_dtr = targets["gxjax_vs_rtg"], targets["gxjax_vs_dtr"]
+    dtr_lines = "".join(
+        f"  - {c}: {_cell(v['gxjax'])} vs {_cell(v['dtr'])} (ratio {_cell(v['ratio'])}): "
+        f"{'met' if v['met'] else 'missed'}\n"
+        for c, v in t_dtr["per_category"].items()
+    )
+    return (
+        f"{header}\n\n## mAUC per test gripper (Table A1)\n\n{_table(per_gripper, [*grippers, 'all'])}\n"
+        f"## mAUC per category (Table 1)\n\n{_table(per_cat, cats)}\n"
+        f"## Ratios\n\n{_table(ratios, cats)}\n"
+        f"## Targets\n\n- {t_rtg['rule']}: {_cell(t_rtg['gxjax'])} vs {_cell(t_rtg['rtg'])} "
+        f"(ratio {_cell(t_rtg['ratio'])}): **{'met' if t_rtg['met'] else 'missed'}**\n"
+        f"- {t_dtr['rule']}: **{'met' if t_dtr['met'] else 'missed'}**\n{dtr_lines}"
+    )
+
+
+def plot_bars(path: Path, methods: dict) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cats = list(next(iter(methods.values()))["categories"])
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(cats), 3.6))
+    for i, (tag, m) in enumerate(methods.items()):
+        vals = [np.nan if m["categories"][c] is None else m["categories"][c] for c in cats]
+        ax.bar(
+            np.arange(len(cats)) + (i - (len(methods) - 1) / 2) * width, np.nan_to_num(vals), width, label=tag
+        )
+    ax.set_xticks(np.arange(len(cats)), cats)
+    ax.set(ylabel="mAUC", ylim=(0, 1), title="zero-shot mAUC on novel grippers and objects")
+    ax.legend(fontsize=7, ncol=len(methods))
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------------------------
+# CLI
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.zero_shot", description=__doc__.split("\n")[0])
+    p.add_argument("--model", required=True, help="the cross-embodiment gxjax workdir (or exported model)")
+    p.add_argument("--dtr", required=True, help="a workdir of the same architecture trained on one gripper")
+    p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
+    p.add_argument("--dtr-planner", choices=("moe", "diffusion"), default="moe")
+    p.add_argument(
+        "--grippers", default="procedural:25:5", help="procedural:OFFSET:N or real names, comma separated"
+    )
+    p.add_argument(
+        "--objects", type=int, default=10, help="the first M held-out procedural objects (default 10)"
+    )
+    p.add_argument("--gt-grasps", type=int, default=200, help="GT candidates per pair (default 200)")
+    p.add_argument("--pred-grasps", type=int, default=100, help="predictions per pair (default 100)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    for name in ("objects", "gt_grasps", "pred_grasps"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    return args
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    from mjx_label._src.protocol import resolve_backend
+
+    backend = resolve_backend(args.backend)
+    grippers = ev.parse_grippers(args.grippers)
+    objects = ev.test_objects(args.objects)
+    train_gripper = dtr_gripper(args.dtr, args.dtr_gripper)
+    out = Path(args.out)
+    records = {}
+    for tag, (predict, identity) in make_methods(
+        args.model, args.dtr, train_gripper, args.dtr_planner
+    ).items():
+        records[tag] = ev.evaluate(
+            out,
+            grippers,
+            objects,
+            predict,
+            tag,
+            args.gt_grasps,
+            args.pred_grasps,
+            args.seed,
+            backend,
+            args.threads,
+            progress=not args.no_progress,
+            config={"cli": vars(args), **identity},
+            identity=identity,
+        )
+    result = {
+        "config": {
+            "cli": vars(args),
+            "backend": backend,
+            "grippers": [g.name for g in grippers],
+            "objects": [o.name for o in objects],
+        },
+        "dtr_gripper": {
+            "name": train_gripper.name,
+            "family": train_gripper.family,
+            "depth": float(train_gripper.depth),
+        },
+        "rtg_shift": {g.name: rtg_delta(g, train_gripper) for g in grippers},
+        **compare(records),
+        "timing": {tag: r["timing"] for tag, r in records.items()},
+    }
+    (out / "zero_shot.json").write_text(json.dumps(ev._json_safe(result), indent=1) + "\n")
+    header = (
+        f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
+        f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, seed {args.seed}, "
+        f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m)."
+    )
+    (out / "zero_shot.md").write_text(markdown(result, header))
+    plot_bars(out / "zero_shot.png", result["methods"])
+    print((out / "zero_shot.md").read_text())
+    return result
+
+
+if __name__ == "__main__":
+    main()

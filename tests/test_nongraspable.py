@@ -1,0 +1,81 @@
+"""experiments.nongraspable: cube clouds, score statistics, the rule, and the command end to end.
+
+With the barely trained ci model of conftest the verdict can go either way: the end-to-end test
+checks that it follows the rule from the reported numbers, not that the model has learned.
+"""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import procgrip
+from experiments import nongraspable as ng
+
+
+def test_cubes_are_sized_from_the_open_box():
+    g = procgrip.generate("revolute_3f", 25)
+    ext = np.asarray(g.open_box[0])
+    assert ng.max_opening(g) == pytest.approx(max(ext[0], ext[1]))
+    cloud = ng.cube_cloud(0.05, 500, seed=3)
+    assert cloud.shape == (500, 3)
+    np.testing.assert_allclose(np.abs(cloud).max(1), 0.025)  # every point on a face
+    np.testing.assert_allclose(np.ptp(cloud, 0), 0.05, atol=2e-3)
+    np.testing.assert_array_equal(cloud, ng.cube_cloud(0.05, 500, seed=3))
+    with pytest.raises(ValueError):
+        ng.cube_cloud(0.0, 10, 0)
+
+
+def test_stats_and_rule():
+    s = ng.score_stats([0.2, 0.6, 0.9, 0.1])
+    assert s == {"n": 4, "mean": pytest.approx(0.45), "max": 0.9, "share_above_0.5": 0.5}
+    assert math.isnan(ng.score_stats([])["mean"])
+    fit, low, high = ng.score_stats([0.8, 0.7]), ng.score_stats([0.1, 0.3]), ng.score_stats([0.6, 0.9])
+    assert ng.verdict(fit, low) and not ng.verdict(fit, high) and not ng.verdict(low, low)
+    assert not ng.verdict(ng.score_stats([0.3]), ng.score_stats([0.4]))  # lower than fit, but not below 0.5
+    assert ng.verdict(fit, ng.score_stats([])) and not ng.verdict(ng.score_stats([]), low)
+
+
+def test_bad_arguments_are_refused(tmp_path):
+    for bad in (
+        ["--families", "nope"],
+        ["--wide-factor", "0.9"],
+        ["--fit-fraction", "1.2"],
+        ["--families", ""],
+    ):
+        with pytest.raises(SystemExit):
+            ng.parse_args(["--model", "m", "--out", str(tmp_path), *bad])
+
+
+def test_command_reports_in_range_and_follows_the_rule(ci_model_dir, tmp_path):
+    record = ng.main(
+        [
+            "--model",
+            str(ci_model_dir),
+            "--out",
+            str(tmp_path),
+            "--families",
+            "parallel_2f",
+            "--seed-offset",
+            "28",
+            "--grasps",
+            "8",
+            "--points",
+            "512",
+        ]
+    )
+    saved = json.loads((tmp_path / "nongraspable.json").read_text())
+    assert saved["pass"] == record["pass"]
+    assert list(saved["grippers"]) == ["parallel_2f_0028"]
+    r = saved["grippers"]["parallel_2f_0028"]
+    g = procgrip.generate("parallel_2f", 28)
+    assert r["wide_side"] > ng.max_opening(g) > r["fit_side"] > 0
+    for which in ("fit", "wide"):
+        s = r[which]
+        assert 1 <= s["n"] <= 8
+        assert 0.0 <= s["mean"] <= s["max"] <= 1.0 and 0.0 <= s["share_above_0.5"] <= 1.0
+    expected = r["wide"]["mean"] < r["fit"]["mean"] and r["wide"]["mean"] < 0.5
+    assert r["pass"] == expected and saved["pass"] == expected
+    md = (tmp_path / "nongraspable.md").read_text()
+    assert "parallel_2f_0028" in md and md.count("| wide |") == 1 and md.count("| fit |") == 1

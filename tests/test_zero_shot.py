@@ -1,0 +1,183 @@
+"""experiments.zero_shot: the five methods end to end on a tiny test set (C backend), the RTG shift.
+
+The test set of tests/test_evaluate.py (parallel_2f_0028 x the first 2 held-out objects, 16 GT
+candidates, 8 predictions per pair). The ci model of conftest (trained on parallel_2f_0000) is both
+--model and --dtr, so the DTR gripper is read from its data.
+"""
+
+import json
+import math
+import types
+
+import numpy as np
+import pytest
+
+import mjx_label
+import procgrip
+from experiments import evaluate, zero_shot
+
+ARGS = [
+    "--grippers",
+    "procedural:28:1",
+    "--objects",
+    "2",
+    "--gt-grasps",
+    "16",
+    "--pred-grasps",
+    "8",
+    "--backend",
+    "c",
+    "--threads",
+    "2",
+    "--seed",
+    "0",
+    "--no-progress",
+]
+
+
+@pytest.fixture(scope="module")
+def run(ci_model_dir, tmp_path_factory):
+    out = tmp_path_factory.mktemp("zero_shot")
+    argv = ["--model", str(ci_model_dir), "--dtr", str(ci_model_dir), "--out", str(out), *ARGS]
+    return out, argv, zero_shot.main(argv)
+
+
+def _approach_pose(position, approach) -> np.ndarray:
+    """T with origin `position` and +Z along `approach` (any right-handed completion)."""
+    z = np.asarray(approach, float) / np.linalg.norm(approach)
+    x = np.cross([0.3, 0.5, 0.8], z)
+    x /= np.linalg.norm(x)
+    T = np.eye(4)
+    T[:3, :3] = np.stack([x, np.cross(z, x), z], 1)
+    T[:3, 3] = position
+    return T
+
+
+def test_rtg_shift_backs_longer_fingers_off_the_object():
+    # two grasps aimed at an object at the origin from below and from the side
+    poses = np.stack(
+        [
+            _approach_pose([0, 0, -0.15], [0, 0, 1]),
+            _approach_pose(0.13 * np.array([1, 0.4, 0]) / np.hypot(1, 0.4), [-1, -0.4, 0]),
+        ]
+    )
+    train = types.SimpleNamespace(depth=0.10)
+    longer, shorter = types.SimpleNamespace(depth=0.13), types.SimpleNamespace(depth=0.08)
+    assert zero_shot.rtg_delta(longer, train) == pytest.approx(0.03)
+    far = zero_shot.rtg_shift(poses, zero_shot.rtg_delta(longer, train))
+    near = zero_shot.rtg_shift(poses, zero_shot.rtg_delta(shorter, train))
+    dist = np.linalg.norm(poses[:, :3, 3], axis=1)
+    np.testing.assert_allclose(np.linalg.norm(far[:, :3, 3], axis=1), dist + 0.03, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(near[:, :3, 3], axis=1), dist - 0.02, atol=1e-12)
+    np.testing.assert_array_equal(far[:, :3, :3], poses[:, :3, :3])
+    # the test gripper's fingertips land where the training gripper's were
+    tips = poses[:, :3, 3] + train.depth * poses[:, :3, 2]
+    np.testing.assert_allclose(far[:, :3, 3] + longer.depth * far[:, :3, 2], tips, atol=1e-12)
+    np.testing.assert_array_equal(zero_shot.rtg_shift(poses, 0.0), poses)
+    with pytest.raises(ValueError, match="4, 4"):
+        zero_shot.rtg_shift(poses[:, :3], 0.01)
+    # real procedural grippers: revolute_2f_0025's fingers reach further than parallel_2f_0025's
+    assert (
+        zero_shot.rtg_delta(procgrip.generate("revolute_2f", 25), procgrip.generate("parallel_2f", 25)) > 0.02
+    )
+
+
+def test_dtr_gripper_is_read_from_the_training_data(ci_model_dir):
+    assert zero_shot.training_gripper_names(ci_model_dir) == ["parallel_2f_0000"]
+    assert zero_shot.dtr_gripper(ci_model_dir).name == "parallel_2f_0000"
+    assert zero_shot.dtr_gripper(ci_model_dir, "franka_panda").name == "franka_panda"
+    assert zero_shot.gripper_by_name("revolute_3f_0004") == procgrip.generate("revolute_3f", 4)
+    with pytest.raises(ValueError, match="unknown gripper"):
+        zero_shot.gripper_by_name("no_such_gripper")
+    with pytest.raises(ValueError, match="--dtr-gripper"):
+        zero_shot.dtr_gripper(ci_model_dir.parent)  # no config.json there
+
+
+def test_outputs_hold_every_method_in_range(run):
+    out, _, _ = run
+    for name in (
+        "zero_shot.json",
+        "zero_shot.md",
+        "zero_shot.png",
+        *(f"{m}.json" for m in zero_shot.METHODS),
+    ):
+        assert (out / name).exists(), name
+    assert (out / "zero_shot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    saved = json.loads((out / "zero_shot.json").read_text())
+    assert list(saved["methods"]) == list(zero_shot.METHODS)
+    assert saved["dtr_gripper"]["name"] == "parallel_2f_0000"
+    for tag, m in saved["methods"].items():
+        assert 0.0 <= m["mAUC"] <= 1.0, tag
+        assert set(m["per_gripper"]) == {"parallel_2f_0028"} and set(m["categories"]) == {
+            "parallel_2f",
+            "all",
+        }
+        for v in [*m["per_gripper"].values(), *m["categories"].values()]:
+            assert 0.0 <= v <= 1.0, (tag, m)
+        # the harness's own record agrees
+        assert m["mAUC"] == pytest.approx(json.loads((out / f"{tag}.json").read_text())["mAUC"])
+    md = (out / "zero_shot.md").read_text()
+    assert "Table A1" in md and "Table 1" in md and "parallel_2f_0028" in md
+    assert all(f"| {m} |" in md for m in zero_shot.METHODS)
+    assert md.count("met") >= 2  # "met" or "missed" for each target
+
+
+def test_ratios_and_targets_follow_from_the_numbers(run):
+    out, _, _ = run
+    saved = json.loads((out / "zero_shot.json").read_text())
+    cats = {t: m["categories"] for t, m in saved["methods"].items()}
+    for base in ("rtg", "dtr"):
+        for c, r in saved["ratios"][f"gxjax/{base}"].items():
+            if cats[base][c] == 0:
+                assert r is None
+            else:
+                assert r == pytest.approx(cats["gxjax"][c] / cats[base][c])
+    t = saved["targets"]["gxjax_vs_rtg"]
+    assert t["met"] == (cats["gxjax"]["all"] > 0 and cats["gxjax"]["all"] >= 1.25 * cats["rtg"]["all"])
+    t = saved["targets"]["gxjax_vs_dtr"]
+    assert list(t["per_category"]) == ["parallel_2f"]
+    met = {c: cats["gxjax"][c] > 0 and cats["gxjax"][c] >= 3.0 * cats["dtr"][c] for c in t["per_category"]}
+    assert {c: v["met"] for c, v in t["per_category"].items()} == met and t["met"] == all(met.values())
+    md = (out / "zero_shot.md").read_text()
+    assert ("**met**" if saved["targets"]["gxjax_vs_rtg"]["met"] else "**missed**") in md.split("1.25")[1][
+        :200
+    ]
+    # the comparison rule at its edges: 0 never wins, NaN (no positives) never wins
+    assert not zero_shot.at_least(0.0, 0.0, 3.0) and zero_shot.at_least(0.1, 0.0, 3.0)
+    assert not zero_shot.at_least(math.nan, 0.1, 1.0) and zero_shot.ratio(0.2, 0.0) is None
+    assert zero_shot.ratio(0.3, 0.2) == pytest.approx(1.5)
+
+
+def test_rtg_predictions_are_dtr_predictions_shifted(run):
+    out, _, result = run
+    delta = result["rtg_shift"]["parallel_2f_0028"]
+    assert delta == pytest.approx(
+        procgrip.generate("parallel_2f", 28).depth - procgrip.generate("parallel_2f", 0).depth
+    )
+    for oi in range(2):
+        name = f"g0000_parallel_2f_0028_o{oi:05d}.npz"
+        with (
+            np.load(out / "predictions" / "dtr" / name) as d,
+            np.load(out / "predictions" / "rtg" / name) as r,
+        ):
+            assert len(d["poses"]) > 0
+            np.testing.assert_allclose(r["poses"], zero_shot.rtg_shift(d["poses"], delta), atol=1e-12)
+            np.testing.assert_array_equal(r["scores"], d["scores"])
+
+
+def test_rerun_reuses_every_cache(run, monkeypatch):
+    out, argv, result = run
+    files = sorted(out.glob("ground_truth/*.npz")) + sorted(out.glob("predictions/*/*.npz"))
+    before = {str(f): f.stat().st_mtime_ns for f in files}
+
+    def no_labelling(*args, **kwargs):
+        raise AssertionError("a rerun must not simulate anything")
+
+    monkeypatch.setattr(mjx_label, "label_batch", no_labelling)
+    monkeypatch.setattr("mjx_label._src.run.label_batch", no_labelling)
+    again = zero_shot.main(argv)
+    assert all(t["predictions_reused"] == 2 for t in again["timing"].values())
+    assert json.dumps(evaluate._json_safe(again["methods"])) == json.dumps(
+        evaluate._json_safe(result["methods"])
+    )
+    assert {str(f): f.stat().st_mtime_ns for f in files} == before
