@@ -388,9 +388,11 @@ def plot_gallery(path: Path, gripper, panels: list[tuple[str, np.ndarray, np.nda
 
 def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_grasps: int, seed: int = 0,
              backend: str = "c", threads=None, progress: bool = False, config: dict | None = None,
-             identity: dict | None = None) -> dict:
+             identity: dict | None = None, plots: bool = True) -> dict:
     """The whole harness (module docstring); returns the <tag>.json record (plus "timing": seconds
-    for the ground truth and the predictions, and how many prediction caches were reused)."""
+    for the ground truth and the predictions, and how many prediction caches were reused).
+    plots=False skips the <tag>_pc_*.png and <tag>_gallery_*.png figures (a caller that draws its
+    own, as experiments.zero_shot can)."""
     out = Path(out)
     t0 = time.perf_counter()
     positives = ground_truth(out / "ground_truth", grippers, objects, gt_grasps, seed, backend, threads, progress)
@@ -440,10 +442,11 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
         f"# {tag}: mAUC {mauc:.3f}\n\n{len(grippers)} grippers x {len(objects)} held-out objects, "
         f"{gt_grasps} GT candidates and {pred_grasps} predictions per pair, seed {seed}, backend {backend}.\n\n"
         f"## Per gripper\n\n{gripper_md}\n## Per category\n\n{category_md}")
-    for family, cs in curves.items():
-        plot_precision_coverage(out / f"{tag}_pc_{family}.png", family, cs, categories[family]["auc"])
-    for gi, panels in galleries.items():
-        plot_gallery(out / f"{tag}_gallery_{grippers[gi].name}.png", grippers[gi], panels)
+    if plots:
+        for family, cs in curves.items():
+            plot_precision_coverage(out / f"{tag}_pc_{family}.png", family, cs, categories[family]["auc"])
+        for gi, panels in galleries.items():
+            plot_gallery(out / f"{tag}_gallery_{grippers[gi].name}.png", grippers[gi], panels)
     return record
 
 

@@ -29,7 +29,8 @@ DTR's training gripper: `--dtr-gripper NAME` (a real name or `{family}_{seed:04d
 from the DTR workdir: config.json names its data folders, whose manifests list the gripper of every
 shard; it must be exactly one gripper (a DTR trained on several is not a single-gripper baseline).
 
-Outputs in <out> (besides each method's own <tag>.json / .md / plots from `evaluate`):
+Outputs in <out> (besides each method's own <tag>.json / .md / figures from `evaluate`; the figures
+are skipped with `--no-method-plots`):
   zero_shot.json  {"config", "dtr_gripper": {name, family, depth}, "rtg_shift": {test gripper:
                   delta m}, "methods": {tag: {"mAUC", "per_gripper": {gripper: mAUC},
                   "categories": {family | "all": mAUC}}}, "ratios": {"gxjax/rtg" | "gxjax/dtr":
@@ -319,6 +320,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
+    p.add_argument(
+        "--no-method-plots", action="store_true", help="skip each method's own pc / gallery figures"
+    )
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     for name in ("objects", "gt_grasps", "pred_grasps"):
@@ -354,6 +358,7 @@ def main(argv=None) -> dict:
             progress=not args.no_progress,
             config={"cli": vars(args), **identity},
             identity=identity,
+            plots=not args.no_method_plots,
         )
     result = {
         "config": {

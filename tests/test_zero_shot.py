@@ -32,6 +32,7 @@ ARGS = [
     "--seed",
     "0",
     "--no-progress",
+    "--no-method-plots",
 ]
 
 
@@ -103,6 +104,7 @@ def test_outputs_hold_every_method_in_range(run):
     ):
         assert (out / name).exists(), name
     assert (out / "zero_shot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(out.glob("*_gallery_*.png"))  # --no-method-plots
     saved = json.loads((out / "zero_shot.json").read_text())
     assert list(saved["methods"]) == list(zero_shot.METHODS)
     assert saved["dtr_gripper"]["name"] == "parallel_2f_0000"
