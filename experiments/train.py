@@ -58,13 +58,9 @@ class Args:
     no_progress: bool = False
 
 
-def main(argv: list[str] | None = None) -> dict:
-    args = tyro.cli(Args, args=argv)
-    import jax
-
-    if args.distributed:
-        jax.distributed.initialize()
-    from gxjax._src.train import TrainConfig, train
+def config_of(args: Args):
+    """The `TrainConfig` of the command line: the preset with --steps, --seed, --encoding, --grippers."""
+    from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(args.preset)
     overrides = {k: v for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None}
@@ -72,7 +68,18 @@ def main(argv: list[str] | None = None) -> dict:
         overrides["model"] = dataclasses.replace(cfg.model, gripper_encoding=args.encoding)
     if args.grippers is not None:
         overrides["data"] = dataclasses.replace(cfg.data, grippers=args.grippers)
-    cfg = dataclasses.replace(cfg, **overrides)
+    return dataclasses.replace(cfg, **overrides)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    args = tyro.cli(Args, args=argv)
+    import jax
+
+    if args.distributed:
+        jax.distributed.initialize()
+    from gxjax._src.train import train
+
+    cfg = config_of(args)
     summary = train(cfg, args.data, args.workdir, onpolicy_dirs=args.onpolicy, stop_at=args.stop_at,
                     progress=not args.no_progress, init_from=args.init_from)
     summary["preset"] = args.preset

@@ -131,3 +131,93 @@ def test_cli_trains_and_resumes(shards, tmp_path):
     again = main(args)
     assert again["steps_done"] == 0 and again["start_step"] == 2
     assert json.loads((tmp_path / "cli" / "summary.json").read_text())["preset"] == "ci"
+
+
+# ---- fine-tuning, gripper filter, encoding (issue 6) ---------------------------------------------
+PARALLEL, REVOLUTE = "parallel_2f_0000", "revolute_2f_0000"  # the grippers of `shards`
+
+
+def _only(cfg: TrainConfig, *names) -> TrainConfig:
+    return dataclasses.replace(cfg, data=dataclasses.replace(cfg.data, grippers=names))
+
+
+def _leaves(tree):
+    return [np.asarray(x) for x in jax.tree_util.tree_leaves(tree)]
+
+
+def test_init_from_starts_at_the_source_parameters(shards, ci_run, tmp_path):
+    source, summary, _ = ci_run
+    cfg = _only(_cfg(), REVOLUTE)
+    state, rec = train_mod.init_state_from(cfg, source)
+    assert int(state.step) == 0 and rec["step"] == 6 and rec["workdir"] == str(source.resolve())
+    for a, b in zip(_leaves(state.params), _leaves(load_state(source, _cfg()).params), strict=True):
+        np.testing.assert_array_equal(a, b)  # exactly the source's trained parameters
+    assert float(state.kappa_gen) == pytest.approx(summary["kappa"])
+    # the source's momenta are not carried over: a fresh AdamW state
+    assert all(float(np.abs(x).max()) == 0 for x in _leaves(state.opt_state) if x.ndim)
+
+    # one fine-tune step moves each parameter by at most AdamW's first step, lr * (1 + wd * |p|),
+    # from the source's: it started there (a random start is ~0.1 away)
+    run = train(dataclasses.replace(cfg, steps=1), shards, tmp_path / "ft", init_from=source, progress=False)
+    assert run["init_from"]["workdir"] == str(source.resolve()) and run["kappa"] == pytest.approx(summary["kappa"])
+    after = load_state(tmp_path / "ft", cfg)
+    lr, wd = cfg.learning_rate, cfg.weight_decay
+    moved = [float(np.max(np.abs(a - b) - lr * (1 + wd * np.abs(b)))) for a, b in
+             zip(_leaves(after.params), _leaves(state.params), strict=True)]
+    assert max(moved) <= 1e-6
+    assert max(float(np.abs(a - b).max()) for a, b in zip(_leaves(after.params), _leaves(state.params))) > 0
+    record = json.loads((tmp_path / "ft" / "config.json").read_text())
+    assert record["init_from"]["workdir"] == str(source.resolve()) and record["train"]["data"]["grippers"] == [REVOLUTE]
+
+    # a rerun with another source, or from scratch into a fine-tune workdir, is refused
+    with pytest.raises(ValueError, match="was started from"):
+        train(dataclasses.replace(cfg, steps=1), shards, tmp_path / "ft", init_from=tmp_path, progress=False)
+
+
+def test_init_from_with_other_shapes_names_both_workdirs(shards, ci_run, tmp_path):
+    source = ci_run[0]
+    cfg = _cfg()
+    cfg = dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, gripper_encoding="open_box"))
+    with pytest.raises(ValueError, match="other parameter shapes") as err:
+        train(cfg, shards, tmp_path / "box", init_from=source, progress=False)
+    assert str(source.resolve()) in str(err.value) and str((tmp_path / "box").resolve()) in str(err.value)
+    with pytest.raises(FileNotFoundError):
+        train_mod.init_state_from(_cfg(), tmp_path)  # not a workdir
+
+
+def test_grippers_filter_keeps_only_the_named_grippers(shards):
+    from gxjax._src.data import DataConfig, GraspDataset
+
+    whole = GraspDataset(shards, "train", config=DataConfig.ci())
+    for split in ("train", "test"):
+        only = GraspDataset(shards, split, config=dataclasses.replace(DataConfig.ci(), grippers=(REVOLUTE,)))
+        assert only.gripper_names == (REVOLUTE,) and only.num_grippers == 1
+        assert {p.gripper for p in only._pairs} == {REVOLUTE} and only.num_pairs > 0
+        assert only.available_grippers == (PARALLEL, REVOLUTE)
+        batch = only.generator_batch(0)
+        assert {only._pairs[i].gripper for i in batch["pair"]} == {REVOLUTE}
+    assert 0 < GraspDataset(shards, "train", config=dataclasses.replace(DataConfig.ci(), grippers=(REVOLUTE,))).num_pairs < whole.num_pairs
+    with pytest.raises(ValueError, match=r"\['nope'\] not in .*the data has \['parallel_2f_0000', 'revolute_2f_0000'\]"):
+        GraspDataset(shards, "train", config=dataclasses.replace(DataConfig.ci(), grippers=("nope",)))
+    with pytest.raises(ValueError, match="empty"):
+        DataConfig(grippers=())
+
+
+def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
+    import tyro
+
+    from experiments.train import Args, config_of, main
+
+    base = ["--data", str(shards), "--preset", "ci", "--stop-at", "0", "--no-progress"]
+    # (the config alone for another encoding: its networks would cost a compile of their own)
+    box = config_of(tyro.cli(Args, args=[*base, "--workdir", "x", "--encoding", "open_box", "--grippers", REVOLUTE]))
+    assert box.model.gripper_encoding == "open_box" and box.data.grippers == (REVOLUTE,)
+    assert dataclasses.replace(box.model, gripper_encoding="swept_volume") == TrainConfig.ci().model
+    only = main([*base, "--workdir", str(tmp_path / "only"), "--grippers", REVOLUTE])
+    record = json.loads((tmp_path / "only" / "config.json").read_text())
+    assert record["train"]["data"]["grippers"] == [REVOLUTE] and only["init_from"] is None
+    ft = main([*base, "--workdir", str(tmp_path / "ft"), "--init-from", str(ci_run[0])])
+    assert ft["init_from"]["workdir"] == str(ci_run[0].resolve())
+    assert json.loads((tmp_path / "ft" / "config.json").read_text())["init_from"]["step"] == 6
+    with pytest.raises(SystemExit):
+        main([*base, "--workdir", str(tmp_path / "bad"), "--encoding", "nope"])
