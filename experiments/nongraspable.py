@@ -177,6 +177,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--seed-offset must be >= 0")
     args.families = families
     args.real = [r.strip() for r in args.real.split(",") if r.strip()]
+    unknown = sorted(set(args.real) - set(procgrip.real_gripper_names()))
+    if unknown:
+        p.error(f"unknown real grippers {unknown}; choose from {procgrip.real_gripper_names()}")
     if not families and not args.real:
         p.error("no gripper: give --families or --real")
     return args

@@ -335,10 +335,13 @@ def main(argv=None) -> dict:
     args = parse_args(argv)
     from mjx_label._src.protocol import resolve_backend
 
+    try:
+        train_gripper = dtr_gripper(args.dtr, args.dtr_gripper)
+    except ValueError as e:
+        raise SystemExit(f"zero_shot: {e}") from e
     backend = resolve_backend(args.backend)
     grippers = ev.parse_grippers(args.grippers)
     objects = ev.test_objects(args.objects)
-    train_gripper = dtr_gripper(args.dtr, args.dtr_gripper)
     out = Path(args.out)
     records = {}
     for tag, (predict, identity) in make_methods(

@@ -43,6 +43,7 @@ def test_bad_arguments_are_refused(tmp_path):
         ["--wide-factor", "0.9"],
         ["--fit-fraction", "1.2"],
         ["--families", ""],
+        ["--real", "no_such_hand"],
     ):
         with pytest.raises(SystemExit):
             ng.parse_args(["--model", "m", "--out", str(tmp_path), *bad])

@@ -92,6 +92,10 @@ def test_dtr_gripper_is_read_from_the_training_data(ci_model_dir):
         zero_shot.gripper_by_name("no_such_gripper")
     with pytest.raises(ValueError, match="--dtr-gripper"):
         zero_shot.dtr_gripper(ci_model_dir.parent)  # no config.json there
+    with pytest.raises(SystemExit, match="--dtr-gripper"):
+        zero_shot.main(
+            ["--model", "m", "--dtr", str(ci_model_dir.parent), "--out", str(ci_model_dir.parent / "x")]
+        )
 
 
 def test_outputs_hold_every_method_in_range(run):
