@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-
 import jax
 import numpy as np
 import pytest
@@ -14,17 +12,9 @@ from gxjax._src.train import TrainConfig
 
 
 @pytest.fixture(scope="module")
-def model(tmp_path_factory):
-    """A ci model: 1 step on a real labelled folder (C backend), loaded from its workdir."""
-    import mjx_label
-    from experiments.label import make_grippers
-
-    data = tmp_path_factory.mktemp("labels")
-    objects = [mjx_label.load_object("procedural", i) for i in range(6)]
-    mjx_label.label_run(data, make_grippers(1), objects, 16, seed=0, backend="c", objects_per_shard=6, progress=False)
-    workdir = tmp_path_factory.mktemp("run") / "run"
-    gxjax.train(dataclasses.replace(TrainConfig.ci(), steps=2), data, workdir, stop_at=1, progress=False)
-    return gxjax.load(workdir)
+def model(ci_model_dir):
+    """The session's ci model (conftest: 1 step on a real labelled folder), loaded from its workdir."""
+    return gxjax.load(ci_model_dir)
 
 
 def _box_cloud(n=400, seed=0, offset=(0.0, 0.0, 0.0)) -> np.ndarray:
