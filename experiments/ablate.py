@@ -63,7 +63,9 @@ def resolve_subset(spec: str, available) -> tuple[str, ...] | None:
     if spec == "real":
         names = [n for n in available if not _is_procedural(n)]
         if not names:
-            raise ValueError(f"subset 'real': the data has no non-procedural gripper (it has {list(available)})")
+            raise ValueError(
+                f"subset 'real': the data has no non-procedural gripper (it has {list(available)})"
+            )
         return tuple(names)
     if kind in ("real", "names") and rest:
         names = [n.strip() for n in rest.split(",") if n.strip()]
@@ -108,13 +110,22 @@ def _fmt(x) -> str:
 
 def report(record: dict) -> str:
     cats = list(record["winners"])
-    lines = [f"# Ablation: {record['kind']}", "",
-             f"{record['config']['preset']} preset, {record['config']['steps']} steps, seed {record['config']['seed']}; "
-             f"test grippers {record['config']['test_grippers']}, {record['config']['objects']} held-out objects. "
-             "Cells: mAUC (precision-coverage, 2 cm).", "",
-             "| variant | " + " | ".join(cats) + " |", "|---|" + "---:|" * len(cats)]
+    lines = [
+        f"# Ablation: {record['kind']}",
+        "",
+        (
+            f"{record['config']['preset']} preset, {record['config']['steps']} steps, seed {record['config']['seed']}; "
+            f"test grippers {record['config']['test_grippers']}, {record['config']['objects']} held-out objects. "
+            "Cells: mAUC (precision-coverage, 2 cm)."
+        ),
+        "",
+        "| variant | " + " | ".join(cats) + " |",
+        "|---|" + "---:|" * len(cats),
+    ]
     for name, v in record["variants"].items():
-        cells = [_fmt(v["categories"].get(c)) + (" **best**" if record["winners"][c] == name else "") for c in cats]
+        cells = [
+            _fmt(v["categories"].get(c)) + (" **best**" if record["winners"][c] == name else "") for c in cats
+        ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
     lines += ["", "Winners: " + ", ".join(f"{c}: {w}" for c, w in record["winners"].items()), ""]
     return "\n".join(lines)
@@ -142,12 +153,29 @@ def plot(path: Path, record: dict) -> None:
     plt.close(fig)
 
 
-def run(kind: str, data, out, *, variants=None, preset: str = "ci", steps: int | None = None, seed: int = 0,
-        test_grippers: str = "procedural:25:5", objects: int = 10, gt_grasps: int = 200, pred_grasps: int = 100,
-        backend: str = "c", threads=None, planner: str = "diffusion", progress: bool = False) -> dict:
+def run(
+    kind: str,
+    data,
+    out,
+    *,
+    variants=None,
+    preset: str = "ci",
+    steps: int | None = None,
+    seed: int = 0,
+    test_grippers: str = "procedural:25:5",
+    objects: int = 10,
+    gt_grasps: int = 200,
+    pred_grasps: int = 100,
+    backend: str = "c",
+    threads=None,
+    planner: str = "diffusion",
+    progress: bool = False,
+    variant_plots: bool = True,
+) -> dict:
     """Train and evaluate every variant of one ablation (module docstring); returns the record.
     `variants`: encodings (kind "encoding", default all of GRIPPER_ENCODINGS) or subset specs
-    (kind "grippers", required)."""
+    (kind "grippers", required). `variant_plots=False` skips the harness's per-variant precision-coverage
+    and gallery figures (the ablation's own bar chart is always drawn)."""
     from experiments import evaluate
     from gxjax._src.data import DataConfig, GraspDataset
     from gxjax._src.encoders import GRIPPER_ENCODINGS
@@ -164,14 +192,17 @@ def run(kind: str, data, out, *, variants=None, preset: str = "ci", steps: int |
         for name in variants or GRIPPER_ENCODINGS:
             if name not in GRIPPER_ENCODINGS:
                 raise ValueError(f"unknown encoding {name!r}; choose from {GRIPPER_ENCODINGS}")
-            specs[name] = dataclasses.replace(base, model=dataclasses.replace(base.model, gripper_encoding=name))
+            specs[name] = dataclasses.replace(
+                base, model=dataclasses.replace(base.model, gripper_encoding=name)
+            )
     else:
         if not variants:
             raise ValueError("the grippers ablation needs --subsets (e.g. real proc:25 proc:50)")
         available = GraspDataset(data, "train", config=DataConfig.ci()).available_grippers
         for spec in variants:
-            specs[spec] = dataclasses.replace(base, data=dataclasses.replace(
-                base.data, grippers=resolve_subset(spec, available)))
+            specs[spec] = dataclasses.replace(
+                base, data=dataclasses.replace(base.data, grippers=resolve_subset(spec, available))
+            )
 
     grippers, test_objs = evaluate.parse_grippers(test_grippers), evaluate.test_objects(objects)
     results = {}
@@ -179,19 +210,49 @@ def run(kind: str, data, out, *, variants=None, preset: str = "ci", steps: int |
         tag = variant_tag(kind, label)
         summary = train(cfg, data, out / "runs" / tag, progress=progress)
         _, predict, identity = evaluate.make_method("model", model_dir=out / "runs" / tag, planner=planner)
-        rec = evaluate.evaluate(out / "eval", grippers, test_objs, predict, tag, gt_grasps, pred_grasps, seed,
-                                backend, threads, config={"ablation": kind, "variant": label, **identity},
-                                identity=identity)
-        results[label] = {"spec": label, "encoding": cfg.model.gripper_encoding,
-                          "grippers": None if cfg.data.grippers is None else list(cfg.data.grippers),
-                          "workdir": str(out / "runs" / tag), "tag": tag, "mAUC": rec["mAUC"],
-                          "categories": {c: m["auc"] for c, m in rec["categories"].items()},
-                          "train_pairs": summary["train_pairs"], "final_step": summary["final_step"]}
-    record = {"kind": kind,
-              "config": {"data": [str(Path(d).resolve()) for d in data], "preset": preset, "steps": base.steps,
-                         "seed": seed, "test_grippers": test_grippers, "objects": objects, "gt_grasps": gt_grasps,
-                         "pred_grasps": pred_grasps, "backend": backend, "planner": planner},
-              "variants": results, "winners": winners(results)}
+        rec = evaluate.evaluate(
+            out / "eval",
+            grippers,
+            test_objs,
+            predict,
+            tag,
+            gt_grasps,
+            pred_grasps,
+            seed,
+            backend,
+            threads,
+            config={"ablation": kind, "variant": label, **identity},
+            identity=identity,
+            plots=variant_plots,
+        )
+        results[label] = {
+            "spec": label,
+            "encoding": cfg.model.gripper_encoding,
+            "grippers": None if cfg.data.grippers is None else list(cfg.data.grippers),
+            "workdir": str(out / "runs" / tag),
+            "tag": tag,
+            "mAUC": rec["mAUC"],
+            "categories": {c: m["auc"] for c, m in rec["categories"].items()},
+            "train_pairs": summary["train_pairs"],
+            "final_step": summary["final_step"],
+        }
+    record = {
+        "kind": kind,
+        "config": {
+            "data": [str(Path(d).resolve()) for d in data],
+            "preset": preset,
+            "steps": base.steps,
+            "seed": seed,
+            "test_grippers": test_grippers,
+            "objects": objects,
+            "gt_grasps": gt_grasps,
+            "pred_grasps": pred_grasps,
+            "backend": backend,
+            "planner": planner,
+        },
+        "variants": results,
+        "winners": winners(results),
+    }
     out.mkdir(parents=True, exist_ok=True)
     safe = evaluate._json_safe(record)  # NaN -> null, as the harness writes its records
     (out / f"ablate_{kind}.json").write_text(json.dumps(safe, indent=1) + "\n")
@@ -206,7 +267,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--data", nargs="+", required=True, help="labeller output folder(s)")
     p.add_argument("--out", required=True)
     p.add_argument("--encodings", nargs="+", default=None, help="encoding: the variants (default: all)")
-    p.add_argument("--subsets", nargs="+", default=None, help="grippers: all | real | real:A,B | names:A,B | proc:N")
+    p.add_argument(
+        "--subsets", nargs="+", default=None, help="grippers: all | real | real:A,B | names:A,B | proc:N"
+    )
     p.add_argument("--preset", choices=("ci", "small", "full"), default="ci")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
@@ -216,9 +279,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--pred-grasps", type=int, default=100)
     p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
     p.add_argument("--threads", type=int, default=None)
-    p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="diffusion",
-                   help="how the models propose grasps (default diffusion: the generator under ablation)")
+    p.add_argument(
+        "--planner",
+        choices=("moe", "diffusion", "obb"),
+        default="diffusion",
+        help="how the models propose grasps (default diffusion: the generator under ablation)",
+    )
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument(
+        "--no-variant-plots", action="store_true", help="skip the harness's figures of each variant"
+    )
     a = p.parse_args(argv)
     if a.kind == "encoding" and a.subsets:
         p.error("--subsets goes with the grippers ablation")
@@ -234,10 +304,24 @@ def main(argv=None) -> dict:
     a = parse_args(argv)
     from mjx_label._src.protocol import resolve_backend
 
-    record = run(a.kind, a.data, a.out, variants=a.encodings if a.kind == "encoding" else a.subsets,
-                 preset=a.preset, steps=a.steps, seed=a.seed, test_grippers=a.test_grippers, objects=a.objects,
-                 gt_grasps=a.gt_grasps, pred_grasps=a.pred_grasps, backend=resolve_backend(a.backend),
-                 threads=a.threads, planner=a.planner, progress=not a.no_progress)
+    record = run(
+        a.kind,
+        a.data,
+        a.out,
+        variants=a.encodings if a.kind == "encoding" else a.subsets,
+        preset=a.preset,
+        steps=a.steps,
+        seed=a.seed,
+        test_grippers=a.test_grippers,
+        objects=a.objects,
+        gt_grasps=a.gt_grasps,
+        pred_grasps=a.pred_grasps,
+        backend=resolve_backend(a.backend),
+        threads=a.threads,
+        planner=a.planner,
+        progress=not a.no_progress,
+        variant_plots=not a.no_variant_plots,
+    )
     print(Path(a.out, f"ablate_{a.kind}.md").read_text())
     return record
 

@@ -4,6 +4,9 @@ start and against training from scratch, on one gripper's data only.
   python -m experiments.finetune --gripper revolute_2f_0003 --data data/labels \\
       --pretrained runs/cross --single runs/single --steps 2000 --eval-every 200 --preset small --out ft/
 
+--preset (and --encoding, default the preset's) must give the sources' network shapes; a mismatch
+is an error naming the source and the arm's workdir.
+
 Arms (same preset, steps, seed and batches: they differ only in their starting parameters):
   pretrained  from the latest checkpoint of --pretrained (a model trained on many grippers)
   single      from the latest checkpoint of --single (a model trained on one other gripper)
@@ -36,10 +39,15 @@ import json
 import math
 from pathlib import Path
 
+from gxjax._src.encoders import GRIPPER_ENCODINGS
+
 ARMS = ("pretrained", "single", "scratch")
 TARGET_FRACTION = 0.2  # the issue's target: pretrained matches scratch in a fifth of the steps
-_CURVE_KEYS = {"translation_error": "eval_translation_error", "rotation_error": "eval_rotation_error",
-               "recall_1cm": "eval_recall_1cm"}
+_CURVE_KEYS = {
+    "translation_error": "eval_translation_error",
+    "rotation_error": "eval_rotation_error",
+    "recall_1cm": "eval_recall_1cm",
+}
 
 
 def read_curve(workdir) -> dict:
@@ -75,17 +83,33 @@ def target(curves: dict, fraction: float = TARGET_FRACTION) -> dict:
     final, steps = scratch["translation_error"][-1], scratch["step"][-1]
     first = first_step_at_most(curves["pretrained"], final)
     limit = fraction * steps
-    return {"scratch_final_translation_error": final, "scratch_steps": steps, "fraction": fraction,
-            "max_steps": limit, "pretrained_first_step": first, "met": first is not None and first <= limit}
+    return {
+        "scratch_final_translation_error": final,
+        "scratch_steps": steps,
+        "fraction": fraction,
+        "max_steps": limit,
+        "pretrained_first_step": first,
+        "met": first is not None and first <= limit,
+    }
 
 
-def arm_config(preset: str, gripper: str, steps: int, eval_every: int, seed: int):
-    """The `TrainConfig` every arm shares: the preset on `gripper`'s pairs only."""
+def arm_config(
+    preset: str, gripper: str, steps: int, eval_every: int, seed: int, encoding: str | None = None
+):
+    """The `TrainConfig` every arm shares: the preset (with `encoding`, default the preset's) on
+    `gripper`'s pairs only. The sources must have been trained with the same widths and encoding."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(preset)
-    return dataclasses.replace(cfg, steps=steps, eval_every=eval_every, seed=seed,
-                               data=dataclasses.replace(cfg.data, grippers=(gripper,)))
+    model = cfg.model if encoding is None else dataclasses.replace(cfg.model, gripper_encoding=encoding)
+    return dataclasses.replace(
+        cfg,
+        model=model,
+        steps=steps,
+        eval_every=eval_every,
+        seed=seed,
+        data=dataclasses.replace(cfg.data, grippers=(gripper,)),
+    )
 
 
 def _fmt(x, spec=".4f") -> str:
@@ -94,22 +118,41 @@ def _fmt(x, spec=".4f") -> str:
 
 def report(record: dict) -> str:
     t = record["target"]
-    lines = [f"# Fine-tuning to {record['config']['gripper']} ({record['config']['steps']} steps, "
-             f"preset {record['config']['preset']}, seed {record['config']['seed']})", "",
-             "Held-out (test split) objects of the gripper; errors are medians over generated grasps to the "
-             "nearest labelled positive.", "",
-             "| arm | start | final translation error (m) | final rotation error (rad) | final recall@1cm | "
-             "first step at scratch's final translation error |", "|---|---|---:|---:|---:|---:|"]
+    lines = [
+        (
+            f"# Fine-tuning to {record['config']['gripper']} ({record['config']['steps']} steps, "
+            f"preset {record['config']['preset']}, seed {record['config']['seed']})"
+        ),
+        "",
+        (
+            "Held-out (test split) objects of the gripper; errors are medians over generated grasps to the "
+            "nearest labelled positive."
+        ),
+        "",
+        (
+            "| arm | start | final translation error (m) | final rotation error (rad) | final recall@1cm | "
+            "first step at scratch's final translation error |"
+        ),
+        "|---|---|---:|---:|---:|---:|",
+    ]
     for arm, a in record["arms"].items():
         f = a["final"]
-        lines.append(f"| {arm} | {a['source'] or 'random'} | {_fmt(f['translation_error'])} | "
-                     f"{_fmt(f['rotation_error'], '.3f')} | {_fmt(f['recall_1cm'], '.3f')} | "
-                     f"{_fmt(a['first_step_to_scratch_final'], 'd')} |")
+        lines.append(
+            f"| {arm} | {a['source'] or 'random'} | {_fmt(f['translation_error'])} | "
+            f"{_fmt(f['rotation_error'], '.3f')} | {_fmt(f['recall_1cm'], '.3f')} | "
+            f"{_fmt(a['first_step_to_scratch_final'], 'd')} |"
+        )
     verdict = "MET" if t["met"] else "MISSED"
-    lines += ["", f"Target: the pretrained arm reaches the scratch arm's final translation error "
-              f"({_fmt(t['scratch_final_translation_error'])} m at step {t['scratch_steps']}) within "
-              f"{t['fraction']:.0%} of its steps (<= {t['max_steps']:g}): first at step "
-              f"{_fmt(t['pretrained_first_step'], 'd')}: **{verdict}**.", ""]
+    lines += [
+        "",
+        (
+            f"Target: the pretrained arm reaches the scratch arm's final translation error "
+            f"({_fmt(t['scratch_final_translation_error'])} m at step {t['scratch_steps']}) within "
+            f"{t['fraction']:.0%} of its steps (<= {t['max_steps']:g}): first at step "
+            f"{_fmt(t['pretrained_first_step'], 'd')}: **{verdict}**."
+        ),
+        "",
+    ]
     return "\n".join(lines)
 
 
@@ -120,9 +163,14 @@ def plot(path: Path, curves: dict) -> None:
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    for ax, (name, label) in zip(axes, (("translation_error", "translation error (m)"),
-                                        ("rotation_error", "rotation error (rad)"),
-                                        ("recall_1cm", "recall at 1 cm"))):
+    for ax, (name, label) in zip(
+        axes,
+        (
+            ("translation_error", "translation error (m)"),
+            ("rotation_error", "rotation error (rad)"),
+            ("recall_1cm", "recall at 1 cm"),
+        ),
+    ):
         for arm, c in curves.items():
             ax.plot(c["step"], c[name], marker="o", ms=3, label=arm)
         ax.set(xlabel="step", ylabel=label)
@@ -135,15 +183,27 @@ def plot(path: Path, curves: dict) -> None:
     plt.close(fig)
 
 
-def run(gripper: str, data, pretrained, single, steps: int, eval_every: int, preset: str, out, seed: int = 0,
-        progress: bool = False) -> dict:
+def run(
+    gripper: str,
+    data,
+    pretrained,
+    single,
+    steps: int,
+    eval_every: int,
+    preset: str,
+    out,
+    seed: int = 0,
+    progress: bool = False,
+    encoding: str | None = None,
+) -> dict:
     """Train (or resume) the three arms and write the outputs (module docstring); returns the record."""
+    from experiments.evaluate import _json_safe  # NaN -> null, as the evaluation records
     from gxjax._src.train import train
 
     if steps < 1 or eval_every < 1:
         raise ValueError(f"--steps and --eval-every must be >= 1, got {steps} and {eval_every}")
     out = Path(out)
-    cfg = arm_config(preset, gripper, steps, eval_every, seed)
+    cfg = arm_config(preset, gripper, steps, eval_every, seed, encoding)
     sources = {"pretrained": Path(pretrained).resolve(), "single": Path(single).resolve(), "scratch": None}
     arms, curves = {}, {}
     for arm in ARMS:
@@ -152,19 +212,35 @@ def run(gripper: str, data, pretrained, single, steps: int, eval_every: int, pre
         curves[arm] = read_curve(workdir)
         if not curves[arm]["step"]:
             raise ValueError(f"{gripper} has no held-out pair with positives in {data}: nothing to evaluate")
-        arms[arm] = {"source": None if sources[arm] is None else str(sources[arm]), "workdir": str(workdir),
-                     "curve": curves[arm], "final": {k: v[-1] for k, v in curves[arm].items()},
-                     "kappa": summary["kappa"], "train_pairs": summary["train_pairs"],
-                     "test_pairs": summary["test_pairs"]}
+        arms[arm] = {
+            "source": None if sources[arm] is None else str(sources[arm]),
+            "workdir": str(workdir),
+            "curve": curves[arm],
+            "final": {k: v[-1] for k, v in curves[arm].items()},
+            "kappa": summary["kappa"],
+            "train_pairs": summary["train_pairs"],
+            "test_pairs": summary["test_pairs"],
+        }
     goal = target(curves)
     for arm in ARMS:
-        arms[arm]["first_step_to_scratch_final"] = first_step_at_most(curves[arm], goal["scratch_final_translation_error"])
-    record = {"config": {"gripper": gripper, "data": [str(Path(d).resolve()) for d in data], "steps": steps,
-                         "eval_every": eval_every, "preset": preset, "seed": seed,
-                         "train": json.loads(json.dumps(dataclasses.asdict(cfg), default=str))},
-              "arms": arms, "target": goal}
+        arms[arm]["first_step_to_scratch_final"] = first_step_at_most(
+            curves[arm], goal["scratch_final_translation_error"]
+        )
+    record = {
+        "config": {
+            "gripper": gripper,
+            "data": [str(Path(d).resolve()) for d in data],
+            "steps": steps,
+            "eval_every": eval_every,
+            "preset": preset,
+            "seed": seed,
+            "train": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
+        },
+        "arms": arms,
+        "target": goal,
+    }
     out.mkdir(parents=True, exist_ok=True)
-    (out / "finetune.json").write_text(json.dumps(record, indent=1, allow_nan=True) + "\n")
+    (out / "finetune.json").write_text(json.dumps(_json_safe(record), indent=1) + "\n")
     (out / "finetune.md").write_text(report(record))
     plot(out / "finetune.png", curves)
     return record
@@ -180,6 +256,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--eval-every", type=int, required=True)
     p.add_argument("--preset", choices=("ci", "small", "full"), default="ci")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--encoding", choices=GRIPPER_ENCODINGS, default=None, help="the sources' (default: the preset's)"
+    )
     p.add_argument("--out", required=True)
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
@@ -187,8 +266,19 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> dict:
     a = parse_args(argv)
-    record = run(a.gripper, a.data, a.pretrained, a.single, a.steps, a.eval_every, a.preset, a.out, a.seed,
-                 progress=not a.no_progress)
+    record = run(
+        a.gripper,
+        a.data,
+        a.pretrained,
+        a.single,
+        a.steps,
+        a.eval_every,
+        a.preset,
+        a.out,
+        a.seed,
+        progress=not a.no_progress,
+        encoding=a.encoding,
+    )
     print(Path(a.out, "finetune.md").read_text())
     return record
 

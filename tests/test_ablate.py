@@ -38,6 +38,7 @@ EVAL = [
     "--threads",
     "1",
     "--no-progress",
+    "--no-variant-plots",
 ]
 
 
