@@ -5,7 +5,8 @@ One run = one workdir:
                      (written once; a rerun with another config in the same workdir is refused)
   checkpoints/       orbax `CheckpointManager` (the `TrainState`: step, parameters, optimiser state)
   metrics.jsonl      one JSON object per logged step (losses, discriminator metrics, steps/s) and per
-                     evaluation (held-out AP, errors of generated grasps to the nearest positive)
+                     evaluation (`evaluate`: held-out AP, errors of generated grasps to the nearest
+                     positive, recall at 1 cm; at step 0 too when eval_every > 0)
   tb/                the same scalars for TensorBoard (tensorboardX)
 
 Both networks train together, one step each per iteration, on their own batches (the generator on
@@ -28,6 +29,7 @@ the source model works). Parameter shapes must match (same widths and gripper en
 that do not change shapes (diffusion steps, hard mining) may differ. config.json records the source
 workdir and step; once the fine-tune run has a checkpoint, a rerun resumes from it and never reads
 the source again (a rerun before its first checkpoint re-initialises from the recorded source step).
+`DataConfig.grippers` restricts both splits to some grippers (fine-tuning on one, ablations).
 
 Data parallelism: a 1-d mesh over all devices with axis "data"; parameters and optimiser state are
 replicated, each batch is sharded along its objects axis (B must divide by the local device count).
@@ -69,7 +71,8 @@ class TrainConfig:
       learning_rate, weight_decay: AdamW (GraspGen-X's defaults: 5e-5, 0.05; no schedule).
       grad_clip: global-norm clip of the gradients (None: off; the official recipe has none).
       seed: parameters, data order and noise.
-      log_every, checkpoint_every, eval_every: in steps (eval_every 0: only at the end).
+      log_every, checkpoint_every, eval_every: in steps (eval_every 0: only at the end; > 0: also at
+        step 0 of a fresh run, the start of the curve).
       eval_objects: held-out (test split) pairs per evaluation; eval_grasps: generated per pair.
       max_to_keep: checkpoints kept.
     """
