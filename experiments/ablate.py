@@ -22,7 +22,8 @@ variants (and by any other method evaluated into <out>/eval).
 
 Outputs in <out>: ablate_<kind>.json {"kind", "config", "variants": {variant: {"spec", "encoding",
 "grippers" (training names, null = all), "workdir", "tag", "mAUC", "categories": {family | "all":
-mAUC}, "train_pairs", "final_step"}}, "winners": {family | "all": variant with the highest mAUC}},
+mAUC}, "train_pairs", "final_step"}}, "winners": {family | "all": the variant with the highest mAUC,
+null for a tie}, "best": {family | "all": [variants at the highest mAUC]}},
 ablate_<kind>.md (the table of mAUC per variant and category, and the winners) and ablate_<kind>.png
 (grouped bars: mAUC per category, one bar per variant). The per-variant harness outputs
 (<tag>.json/.md/.png, prediction caches) are in <out>/eval.
@@ -90,18 +91,25 @@ def variant_tag(kind: str, label: str) -> str:
     return f"{kind}-" + re.sub(r"[^A-Za-z0-9_.-]+", "_", label)
 
 
-def winners(variants: dict) -> dict:
-    """{category: the variant with the highest mAUC there} over the categories of any variant
-    (NaN values never win; a category where all are NaN gets None)."""
+def best_variants(variants: dict) -> dict:
+    """{category: [the variants with the highest mAUC there]} over the categories of any variant, in
+    the variants' order (NaN values never count; a category where all are NaN gets [])."""
     cats = []
     for v in variants.values():
         cats += [c for c in v["categories"] if c not in cats]
     out = {}
     for c in cats:
-        scored = [(v["categories"].get(c), name) for name, v in variants.items()]
-        scored = [(s, name) for s, name in scored if s is not None and not math.isnan(s)]
-        out[c] = max(scored)[1] if scored else None
+        scored = {name: v["categories"].get(c) for name, v in variants.items()}
+        scored = {name: x for name, x in scored.items() if x is not None and not math.isnan(x)}
+        top = max(scored.values(), default=None)
+        out[c] = [name for name, x in scored.items() if x == top]
     return out
+
+
+def winners(variants: dict) -> dict:
+    """{category: the variant with the highest mAUC there, or None when several share the highest
+    (a tie, e.g. all 0 after a short run) or none has a value}."""
+    return {c: names[0] if len(names) == 1 else None for c, names in best_variants(variants).items()}
 
 
 def _fmt(x) -> str:
@@ -124,10 +132,14 @@ def report(record: dict) -> str:
     ]
     for name, v in record["variants"].items():
         cells = [
-            _fmt(v["categories"].get(c)) + (" **best**" if record["winners"][c] == name else "") for c in cats
+            _fmt(v["categories"].get(c)) + (" **best**" if name in record["best"][c] else "") for c in cats
         ]
         lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    lines += ["", "Winners: " + ", ".join(f"{c}: {w}" for c, w in record["winners"].items()), ""]
+    shown = {
+        c: w or ("tie: " + ", ".join(record["best"][c]) if record["best"][c] else "none")
+        for c, w in record["winners"].items()
+    }
+    lines += ["", "Winners: " + "; ".join(f"{c}: {w}" for c, w in shown.items()), ""]
     return "\n".join(lines)
 
 
@@ -252,6 +264,7 @@ def run(
         },
         "variants": results,
         "winners": winners(results),
+        "best": best_variants(results),
     }
     out.mkdir(parents=True, exist_ok=True)
     safe = evaluate._json_safe(record)  # NaN -> null, as the harness writes its records

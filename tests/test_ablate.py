@@ -67,13 +67,12 @@ def test_outputs_and_winners(runs):
             assert v["final_step"] == 2 and (v["mAUC"] is None or 0.0 <= v["mAUC"] <= 1.0), (name, v)
             assert "all" in v["categories"] and "parallel_2f" in v["categories"]
             assert (out / "eval" / f"{v['tag']}.json").exists()  # the harness's own record
-        # the winners are the arg-max of the per-category mAUCs
+        # the winners are the arg-max of the per-category mAUCs, None for a tie
         for cat, best in saved["winners"].items():
             vals = {n: v["categories"].get(cat) for n, v in saved["variants"].items()}
             vals = {n: x for n, x in vals.items() if x is not None and not math.isnan(x)}
-            assert (best is None) == (not vals)
-            if vals:
-                assert vals[best] == max(vals.values())
+            top = [n for n, x in vals.items() if x == max(vals.values())] if vals else []
+            assert saved["best"][cat] == top and best == (top[0] if len(top) == 1 else None)
         md = (out / f"ablate_{kind}.md").read_text()
         assert all(f"| {n} |" in md for n in saved["variants"]) and "Winners:" in md
         assert (out / f"ablate_{kind}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -107,4 +106,10 @@ def test_resolve_subset():
     assert ablate.winners(
         {"a": {"categories": {"all": 0.2, "x": math.nan}}, "b": {"categories": {"all": 0.5, "x": math.nan}}}
     ) == {"all": "b", "x": None}
+    tied = {
+        "a": {"categories": {"all": 0.0}},
+        "b": {"categories": {"all": 0.0}},
+        "c": {"categories": {"all": -1.0}},
+    }
+    assert ablate.winners(tied) == {"all": None} and ablate.best_variants(tied) == {"all": ["a", "b"]}
     assert ablate.variant_tag("grippers", "real:franka_panda,wsg_50") == "grippers-real_franka_panda_wsg_50"
