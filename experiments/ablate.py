@@ -267,7 +267,7 @@ def run(
         "best": best_variants(results),
     }
     out.mkdir(parents=True, exist_ok=True)
-    safe = evaluate._json_safe(record)  # NaN -> null, as the harness writes its records
+    safe = evaluate.json_safe(record)  # NaN -> null, as the harness writes its records
     (out / f"ablate_{kind}.json").write_text(json.dumps(safe, indent=1) + "\n")
     (out / f"ablate_{kind}.md").write_text(report(record))
     plot(out / f"ablate_{kind}.png", record)

@@ -324,11 +324,11 @@ def pair_metrics(poses, scores, success, gt_positives, symmetric: bool) -> tuple
     return row, {"precision": pc["precision"], "coverage": pc["coverage"], "order": pc["order"]}
 
 
-def _json_safe(x):
+def json_safe(x):
     if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
+        return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
+        return [json_safe(v) for v in x]
     if isinstance(x, (float, np.floating)):
         return None if math.isnan(float(x)) else float(x)
     if isinstance(x, np.integer):
@@ -437,7 +437,7 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
         "timing": {"ground_truth_seconds": t_gt, "predictions_seconds": t_pred, "predictions_reused": reused,
                    "pairs": len(rows)},
     }
-    (out / f"{tag}.json").write_text(json.dumps(_json_safe(record), indent=1) + "\n")
+    (out / f"{tag}.json").write_text(json.dumps(json_safe(record), indent=1) + "\n")
     (out / f"{tag}.md").write_text(
         f"# {tag}: mAUC {mauc:.3f}\n\n{len(grippers)} grippers x {len(objects)} held-out objects, "
         f"{gt_grasps} GT candidates and {pred_grasps} predictions per pair, seed {seed}, backend {backend}.\n\n"

@@ -197,7 +197,7 @@ def run(
     encoding: str | None = None,
 ) -> dict:
     """Train (or resume) the three arms and write the outputs (module docstring); returns the record."""
-    from experiments.evaluate import _json_safe  # NaN -> null, as the evaluation records
+    from experiments.evaluate import json_safe  # NaN -> null, as the evaluation records
     from gxjax._src.train import train
 
     if steps < 1 or eval_every < 1:
@@ -240,7 +240,7 @@ def run(
         "target": goal,
     }
     out.mkdir(parents=True, exist_ok=True)
-    (out / "finetune.json").write_text(json.dumps(_json_safe(record), indent=1) + "\n")
+    (out / "finetune.json").write_text(json.dumps(json_safe(record), indent=1) + "\n")
     (out / "finetune.md").write_text(report(record))
     plot(out / "finetune.png", curves)
     return record

@@ -218,9 +218,9 @@ def main(argv=None) -> dict:
     }
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    from experiments.evaluate import _json_safe
+    from experiments.evaluate import json_safe
 
-    (out / "nongraspable.json").write_text(json.dumps(_json_safe(record), indent=1) + "\n")
+    (out / "nongraspable.json").write_text(json.dumps(json_safe(record), indent=1) + "\n")
     (out / "nongraspable.md").write_text(markdown(record))
     print((out / "nongraspable.md").read_text())
     return record

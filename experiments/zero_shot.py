@@ -379,7 +379,7 @@ def main(argv=None) -> dict:
         **compare(records),
         "timing": {tag: r["timing"] for tag, r in records.items()},
     }
-    (out / "zero_shot.json").write_text(json.dumps(ev._json_safe(result), indent=1) + "\n")
+    (out / "zero_shot.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     header = (
         f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
         f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, seed {args.seed}, "
