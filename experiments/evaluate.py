@@ -325,6 +325,7 @@ def pair_metrics(poses, scores, success, gt_positives, symmetric: bool) -> tuple
 
 
 def json_safe(x):
+    """`x` with NaN as None (JSON null), numpy scalars as Python numbers and tuples as lists."""
     if isinstance(x, dict):
         return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
