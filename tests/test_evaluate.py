@@ -77,7 +77,7 @@ def test_rerun_reuses_caches_and_is_deterministic(run, monkeypatch):
     for m in METHODS:
         again = evaluate.main(["--model", m, "--out", str(out), *ARGS])
         assert again["timing"]["predictions_reused"] == 2
-        assert json.dumps(evaluate._json_safe(again["pairs"])) == json.dumps(evaluate._json_safe(records[m]["pairs"]))
+        assert json.dumps(evaluate.json_safe(again["pairs"])) == json.dumps(evaluate.json_safe(records[m]["pairs"]))
     assert _cache_mtimes(out) == before
 
 

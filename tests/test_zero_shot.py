@@ -183,7 +183,7 @@ def test_rerun_reuses_every_cache(run, monkeypatch):
     monkeypatch.setattr("mjx_label._src.run.label_batch", no_labelling)
     again = zero_shot.main(argv)
     assert all(t["predictions_reused"] == 2 for t in again["timing"].values())
-    assert json.dumps(evaluate._json_safe(again["methods"])) == json.dumps(
-        evaluate._json_safe(result["methods"])
+    assert json.dumps(evaluate.json_safe(again["methods"])) == json.dumps(
+        evaluate.json_safe(result["methods"])
     )
     assert {str(f): f.stat().st_mtime_ns for f in files} == before
