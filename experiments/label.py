@@ -3,7 +3,9 @@
   python -m experiments.label --grippers 25 --objects 20 --grasps 200 --out data/labels
 
 Grippers: N procedural grippers in the paper's mix, 40% parallel_2f, 40% revolute_2f, 20%
-revolute_3f (25 -> 10/10/5; other N by largest remainders), procgrip seeds 0.. in each family.
+revolute_3f (25 -> 10/10/5; other N by largest remainders), procgrip seeds 0.. in each family,
+then the real grippers named by `--real` (e.g. `--grippers 0 --real franka_panda` for a
+single-gripper baseline's data).
 Objects: `--objects` objects of `--object-source` (default "procedural", indices 0..M-1).
 Backend: `auto` is MJX on a GPU (batched over all local devices), else the MuJoCo C backend
 (`mujoco.rollout`, threaded), which is far faster than MJX on a CPU. Re-running the same command
@@ -36,6 +38,8 @@ def resolve_backend(name: str) -> str:
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.label", description=__doc__.split("\n")[0])
     p.add_argument("--grippers", type=int, default=25, help="procedural grippers, 40/40/20 mix (default 25)")
+    p.add_argument("--real", nargs="+", default=[], metavar="NAME",
+                   help="also label these real grippers (procgrip.real_gripper_names()); --grippers 0 for only them")
     p.add_argument("--objects", type=int, default=20, help="objects, indices 0..M-1 of the source (default 20)")
     p.add_argument("--object-source", default="procedural", help="object source (default procedural)")
     p.add_argument("--grasps", type=int, default=200, help="candidates per (gripper, object) pair (default 200)")
@@ -55,9 +59,14 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="call jax.distributed.initialize() and split the work list over processes")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
-    for name in ("grippers", "objects", "grasps", "objects_per_shard"):
+    for name in ("objects", "grasps", "objects_per_shard"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.grippers < 0 or (args.grippers == 0 and not args.real):
+        p.error("--grippers must be >= 1, or 0 with --real")
+    unknown = sorted(set(args.real) - set(procgrip.real_gripper_names()))
+    if unknown:
+        p.error(f"--real: unknown gripper(s) {unknown}; choose from {list(procgrip.real_gripper_names())}")
     return args
 
 
@@ -71,7 +80,7 @@ def main(argv=None) -> dict:
         backend = resolve_backend(args.backend)
     except ValueError as e:
         raise SystemExit(f"error: --backend {args.backend}: {e}") from None
-    grippers = make_grippers(args.grippers)
+    grippers = make_grippers(args.grippers) + [procgrip.real_gripper(name) for name in args.real]
     objects = [mjx_label.load_object(args.object_source, i) for i in range(args.objects)]
     config = {"cli": vars(args), "backend_requested": args.backend, "object_source": args.object_source}
     summary = mjx_label.label_run(

@@ -105,6 +105,18 @@ def test_mjx_put_model_with_object(name):
 
 
 @pytest.mark.parametrize("name", PARAMS)
+def test_labels_grasps_on_a_box(name):
+    """An imported gripper's mesh files reach the labelling scene (they live in `Gripper.assets`,
+    not on disk), and centred antipodal grasps on a box hold it (C backend)."""
+    import mjx_label
+
+    g, box = _gripper(name), mjx_label.load_object("procedural", 0)
+    cands = mjx_label.sample_candidates(g, box, 24, 0)
+    labels = mjx_label.label_grasps(g, box, cands.poses[~cands.collides][:8], backend="c")
+    assert len(labels.success) > 0 and labels.success.mean() >= 0.5, labels.success
+
+
+@pytest.mark.parametrize("name", PARAMS)
 def test_closes_in_simulation(name):
     g = _gripper(name)
     run = simulate_closing(g, duration=1.0, ramp=0.5, every=1)

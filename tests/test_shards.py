@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
 
 import numpy as np
@@ -220,6 +221,19 @@ def test_cli_tiny_run(tmp_path, capsys):
     assert json.loads((out / "summary.json").read_text())["config"]["cli"]["grasps"] == 4
     assert "grasps_per_second" in capsys.readouterr().out
     assert label.main(argv)["shards"]["skipped"] == 2
+
+
+@pytest.mark.skipif(importlib.util.find_spec("pybullet_data") is None, reason="pybullet_data not installed")
+def test_cli_real_grippers(tmp_path):
+    from experiments import label
+
+    out = tmp_path / "labels"
+    summary = label.main(["--grippers", "0", "--real", "wsg_50", "--objects", "1", "--grasps", "4", "--out",
+                          str(out), "--backend", "c", "--no-progress"])
+    assert summary["config"]["grippers"] == ["wsg_50"] and len(list(out.glob("*wsg_50*.npz"))) == 1
+    for bad in (["--grippers", "0"], ["--real", "no_such_hand"]):
+        with pytest.raises(SystemExit):
+            label.main(["--objects", "1", "--out", str(tmp_path / "bad"), *bad])
 
 
 def test_cli_mix_and_backend_choice(tmp_path):

@@ -137,6 +137,8 @@ def build_scene(gripper, obj, options: SceneOptions | None = None) -> Scene:
     opt = options or SceneOptions()
     spec = mujoco.MjSpec()
     spec.modelname = f"scene_{gripper.name}_{obj.name}"
+    # an imported gripper's meshes are files next to its MJCF: the scene compiles them from memory
+    spec.assets = dict(gripper.assets)
     spec.option.timestep = opt.timestep
     spec.option.integrator = _INTEGRATORS[opt.integrator]
     spec.option.solver = _SOLVERS[opt.solver]
