@@ -8,7 +8,7 @@ Test set (REFERENCE.md "Evaluation"):
             40% revolute_2f, 20% revolute_3f, largest remainders), procgrip seeds OFFSET.. in each
             family. `experiments.label.make_grippers(n)` uses seeds 0.. per family, so an offset of
             25 keeps every test gripper out of any training set of up to 62 grippers (its largest
-            family then holds 25 seeds, 0..24). Or a comma list of real names (`procgrip.real_gripper`).
+            family then holds 25 seeds, 0..24). Items of a comma list may mix such specs and real names (`procgrip.real_gripper`).
   objects   the first M procedural objects whose `mjx_label.split_of` is "test" (the held-out 20%).
 
 Ground truth: `mjx_label.label_run` with `--gt-grasps` antipodal candidates per (gripper, object)
@@ -93,20 +93,26 @@ PREDICTION_FORMAT = "gxjax-eval-prediction-1"
 
 
 def parse_grippers(spec: str) -> list:
-    """Test grippers of a `--grippers` value: "procedural:OFFSET:N" or a comma list of real names."""
-    if spec.startswith("procedural:"):
-        parts = spec.split(":")
+    """Test grippers of a `--grippers` value: a comma list whose items are "procedural:OFFSET:N"
+    (N procedural grippers in the training mix, seeds from OFFSET) or real gripper names, e.g.
+    "procedural:25:5,wsg_50,robotiq_2f85"."""
+    items = [s.strip() for s in spec.split(",") if s.strip()]
+    if not items:
+        raise ValueError("--grippers is empty")
+    grippers = []
+    for item in items:
+        if not item.startswith("procedural:"):
+            grippers.append(procgrip.real_gripper(item))
+            continue
+        parts = item.split(":")
         if len(parts) != 3:
-            raise ValueError(f"--grippers {spec!r}: expected procedural:OFFSET:N")
+            raise ValueError(f"--grippers {item!r}: expected procedural:OFFSET:N")
         offset, n = int(parts[1]), int(parts[2])
         if offset < 0 or n < 1:
-            raise ValueError(f"--grippers {spec!r}: OFFSET must be >= 0 and N >= 1")
+            raise ValueError(f"--grippers {item!r}: OFFSET must be >= 0 and N >= 1")
         # the mix and the family-major order of make_grippers, seeds shifted off the training ones
-        return [procgrip.generate(f, offset + s) for f, k in family_counts(n).items() for s in range(k)]
-    names = [s.strip() for s in spec.split(",") if s.strip()]
-    if not names:
-        raise ValueError("--grippers is empty")
-    return [procgrip.real_gripper(name) for name in names]
+        grippers += [procgrip.generate(f, offset + s) for f, k in family_counts(n).items() for s in range(k)]
+    return grippers
 
 
 def test_objects(m: int, source: str = "procedural") -> list:

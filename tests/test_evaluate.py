@@ -5,6 +5,7 @@ both of the first two held-out objects, a box and a capsule; offsets 25 and 26 g
 capsule) x 2 held-out objects, 16 GT candidates and 8 predictions per pair.
 """
 
+import importlib.util
 import json
 import math
 
@@ -97,6 +98,12 @@ def test_test_set_and_fixed_order():
     grippers = evaluate.parse_grippers("procedural:25:5")
     assert [g.family for g in grippers] == ["parallel_2f"] * 2 + ["revolute_2f"] * 2 + ["revolute_3f"]
     assert min(g.seed for g in grippers) == 25
+    if importlib.util.find_spec("pybullet_data") is not None:  # wsg_50 ships with pybullet
+        mixed = evaluate.parse_grippers("procedural:25:1, wsg_50")
+        assert [g.name for g in mixed] == ["parallel_2f_0025", "wsg_50"]
+    for bad in ("", "procedural:25", "procedural:-1:2"):
+        with pytest.raises(ValueError):
+            evaluate.parse_grippers(bad)
     assert all(mjx_label.split_of(o) == "test" for o in evaluate.test_objects(3))
     order = evaluate.van_der_corput_order(36)
     assert sorted(order) == list(range(36)) and list(order[:4]) == [0, 18, 9, 27]
