@@ -8,7 +8,8 @@ Test set (REFERENCE.md "Evaluation"):
             40% revolute_2f, 20% revolute_3f, largest remainders), procgrip seeds OFFSET.. in each
             family. `experiments.label.make_grippers(n)` uses seeds 0.. per family, so an offset of
             25 keeps every test gripper out of any training set of up to 62 grippers (its largest
-            family then holds 25 seeds, 0..24). Items of a comma list may mix such specs and real names (`procgrip.real_gripper`).
+            family then holds 25 seeds, 0..24). Items of a comma list may mix such specs and real
+            names (`procgrip.real_gripper`).
   objects   the first M procedural objects whose `mjx_label.split_of` is "test" (the held-out 20%).
 
 Ground truth: `mjx_label.label_run` with `--gt-grasps` antipodal candidates per (gripper, object)
