@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import json
+
 import jax
 import numpy as np
 import pytest
@@ -143,3 +145,15 @@ def test_batched_sampling_matches_single_calls(model):
         assert batch[i].opening.shape == one.opening.shape
     with pytest.raises(ValueError, match="equal counts"):
         gxjax.sample_batch(model, clouds, [DESCRIPTOR] * 3, key)
+
+
+def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
+    from experiments import ship
+
+    info = ship.main(["--workdir", str(ci_model_dir), "--out", str(tmp_path / "shipped"), "--note", "ci"])
+    exported = gxjax.load(tmp_path / "shipped")
+    assert exported.step == 1 and json.loads((tmp_path / "shipped" / "model.json").read_text())["info"]["note"] == "ci"
+    (data,) = info["data"]
+    assert data["grippers"] == 1 and data["objects"] == 6 and data["protocol"] == "gx-2" and data["backend"] == "c"
+    assert 0.0 <= data["positive_rate"] <= 1.0 and data["total_grasps"] > 0
+    assert "| gx-2 | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
