@@ -157,3 +157,11 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     assert data["grippers"] == 1 and data["objects"] == 6 and data["protocol"] == "gx-2" and data["backend"] == "c"
     assert 0.0 <= data["positive_rate"] <= 1.0 and data["total_grasps"] > 0
     assert "| gx-2 | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
+
+
+def test_shipped_model_loads_and_samples():
+    shipped = gxjax.load()
+    assert shipped.source.endswith("weights/default") and shipped.step > 0
+    g = gxjax.sample(shipped, _box_cloud(n=300), DESCRIPTOR, jax.random.key(0), num_grasps=8, topk=4)
+    assert g.poses.shape == (4, 4, 4) and np.all(np.isfinite(np.asarray(g.poses)))
+    assert np.all((np.asarray(g.scores) >= 0) & (np.asarray(g.scores) <= 1))
