@@ -275,6 +275,8 @@ def run(
 
 
 def parse_args(argv=None) -> argparse.Namespace:
+    from experiments import evaluate
+
     p = argparse.ArgumentParser(prog="python -m experiments.ablate", description=__doc__.split("\n")[0])
     p.add_argument("kind", choices=KINDS)
     p.add_argument("--data", nargs="+", required=True, help="labeller output folder(s)")
@@ -286,12 +288,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--preset", choices=("ci", "small", "full"), default="ci")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--test-grippers", default="procedural:25:5", help="as experiments.evaluate --grippers")
-    p.add_argument("--objects", type=int, default=10, help="the first M held-out procedural objects")
-    p.add_argument("--gt-grasps", type=int, default=200)
-    p.add_argument("--pred-grasps", type=int, default=100)
-    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
-    p.add_argument("--threads", type=int, default=None)
+    evaluate.add_test_set_arguments(p, grippers_flag="--test-grippers")
     p.add_argument(
         "--planner",
         choices=("moe", "diffusion", "obb"),
@@ -307,9 +304,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("--subsets goes with the grippers ablation")
     if a.kind == "grippers" and (a.encodings or not a.subsets):
         p.error("the grippers ablation takes --subsets (and no --encodings)")
-    for name in ("objects", "gt_grasps", "pred_grasps"):
-        if getattr(a, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    evaluate.check_test_set_arguments(p, a)
     return a
 
 

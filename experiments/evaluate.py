@@ -462,25 +462,37 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
 # CLI
 
 
+def add_test_set_arguments(p: argparse.ArgumentParser, grippers_flag: str = "--grippers") -> None:
+    """The test-set and labelling flags of every command built on this harness (evaluate,
+    zero_shot, ablate): test grippers, held-out objects, GT / prediction counts, backend, threads."""
+    p.add_argument(grippers_flag, default="procedural:25:5",
+                   help="procedural:OFFSET:N and/or real gripper names, comma separated")
+    p.add_argument("--objects", type=int, default=10, help="the first M held-out procedural objects (default 10)")
+    p.add_argument("--gt-grasps", type=int, default=200, help="GT candidates per pair (default 200)")
+    p.add_argument("--pred-grasps", type=int, default=100, help="predictions per pair (default 100)")
+    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
+    p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
+
+
+def check_test_set_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """`p.error` unless the counts of `add_test_set_arguments` are positive."""
+    for name in ("objects", "gt_grasps", "pred_grasps"):
+        if getattr(args, name) < 1:
+            p.error(f"--{name.replace('_', '-')} must be >= 1")
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("--model", required=True, help="a training workdir, or the baseline obb or antipodal")
     p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe", help="with a model (default moe)")
     p.add_argument("--ranker", default=None, help="with --model obb: a workdir whose discriminator ranks the boxes")
-    p.add_argument("--grippers", default="procedural:25:5", help="procedural:OFFSET:N or real names, comma separated")
-    p.add_argument("--objects", type=int, default=10, help="the first M held-out procedural objects (default 10)")
-    p.add_argument("--gt-grasps", type=int, default=200, help="GT candidates per pair (default 200)")
-    p.add_argument("--pred-grasps", type=int, default=100, help="predictions per pair (default 100)")
+    add_test_set_arguments(p)
     p.add_argument("--out", required=True)
-    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
     p.add_argument("--tag", default=None, help="name of the outputs (default from the method)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    for name in ("objects", "gt_grasps", "pred_grasps"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    check_test_set_arguments(p, args)
     if args.ranker is not None and args.model != "obb":
         p.error("--ranker goes with --model obb")
     return args

@@ -308,26 +308,15 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--dtr", required=True, help="a workdir of the same architecture trained on one gripper")
     p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
     p.add_argument("--dtr-planner", choices=("moe", "diffusion"), default="moe")
-    p.add_argument(
-        "--grippers", default="procedural:25:5", help="procedural:OFFSET:N or real names, comma separated"
-    )
-    p.add_argument(
-        "--objects", type=int, default=10, help="the first M held-out procedural objects (default 10)"
-    )
-    p.add_argument("--gt-grasps", type=int, default=200, help="GT candidates per pair (default 200)")
-    p.add_argument("--pred-grasps", type=int, default=100, help="predictions per pair (default 100)")
+    ev.add_test_set_arguments(p)
     p.add_argument("--out", required=True)
-    p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
     p.add_argument(
         "--no-method-plots", action="store_true", help="skip each method's own pc / gallery figures"
     )
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
-    for name in ("objects", "gt_grasps", "pred_grasps"):
-        if getattr(args, name) < 1:
-            p.error(f"--{name.replace('_', '-')} must be >= 1")
+    ev.check_test_set_arguments(p, args)
     return args
 
 
