@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import gxjax
+import mjx_label
 from gxjax._src import sample as sample_mod
 from gxjax._src.train import TrainConfig
 
@@ -154,9 +155,9 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     exported = gxjax.load(tmp_path / "shipped")
     assert exported.step == 1 and json.loads((tmp_path / "shipped" / "model.json").read_text())["info"]["note"] == "ci"
     (data,) = info["data"]
-    assert data["grippers"] == 1 and data["objects"] == 6 and data["protocol"] == "gx-2" and data["backend"] == "c"
+    assert data["grippers"] == 1 and data["objects"] == 6 and data["protocol"] == mjx_label.PROTOCOL_VERSION and data["backend"] == "c"
     assert 0.0 <= data["positive_rate"] <= 1.0 and data["total_grasps"] > 0
-    assert "| gx-2 | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
+    assert f"| {mjx_label.PROTOCOL_VERSION} | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
 
 
 def test_shipped_model_loads_and_samples():

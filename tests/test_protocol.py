@@ -29,7 +29,7 @@ def test_schedule_phases():
     p = Protocol()
     assert p.version == PROTOCOL_VERSION
     assert Protocol(shake_angle=0.3).version.startswith(PROTOCOL_VERSION + "+custom-")
-    assert p.nstep == round(4.5 / 0.004) and p.close_steps == 250
+    assert p.nstep == round(4.5 / 0.0025) == 1800 and p.close_steps == 400
     t = p.step_times()
     ctrl, pos, quat, force, grav = p.schedule(t)
     assert ctrl[0] == 0.0 and np.isclose(ctrl[t.searchsorted(0.25)], 0.5, atol=0.01) and np.all(ctrl[t >= 0.5] == 1.0)
@@ -40,7 +40,7 @@ def test_schedule_phases():
     assert np.allclose(force[t.searchsorted(1.25)], [0, 0, 1])
     assert np.allclose(force[t.searchsorted(1.75)], np.array([0, 2, 1]) / np.sqrt(5))
     shake = np.arange(p.nstep) >= round(p.tug_time / p.timestep)
-    assert tugs.sum() == 625 and shake.sum() == 250
+    assert tugs.sum() == round(2.5 / p.timestep) and shake.sum() == round(1.0 / p.timestep)
     assert grav[shake].all() and np.all(force[shake] == 0)
     angle = 2 * np.arctan2(quat[:, 2], quat[:, 0])
     assert np.isclose(np.abs(angle).max(), p.shake_angle, rtol=0.05)
@@ -142,3 +142,13 @@ def test_recomputed_collision_flags_match(gripper, sampled):
     few = cands.poses[:6]
     labels = label_grasps(gripper, obj, few, threads=2, scene=scene)
     assert np.array_equal(labels.initial_collision, cands.collides[:6])
+
+
+def test_phase_boundaries_must_fall_on_steps():
+    with pytest.raises(ValueError, match="close_time = 1.0 s is not a positive whole number of timesteps"):
+        Protocol(timestep=0.003)
+    with pytest.raises(ValueError, match="tug_duration"):
+        Protocol(tug_duration=0.501)
+    with pytest.raises(ValueError, match="timestep must be > 0"):
+        Protocol(timestep=0.0)
+    assert Protocol(timestep=0.002).nstep == 2250
