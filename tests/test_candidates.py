@@ -60,7 +60,7 @@ def test_scene_layout_and_place(grippers, mug):
     np.testing.assert_allclose(m.body_ipos[scene.object_body], 0.0, atol=1e-12)
     np.testing.assert_allclose(m.body_mass[scene.object_body], mug.mass)
     np.testing.assert_allclose(m.body_pos[scene.object_body], mug.com)
-    assert m.opt.timestep == pytest.approx(mjx_label.Protocol().timestep) == pytest.approx(0.0025)
+    assert m.opt.timestep == pytest.approx(mjx_label.Protocol().timestep) == pytest.approx(0.004)
     np.testing.assert_allclose(m.opt.gravity, 0.0)
     assert m.eq_type[scene.weld_id] == mujoco.mjtEq.mjEQ_WELD
     assert set(scene.finger_geoms) == {-1, 1}

@@ -29,7 +29,7 @@ def test_schedule_phases():
     p = Protocol()
     assert p.version == PROTOCOL_VERSION
     assert Protocol(shake_angle=0.3).version.startswith(PROTOCOL_VERSION + "+custom-")
-    assert p.nstep == round(4.5 / 0.0025) == 1800 and p.close_steps == 400
+    assert p.nstep == round(4.5 / 0.004) == 1125 and p.close_steps == 250
     t = p.step_times()
     ctrl, pos, quat, force, grav = p.schedule(t)
     assert ctrl[0] == 0.0 and np.isclose(ctrl[t.searchsorted(0.25)], 0.5, atol=0.01) and np.all(ctrl[t >= 0.5] == 1.0)

@@ -40,7 +40,7 @@ are failures without simulation.
 Versioning: `PROTOCOL_VERSION` names the labels a protocol produces. Any change to a default that
 can change a label (a duration, amplitude, force, threshold, timestep, the scene's solver or
 contact settings in `SceneOptions`, or the success rule) bumps the number ("gx-1" -> "gx-2", the
-switch from pyramidal to elliptic cones; "gx-2" -> "gx-3", 400 Hz and torsional friction 0.02 m);
+switch from pyramidal to elliptic cones; "gx-2" -> "gx-4", stiffer and torsionally stickier object contacts);
 changes that cannot change a label (speed, refactors) keep it. A `Protocol` whose fields differ from
 the defaults reports `version` = PROTOCOL_VERSION + "+custom-<hash of its fields>", so shards labelled
 with a non-default protocol never pass for default ones.
@@ -57,8 +57,10 @@ import numpy as np
 
 from mjx_label._src.scene import SceneOptions
 
-PROTOCOL_VERSION = "gx-3"  # gx-1 -> gx-2: elliptic cones, impratio 10, object solref 0.008 s;
-# gx-2 -> gx-3: timestep 0.0025 s, object torsional friction 0.02 m (BUILD_NOTES.md, MJX vs C agreement)
+# gx-1 -> gx-2: elliptic cones, impratio 10, object solref 0.008 s. gx-3 (400 Hz, torsional 0.02 m)
+# lived one commit; gx-4: object torsional friction 0.02 m and object solimp (0.95, 0.99) at 250 Hz
+# (BUILD_NOTES.md, MJX vs C agreement).
+PROTOCOL_VERSION = "gx-4"
 
 GRAVITY = 9.81  # m/s^2
 
@@ -70,11 +72,8 @@ class Protocol:
     """The grasp protocol (module docstring). Times in s, lengths in m, angles in rad.
 
     Attributes:
-      timestep: simulation step, s; must equal the scene's, and the phase durations must be
-        whole numbers of it. 0.0025 s (400 Hz): MuJoCo clamps a contact's time constant to at
-        least 2 timesteps, so at GraspDataGen's 250 Hz the pad contacts' 0.006 s went soft
-        (0.008 s) and the C engine squeezed held objects out at the start of the shake where MJX
-        kept them; at 400 Hz they keep their 0.006 s.
+      timestep: simulation step, s (250 Hz, GraspDataGen's rate); must equal the scene's, and
+        the phase durations must be whole numbers of it.
       close_ramp: ctrl ramps 0 -> 1 over this long (0.5 s: fingers at most ~0.1-0.2 m/s).
       close_time: end of the closing phase (ramp + hold), s.
       tug_g: tug force in object weights (GraspDataGen: 1 g x mass).
@@ -91,7 +90,7 @@ class Protocol:
       max_slip_rotation: rad, allowed rotation relative to the hand.
     """
 
-    timestep: float = 0.0025
+    timestep: float = 0.004
     close_ramp: float = 0.5
     close_time: float = 1.0
     tug_g: float = 1.0

@@ -43,7 +43,7 @@ class SceneOptions:
     """Simulation and contact settings of the labelling scene.
 
     Attributes:
-      timestep: s; 0.0025 s = 400 Hz (`Protocol.timestep` says why not GraspDataGen's 250 Hz).
+      timestep: s; 0.004 s = 250 Hz, GraspDataGen's rate.
       integrator: "implicitfast" (stable with the stiff weld and finger damping; what MJX supports).
       solver: "newton" (converges in few iterations; MJX supports it).
       iterations, ls_iterations: solver and line-search iteration caps.
@@ -60,16 +60,19 @@ class SceneOptions:
         otherwise let objects pivot about the closing axis where MJX's 4-point manifolds resist,
         and grasps near the rotation bound got different labels from the two backends.
       object_solref: (timeconst, dampratio) of the object geoms; 0.008 s (MuJoCo's default 0.02
-        let 40 N fingers sink > 1 mm into objects and squeeze some out violently). MuJoCo averages
-        it with the pads' 0.004 s: 0.006 s in a pad contact, above MuJoCo's 2-timestep floor at 400 Hz.
-      object_solimp: impedance of the object geoms (MuJoCo defaults).
-      weld_solref: (timeconst, dampratio) of the hand-to-mocap weld; 0.008 s (2 timesteps at
-        250 Hz, where gx-1 and gx-2 ran; kept so the hand follows the mocap as before).
+        let 40 N fingers sink > 1 mm into objects and squeeze some out violently). MuJoCo mixes it
+        with the pads' 0.004 s and then clamps to 2 timesteps: 0.008 s at 250 Hz.
+      object_solimp: impedance of the object geoms, the pads' (0.95, 0.99): with MuJoCo's default
+        (0.9, 0.95) the clamped contacts stayed soft enough for the C engine to squeeze held
+        objects out at the start of the shake where MJX kept them (a 400 Hz timestep, which lifts
+        the clamp, fixed that too at 1.6x the steps).
+      weld_solref: (timeconst, dampratio) of the hand-to-mocap weld; 0.008 s = 2 timesteps, the
+        stiffest MuJoCo accepts at 250 Hz without clamping.
       weld_solimp: impedance of the weld, close to 1 so it holds under contact loads.
       prefix: name prefix of the attached gripper's elements.
     """
 
-    timestep: float = 0.0025
+    timestep: float = 0.004
     integrator: str = "implicitfast"
     solver: str = "newton"
     iterations: int = 50
@@ -80,7 +83,7 @@ class SceneOptions:
     object_friction: tuple[float, float, float] = (1.0, 0.02, 0.0001)
     object_condim: int = 4
     object_solref: tuple[float, float] = (0.008, 1.0)
-    object_solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
+    object_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
     weld_solref: tuple[float, float] = (0.008, 1.0)
     weld_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)
     prefix: str = "gripper/"
