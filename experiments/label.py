@@ -10,6 +10,11 @@ Objects: `--objects` objects of `--object-source` (default "procedural", indices
 Backend: `auto` is MJX on a GPU (batched over all local devices), else the MuJoCo C backend
 (`mujoco.rollout`, threaded), which is far faster than MJX on a CPU. Re-running the same command
 resumes (finished shards are skipped). The summary is printed and written to <out>/summary.json.
+
+Several processes (`--distributed`, `experiments.distributed` says how to start them) split the
+work list round-robin; each writes its own manifest-PPP-of-NNN.json and summary-PPP-of-NNN.json
+into the shared --out, and training reads the folder as one. `--merge` then checks that every
+process's manifest is there, complete and disjoint, and writes <out>/merged_manifest.json.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import json
 
 import mjx_label
 import procgrip
+from experiments import distributed
 from experiments.gripper_coverage import family_counts
 from mjx_label._src.run import DEFAULT_OBJECTS_PER_SHARD
 
@@ -57,6 +63,12 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="processes sampling candidates ahead of MJX (default: cores - 1 with MJX, 0 with C)")
     p.add_argument("--distributed", action="store_true",
                    help="call jax.distributed.initialize() and split the work list over processes")
+    p.add_argument("--coordinator", default=None, metavar="HOST:PORT",
+                   help="with --distributed off a cluster: process 0's address")
+    p.add_argument("--num-processes", type=int, default=None, help="with --distributed off a cluster")
+    p.add_argument("--process-id", type=int, default=None, help="with --distributed off a cluster")
+    p.add_argument("--merge", action="store_true",
+                   help="label nothing: check the per-process manifests in --out and write merged_manifest.json")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = p.parse_args(argv)
     for name in ("objects", "grasps", "objects_per_shard"):
@@ -64,6 +76,12 @@ def parse_args(argv=None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.grippers < 0 or (args.grippers == 0 and not args.real):
         p.error("--grippers must be >= 1, or 0 with --real")
+    if args.coordinator is not None or args.num_processes is not None or args.process_id is not None:
+        if not args.distributed:
+            p.error("--coordinator, --num-processes and --process-id need --distributed")
+        problem = distributed.check(args.coordinator, args.num_processes, args.process_id)
+        if problem:
+            p.error(problem)
     unknown = sorted(set(args.real) - set(procgrip.real_gripper_names()))
     if unknown:
         p.error(f"--real: unknown gripper(s) {unknown}; choose from {list(procgrip.real_gripper_names())}")
@@ -72,10 +90,13 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> dict:
     args = parse_args(argv)
+    if args.merge:
+        merged = mjx_label.merge_manifests(args.out)
+        print(json.dumps({k: v for k, v in merged.items() if k != "shards"}, indent=1))
+        print(f"merged manifest: {args.out}/merged_manifest.json")
+        return merged
     if args.distributed:
-        import jax
-
-        jax.distributed.initialize()
+        distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     try:
         backend = resolve_backend(args.backend)
     except ValueError as e:

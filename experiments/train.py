@@ -54,7 +54,13 @@ class Args:
     encoding: Encoding | None = None
     """Gripper encoding of both networks (default: the preset's, swept_volume)."""
     distributed: bool = False
-    """Call jax.distributed.initialize() first (several hosts)."""
+    """Call jax.distributed.initialize() first (several processes or hosts)."""
+    coordinator: str | None = None
+    """With --distributed off a cluster: process 0's HOST:PORT."""
+    num_processes: int | None = None
+    """With --distributed off a cluster: how many processes."""
+    process_id: int | None = None
+    """With --distributed off a cluster: this process's index."""
     no_progress: bool = False
 
 
@@ -76,7 +82,14 @@ def main(argv: list[str] | None = None) -> dict:
     import jax
 
     if args.distributed:
-        jax.distributed.initialize()
+        from experiments import distributed
+
+        try:
+            distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+        except ValueError as e:
+            raise SystemExit(f"error: {e}") from None
+    elif (args.coordinator, args.num_processes, args.process_id) != (None, None, None):
+        raise SystemExit("error: --coordinator, --num-processes and --process-id need --distributed")
     from gxjax._src.train import train
 
     cfg = config_of(args)

@@ -50,7 +50,9 @@ Shards and the labelling job (`shards`, `run` module docstrings: format, hash, r
   ShardError                a shard is missing, truncated or corrupted (the message names the file)
   label_run(out_dir, grippers, objects, grasps_per_pair, seed, backend="auto", objects_per_shard=10)
                             the resumable job: shards + manifest.json + summary.json (throughput,
-                            compiles, positives per family)
+                            compiles, positives per family); under jax.distributed each process
+                            labels its share of the work list into the same folder
+  merge_manifests(out_dir)  checks every process's manifest and writes merged_manifest.json
 
 Free bodies must be simulated with their frame at the COM: put the body at `obj.com` and offset
 the piece geoms by `-obj.com`; grasps stay in the object frame.
@@ -77,6 +79,7 @@ _LAZY = {
     "label_batch": "protocol",
     "label_grasps": "protocol",
     "label_run": "run",
+    "merge_manifests": "run",
     "Scene": "scene",
     "SceneOptions": "scene",
     "build_scene": "scene",
@@ -136,6 +139,7 @@ __all__ = [
     "label_grasps",
     "label_run",
     "load_object",
+    "merge_manifests",
     "object_sources",
     "place",
     "procedural_kinds",

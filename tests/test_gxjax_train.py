@@ -120,6 +120,10 @@ def test_sharded_training_on_fake_devices_matches_one_device(shards, ci_run, tmp
     one = ci_run[1]["last_metrics"]
     for key in ("loss_generator", "loss_discriminator"):
         assert two[key] == pytest.approx(one[key], rel=1e-4), key
+    # the checkpoint written on two devices resumes on one
+    resumed = train(_cfg(steps=8), shards, tmp_path / "two", progress=False)
+    assert resumed["start_step"] == 6 and resumed["final_step"] == 8
+    assert np.isfinite(resumed["last_metrics"]["loss_generator"])
 
 
 def test_cli_trains_and_resumes(shards, tmp_path):
@@ -221,3 +225,14 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
     assert json.loads((tmp_path / "ft" / "config.json").read_text())["init_from"]["step"] == 6
     with pytest.raises(SystemExit):
         main([*base, "--workdir", str(tmp_path / "bad"), "--encoding", "nope"])
+
+
+def test_cli_distributed_flags_are_checked(shards, tmp_path):
+    from experiments.train import main
+
+    base = ["--data", str(shards), "--workdir", str(tmp_path / "w"), "--preset", "ci", "--no-progress"]
+    with pytest.raises(SystemExit, match="need --distributed"):
+        main(base + ["--coordinator", "localhost:1234"])
+    with pytest.raises(SystemExit, match="go together"):
+        main(base + ["--distributed", "--coordinator", "localhost:1234"])
+    assert not (tmp_path / "w").exists()

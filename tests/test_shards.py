@@ -208,6 +208,79 @@ def test_work_list_split_by_process(monkeypatch, tmp_path, grippers, objects):
     assert sorted(p.name for p in tmp_path.glob("*.npz")) == sorted(i.file for i in items[1::2])
 
 
+def test_merge_manifests_needs_every_process(monkeypatch, tmp_path, grippers, objects):
+    import jax
+
+    monkeypatch.setattr(jax, "process_count", lambda: 2)
+    monkeypatch.setattr(jax, "process_index", lambda: 1)
+    _run(tmp_path, grippers, objects, grasps_per_pair=2)
+    with pytest.raises(ValueError, match=r"missing \[0\]"):
+        mjx_label.merge_manifests(tmp_path)
+    monkeypatch.setattr(jax, "process_index", lambda: 0)
+    _run(tmp_path, grippers, objects, grasps_per_pair=2)
+    merged = mjx_label.merge_manifests(tmp_path)
+    items = run_mod.work_list(grippers, len(objects), 1)
+    assert merged["complete"] and merged["process_count"] == 2
+    assert [r["file"] for r in merged["shards"]] == sorted(i.file for i in items)
+    assert {r["process_index"] for r in merged["shards"]} == {0, 1}
+    assert merged["counts"]["grasps"] == sum(f["grasps"] for f in merged["per_family"].values()) == 2 * len(grippers) * len(objects)
+    assert json.loads((tmp_path / "merged_manifest.json").read_text())["counts"] == merged["counts"]
+    # a manifest of another run in the same folder is refused, not summed
+    other = json.loads((tmp_path / "manifest-000-of-002.json").read_text()) | {"seed": 7}
+    (tmp_path / "manifest-000-of-002.json").write_text(json.dumps(other))
+    with pytest.raises(ValueError, match="manifests of different runs"):
+        mjx_label.merge_manifests(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no manifest"):
+        mjx_label.merge_manifests(tmp_path / "nothing_here")
+
+
+def test_two_processes_label_one_folder(tmp_path):
+    """A real two-process jax.distributed run on this host through the CLI: each process labels
+    its half of the work list into the same folder, --merge joins the manifests, and the training
+    loader reads the folder as one dataset."""
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    from gxjax._src.data import GraspDataset
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        port = sock.getsockname()[1]
+    out = tmp_path / "labels"
+    base = [sys.executable, "-m", "experiments.label", "--grippers", "2", "--objects", "2", "--grasps", "4",
+            "--objects-per-shard", "1", "--backend", "c", "--threads", "1", "--out", str(out), "--no-progress",
+            "--distributed", "--coordinator", f"localhost:{port}", "--num-processes", "2"]
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    procs = [subprocess.Popen(base + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for i in range(2)]
+    results = [p.communicate(timeout=300) for p in procs]
+    for p, (_, err) in zip(procs, results):
+        assert p.returncode == 0, err[-3000:]
+    halves = [json.loads((out / f"manifest-{i:03d}-of-002.json").read_text()) for i in range(2)]
+    files = [{r["file"] for r in h["shards"]} for h in halves]
+    assert len(files[0]) == len(files[1]) == 2 and not files[0] & files[1]
+    from experiments import label
+
+    merged = label.main(["--out", str(out), "--merge"])
+    assert merged["complete"] and {r["file"] for r in merged["shards"]} == files[0] | files[1]
+    assert sorted(p.name for p in out.glob("*.npz")) == sorted(files[0] | files[1])
+    train, test = GraspDataset(out, "train"), GraspDataset(out, "test")
+    assert train.num_pairs + test.num_pairs == 4
+
+
+def test_distributed_flags_are_checked():
+    from experiments import distributed, label
+
+    with pytest.raises(SystemExit):
+        label.parse_args(["--coordinator", "localhost:1234", "--num-processes", "2", "--process-id", "0"])
+    assert "go together" in distributed.check("localhost:1234", None, None)
+    assert "must be in [0, 2)" in distributed.check("localhost:1234", 2, 2)
+    assert "HOST:PORT" in distributed.check("localhost", 2, 0)
+    assert distributed.check(None, None, None) is None and distributed.check("10.0.0.1:8476", 4, 3) is None
+
+
 # ---- CLI ------------------------------------------------------------------------------------
 def test_cli_tiny_run(tmp_path, capsys):
     from experiments import label

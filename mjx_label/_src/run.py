@@ -429,3 +429,70 @@ def label_run(
     }
     atomic_write_text(summary_path, json.dumps(summary, indent=1, default=str) + "\n")
     return summary
+
+
+MERGED_MANIFEST = "merged_manifest.json"  # not "manifest*.json": readers glob those per process
+
+
+def merge_manifests(out_dir) -> dict:
+    """One manifest for a folder labelled by several processes (`label_run` under
+    `jax.distributed`): checks that the manifest of every process 0..N-1 is there, that they come
+    from the same run (process count, protocol, seed, backend) and that no shard was labelled
+    twice, and writes `<out_dir>/merged_manifest.json`.
+
+    Returns {"format", "protocol_version", "seed", "backend", "process_count", "complete" (every
+    process finished), "incomplete_processes", "counts" (summed), "per_family" ({family: grasps,
+    positives, positive_rate}), "shards" (every process's shard records, sorted by file, each with
+    its "process_index")}. A folder labelled by one process gives its own manifest, merged.
+    Raises FileNotFoundError (no manifest) or ValueError (missing processes, mixed runs, overlap)."""
+    out = Path(out_dir)
+    paths = sorted(out.glob("manifest*.json"))
+    if not paths:
+        raise FileNotFoundError(f"{out}: no manifest*.json (not a label_run output folder)")
+    manifests = [json.loads(p.read_text()) for p in paths]
+    for key in ("process_count", "protocol_version", "seed", "backend", "format"):
+        values = {p.name: m.get(key) for p, m in zip(paths, manifests)}
+        if len(set(map(json.dumps, values.values()))) > 1:
+            raise ValueError(f"{out}: manifests of different runs ({key}: {values}); label into separate folders")
+    nproc = int(manifests[0].get("process_count", 1))
+    have = sorted(int(m.get("process_index", 0)) for m in manifests)
+    missing = sorted(set(range(nproc)) - set(have))
+    if missing or len(have) != len(set(have)):
+        raise ValueError(f"{out}: {nproc} processes but manifests of processes {have}: "
+                         f"missing {missing} (not started yet, or writing elsewhere)")
+    shards, owner = [], {}
+    for m in manifests:
+        pid = int(m.get("process_index", 0))
+        for rec in m["shards"]:
+            if rec["file"] in owner:
+                raise ValueError(f"{out}: shard {rec['file']} is in the manifests of processes "
+                                 f"{owner[rec['file']]} and {pid}: the work lists overlap")
+            owner[rec["file"]] = pid
+            shards.append({**rec, "process_index": pid})
+    shards.sort(key=lambda r: r["file"])
+    counts: dict[str, int] = {}
+    for m in manifests:
+        for k, v in m["counts"].items():
+            counts[k] = counts.get(k, 0) + int(v)
+    per_family: dict[str, dict] = {}
+    for rec in shards:
+        f = per_family.setdefault(rec["family"], {"grasps": 0, "positives": 0})
+        f["grasps"] += rec["grasps"]
+        f["positives"] += rec["positives"]
+    for f in per_family.values():
+        f["positive_rate"] = f["positives"] / f["grasps"] if f["grasps"] else None
+    incomplete = sorted(int(m.get("process_index", 0)) for m in manifests if not m.get("complete"))
+    merged = {
+        "format": manifests[0]["format"],
+        "protocol_version": manifests[0]["protocol_version"],
+        "seed": manifests[0]["seed"],
+        "backend": manifests[0]["backend"],
+        "process_count": nproc,
+        "complete": not incomplete,
+        "incomplete_processes": incomplete,
+        "counts": counts,
+        "per_family": per_family,
+        "shards": shards,
+    }
+    atomic_write_text(out / MERGED_MANIFEST, json.dumps(merged, indent=1) + "\n")
+    return merged
