@@ -31,4 +31,7 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
         raise ValueError(problem)
     import jax
 
+    # CPU processes need a collectives library for the cross-process gradient all-reduce; GPUs use
+    # NCCL whatever this says
+    jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id)

@@ -227,6 +227,31 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
         main([*base, "--workdir", str(tmp_path / "bad"), "--encoding", "nope"])
 
 
+def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path):
+    """A real two-process jax.distributed run on this host (gloo collectives on CPU): one workdir,
+    every device in the mesh, a checkpoint that a single process resumes."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        port = sock.getsockname()[1]
+    workdir = tmp_path / "two_procs"
+    cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
+           str(workdir), "--steps", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{port}",
+           "--num-processes", "2"]
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                              text=True) for i in range(2)]
+    results = [p.communicate(timeout=600) for p in procs]
+    for p, (_, err) in zip(procs, results):
+        assert p.returncode == 0, err[-3000:]
+    summary = json.loads((workdir / "summary.json").read_text())
+    assert summary["devices"] == 2 and summary["final_step"] == 2
+    assert np.isfinite(summary["last_metrics"]["loss_generator"])
+    resumed = train(_cfg(steps=3), shards, workdir, progress=False)
+    assert resumed["start_step"] == 2 and resumed["final_step"] == 3 and resumed["devices"] == 1
+
+
 def test_cli_distributed_flags_are_checked(shards, tmp_path):
     from experiments.train import main
 
@@ -236,3 +261,15 @@ def test_cli_distributed_flags_are_checked(shards, tmp_path):
     with pytest.raises(SystemExit, match="go together"):
         main(base + ["--distributed", "--coordinator", "localhost:1234"])
     assert not (tmp_path / "w").exists()
+
+
+def test_importing_the_packages_leaves_jax_uninitialised():
+    """jax.distributed.initialize() must come before the XLA backend starts; a module-level jnp
+    constant once started it at import and broke `experiments.train --distributed`."""
+    code = ("import experiments.train, experiments.label, gxjax, mjx_label, procgrip\n"
+            "import gxjax._src.train, gxjax._src.sample, mjx_label._src.run, mjx_label._src.mjx_backend\n"
+            "from jax._src import xla_bridge\n"
+            "assert not xla_bridge.backends_are_initialized()\n")
+    out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, JAX_PLATFORMS="cpu"),
+                         capture_output=True, text=True, timeout=300, check=False)
+    assert out.returncode == 0, out.stderr[-3000:]

@@ -10,9 +10,12 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import jaxlie
+import numpy as np
 
 # 180 degrees about the grasp's own Z: a symmetric two-finger grasp and its flip are the same grasp.
-_FLIP_Z = jnp.diag(jnp.array([-1.0, -1.0, 1.0]))
+# numpy, not jnp: a jnp constant would start the XLA backend at import, before a multi-process run
+# can call jax.distributed.initialize()
+_FLIP_Z = np.diag(np.array([-1.0, -1.0, 1.0], np.float32))
 
 
 def rotation_log(R: jax.Array) -> jax.Array:
