@@ -91,7 +91,10 @@ def parse_args(argv=None) -> argparse.Namespace:
 def main(argv=None) -> dict:
     args = parse_args(argv)
     if args.merge:
-        merged = mjx_label.merge_manifests(args.out)
+        try:
+            merged = mjx_label.merge_manifests(args.out)
+        except (OSError, ValueError) as e:
+            raise SystemExit(f"error: --merge: {e}") from None
         print(json.dumps({k: v for k, v in merged.items() if k != "shards"}, indent=1))
         print(f"merged manifest: {args.out}/merged_manifest.json")
         return merged

@@ -232,6 +232,10 @@ def test_merge_manifests_needs_every_process(monkeypatch, tmp_path, grippers, ob
         mjx_label.merge_manifests(tmp_path)
     with pytest.raises(FileNotFoundError, match="no manifest"):
         mjx_label.merge_manifests(tmp_path / "nothing_here")
+    from experiments import label
+
+    with pytest.raises(SystemExit, match="error: --merge: .*manifests of different runs"):
+        label.main(["--out", str(tmp_path), "--merge"])
 
 
 def test_two_processes_label_one_folder(tmp_path):
