@@ -10,9 +10,15 @@ Cloud TPU); on one host, or anywhere else, all three must be given:
 from __future__ import annotations
 
 
-def check(coordinator: str | None, num_processes: int | None, process_id: int | None) -> str | None:
-    """The problem with these settings as a sentence, or None when they are usable."""
+def check(
+    coordinator: str | None, num_processes: int | None, process_id: int | None, distributed: bool = True
+) -> str | None:
+    """The problem with these settings as a sentence, or None when they are usable.
+
+    distributed: whether --distributed was given (the other three mean nothing without it)."""
     given = [v is not None for v in (coordinator, num_processes, process_id)]
+    if any(given) and not distributed:
+        return "--coordinator, --num-processes and --process-id need --distributed"
     if any(given) and not all(given):
         return "--coordinator, --num-processes and --process-id go together (give all three, or none on a cluster)"
     if num_processes is not None and num_processes < 1:

@@ -76,12 +76,9 @@ def parse_args(argv=None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.grippers < 0 or (args.grippers == 0 and not args.real):
         p.error("--grippers must be >= 1, or 0 with --real")
-    if args.coordinator is not None or args.num_processes is not None or args.process_id is not None:
-        if not args.distributed:
-            p.error("--coordinator, --num-processes and --process-id need --distributed")
-        problem = distributed.check(args.coordinator, args.num_processes, args.process_id)
-        if problem:
-            p.error(problem)
+    problem = distributed.check(args.coordinator, args.num_processes, args.process_id, args.distributed)
+    if problem:
+        p.error(problem)
     unknown = sorted(set(args.real) - set(procgrip.real_gripper_names()))
     if unknown:
         p.error(f"--real: unknown gripper(s) {unknown}; choose from {list(procgrip.real_gripper_names())}")

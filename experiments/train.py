@@ -81,15 +81,13 @@ def main(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     import jax
 
-    if args.distributed:
-        from experiments import distributed
+    from experiments import distributed
 
-        try:
-            distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-        except ValueError as e:
-            raise SystemExit(f"error: {e}") from None
-    elif (args.coordinator, args.num_processes, args.process_id) != (None, None, None):
-        raise SystemExit("error: --coordinator, --num-processes and --process-id need --distributed")
+    problem = distributed.check(args.coordinator, args.num_processes, args.process_id, args.distributed)
+    if problem:
+        raise SystemExit(f"error: {problem}")
+    if args.distributed:
+        distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     from gxjax._src.train import train
 
     cfg = config_of(args)

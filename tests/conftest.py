@@ -51,3 +51,13 @@ def ci_model_dir(tmp_path_factory):
     workdir = tmp_path_factory.mktemp("ci_model") / "run"
     gxjax.train(dataclasses.replace(TrainConfig.ci(), steps=2), data, workdir, stop_at=1, progress=False)
     return workdir
+
+
+@pytest.fixture
+def free_port() -> int:
+    """A localhost TCP port nothing listens on, for a jax.distributed coordinator."""
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("localhost", 0))
+        return sock.getsockname()[1]

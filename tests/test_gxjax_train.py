@@ -227,17 +227,12 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
         main([*base, "--workdir", str(tmp_path / "bad"), "--encoding", "nope"])
 
 
-def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path):
+def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path, free_port):
     """A real two-process jax.distributed run on this host (gloo collectives on CPU): one workdir,
     every device in the mesh, a checkpoint that a single process resumes."""
-    import socket
-
-    with socket.socket() as sock:
-        sock.bind(("localhost", 0))
-        port = sock.getsockname()[1]
     workdir = tmp_path / "two_procs"
     cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
-           str(workdir), "--steps", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{port}",
+           str(workdir), "--steps", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{free_port}",
            "--num-processes", "2"]
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -238,24 +238,20 @@ def test_merge_manifests_needs_every_process(monkeypatch, tmp_path, grippers, ob
         label.main(["--out", str(tmp_path), "--merge"])
 
 
-def test_two_processes_label_one_folder(tmp_path):
+def test_two_processes_label_one_folder(tmp_path, free_port):
     """A real two-process jax.distributed run on this host through the CLI: each process labels
     its half of the work list into the same folder, --merge joins the manifests, and the training
     loader reads the folder as one dataset."""
     import os
-    import socket
     import subprocess
     import sys
 
     from gxjax._src.data import GraspDataset
 
-    with socket.socket() as sock:
-        sock.bind(("localhost", 0))
-        port = sock.getsockname()[1]
     out = tmp_path / "labels"
     base = [sys.executable, "-m", "experiments.label", "--grippers", "2", "--objects", "2", "--grasps", "4",
             "--objects-per-shard", "1", "--backend", "c", "--threads", "1", "--out", str(out), "--no-progress",
-            "--distributed", "--coordinator", f"localhost:{port}", "--num-processes", "2"]
+            "--distributed", "--coordinator", f"localhost:{free_port}", "--num-processes", "2"]
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     procs = [subprocess.Popen(base + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE,
                               stderr=subprocess.PIPE, text=True) for i in range(2)]

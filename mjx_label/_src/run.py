@@ -215,6 +215,19 @@ def _shard_record(item, gripper, shard_or_payload, digest, status) -> dict:
     }
 
 
+def _per_family(records) -> dict[str, dict]:
+    """{family: {"grasps", "positives", "initial_collisions", "positive_rate"}} over shard records."""
+    per_family: dict[str, dict] = {}
+    for rec in records:
+        f = per_family.setdefault(rec["family"], {"grasps": 0, "positives": 0, "initial_collisions": 0})
+        f["grasps"] += rec["grasps"]
+        f["positives"] += rec["positives"]
+        f["initial_collisions"] += rec["initial_collisions"]
+    for f in per_family.values():
+        f["positive_rate"] = f["positives"] / f["grasps"] if f["grasps"] else None
+    return per_family
+
+
 def label_run(
     out_dir,
     grippers,
@@ -393,14 +406,7 @@ def label_run(
     write_manifest(complete=True)
     wall = time.perf_counter() - wall_start
 
-    per_family: dict[str, dict] = {}
-    for rec in records.values():
-        f = per_family.setdefault(rec["family"], {"grasps": 0, "positives": 0, "initial_collisions": 0})
-        f["grasps"] += rec["grasps"]
-        f["positives"] += rec["positives"]
-        f["initial_collisions"] += rec["initial_collisions"]
-    for f in per_family.values():
-        f["positive_rate"] = f["positives"] / f["grasps"] if f["grasps"] else None
+    per_family = _per_family(records.values())
     total = sum(r["grasps"] for r in records.values())
     positives = sum(r["positives"] for r in records.values())
     device = jax.devices()[0]
@@ -441,9 +447,9 @@ def merge_manifests(out_dir) -> dict:
     twice, and writes `<out_dir>/merged_manifest.json`.
 
     Returns {"format", "protocol_version", "seed", "backend", "process_count", "complete" (every
-    process finished), "incomplete_processes", "counts" (summed), "per_family" ({family: grasps,
-    positives, positive_rate}), "shards" (every process's shard records, sorted by file, each with
-    its "process_index")}. A folder labelled by one process gives its own manifest, merged.
+    process finished), "incomplete_processes", "counts" (summed), "per_family" (as in label_run's
+    summary), "shards" (every process's shard records, sorted by file, each with its
+    "process_index")}. A folder labelled by one process gives its own manifest, merged.
     Raises FileNotFoundError (no manifest) or ValueError (missing processes, mixed runs, overlap)."""
     out = Path(out_dir)
     paths = sorted(out.glob("manifest*.json"))
@@ -474,13 +480,7 @@ def merge_manifests(out_dir) -> dict:
     for m in manifests:
         for k, v in m["counts"].items():
             counts[k] = counts.get(k, 0) + int(v)
-    per_family: dict[str, dict] = {}
-    for rec in shards:
-        f = per_family.setdefault(rec["family"], {"grasps": 0, "positives": 0})
-        f["grasps"] += rec["grasps"]
-        f["positives"] += rec["positives"]
-    for f in per_family.values():
-        f["positive_rate"] = f["positives"] / f["grasps"] if f["grasps"] else None
+    per_family = _per_family(shards)
     incomplete = sorted(int(m.get("process_index", 0)) for m in manifests if not m.get("complete"))
     merged = {
         "format": manifests[0]["format"],
