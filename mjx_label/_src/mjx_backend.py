@@ -22,7 +22,9 @@ Multi-device: the grasp axis of a batch is sharded over all local devices with a
 the device count.
 
 Precision: MJX runs in JAX's default float32 (the C backend in float64); the MJX-vs-C agreement is
-measured in `experiments.bench_label --agreement` and BUILD_NOTES.md.
+measured in `experiments.bench_label --agreement` and BUILD_NOTES.md. Two float32 failures of MJX's
+constraint step (the implicit integrator applying the solver's residual to light objects, and an
+indefinite elliptic-cone Hessian) are corrected by `mjx_fixes`, installed when this module loads.
 """
 
 from __future__ import annotations
@@ -41,10 +43,13 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
+from mjx_label._src import mjx_fixes
 from mjx_label._src.convex import convex_template
 from mjx_label._src.objects import MAX_PIECE_VERTICES, MAX_PIECES
 from mjx_label._src.protocol import Protocol, relative_pose, verdict
 from mjx_label._src.scene import Scene, build_scene, place
+
+mjx_fixes.install()  # before anything here is traced: see mjx_fixes for the two float32 failures
 
 MAX_OBJECTS_PER_CALL = 16  # M: objects one compiled batch can mix
 _PARKED = 100.0  # m: where unused template pieces sit (z of their geom position)

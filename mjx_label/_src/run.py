@@ -70,6 +70,8 @@ def versions() -> dict:
     import jax
     import mujoco
 
+    from mjx_label._src import mjx_fixes
+
     out = {
         "python": platform.python_version(),
         "numpy": np.__version__,
@@ -77,6 +79,7 @@ def versions() -> dict:
         "jax": jax.__version__,
         "protocol": PROTOCOL_VERSION,
         "shard_format": SHARD_FORMAT,
+        "mjx_fixes": list(mjx_fixes.FIXES),
     }
     try:
         from importlib.metadata import version
