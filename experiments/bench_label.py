@@ -93,9 +93,15 @@ def agreement(grippers, objects, n: int, seed: int, batch_size=None, max_pieces=
     for fam in sorted({r["family"] for r in rows}):
         sel = np.array([r["family"] == fam for r in rows])
         per_family[fam] = {"grasps": int(sel.sum()), "agreement": float((c_bits[sel] == m_bits[sel]).mean())}
+    # a rollout that ended non-finite is labelled a failure, but says nothing about the grasp
+    c_nan = np.array([not np.all(np.isfinite(r["c_slip"])) for r in rows], bool)
+    m_nan = np.array([not np.all(np.isfinite(r["mjx_slip"])) for r in rows], bool)
+    finite = ~c_nan & ~m_nan
     return {
         "grasps": total,
         "agreement": float((c_bits == m_bits).mean()) if total else None,
+        "diverged": {"c": int(c_nan.sum()), "mjx": int(m_nan.sum())},
+        "agreement_finite": float((c_bits[finite] == m_bits[finite]).mean()) if finite.any() else None,
         "confusion": {
             "both_success": int((c_bits & m_bits).sum()),
             "both_fail": int((~c_bits & ~m_bits).sum()),

@@ -48,6 +48,9 @@ Shards and the labelling job (`shards`, `run` module docstrings: format, hash, r
   write_shard(path, payload) -> sha256, read_shard(path, verify=True) -> dict
                             one .npz per (gripper, object chunk), payload sha256 inside, atomic
   ShardError                a shard is missing, truncated or corrupted (the message names the file)
+  diverged(simulated, slip_translation, slip_rotation) -> (N,) bool
+                            rollouts that ended non-finite: failures in the shards, left out of
+                            training, counted in run summaries (`Labels.diverged` too)
   label_run(out_dir, grippers, objects, grasps_per_pair, seed, backend="auto", objects_per_shard=10)
                             the resumable job: shards + manifest.json + summary.json (throughput,
                             compiles, positives per family); under jax.distributed each process
@@ -85,6 +88,7 @@ _LAZY = {
     "build_scene": "scene",
     "place": "scene",
     "ShardError": "shards",
+    "diverged": "shards",
     "read_shard": "shards",
     "write_shard": "shards",
     "load_object": "sources",
@@ -135,6 +139,7 @@ __all__ = [
     "SceneOptions",
     "ShardError",
     "build_scene",
+    "diverged",
     "label_batch",
     "label_grasps",
     "label_run",

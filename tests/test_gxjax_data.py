@@ -21,6 +21,7 @@ from gxjax._src.data import (
     mix_counts,
     partial_view,
 )
+import mjx_label
 from mjx_label import ShardError, split_of, write_shard
 
 # Open box 8 x 2 x 4 cm centred 10 cm up the approach axis; half-open box half as wide.
@@ -462,3 +463,30 @@ def test_loading_does_not_import_mujoco(data):
     )
     out = subprocess.run([sys.executable, "-c", code], check=False, capture_output=True, text=True, timeout=120)
     assert out.returncode == 0 and out.stdout.strip() == "ok", out.stderr
+
+
+def test_diverged_rollouts_are_not_negatives(data, tmp_path):
+    """A rollout that ended non-finite is labelled a failure in its shard, but it says nothing about
+    the grasp: the loader leaves it out of the negatives and counts it."""
+    root, payloads, _ = data
+    full = GraspDataset(root / "data", config=_cfg())
+    specs = [SHARDS[0]]
+    payload = dict(payloads[SHARDS[0][0]])
+    failures = np.flatnonzero(~payload["success"] & (payload["object_index"] == 0))[:3]
+    for key in ("slip_translation", "slip_rotation"):
+        payload[key] = payload[key].copy()
+        payload[key][failures] = np.nan
+    folder = tmp_path / "data"
+    folder.mkdir()
+    for file, *_ in SHARDS:
+        p = payload if file == specs[0][0] else payloads[file]
+        write_shard(folder / file, p)
+    ds = GraspDataset(folder, config=_cfg())
+    assert mjx_label.diverged(payload["simulated"], payload["slip_translation"], payload["slip_rotation"]).sum() == 3
+    assert ds.num_diverged == 3 and full.num_diverged == 0
+    assert ds.num_grasps == full.num_grasps - 3 and ds.num_positives == full.num_positives
+    pair = next(p for p in ds._pairs if p.shard.endswith(SHARDS[0][0]) and p.object_index == 0)
+    before = next(p for p in full._pairs if p.shard.endswith(SHARDS[0][0]) and p.object_index == 0)
+    assert len(pair.negatives) == len(before.negatives) - 3
+    for pose in payload["poses"][failures]:
+        assert not np.any(np.all(np.isclose(pair.negatives, pose, atol=1e-7), axis=(1, 2)))

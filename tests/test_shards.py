@@ -332,3 +332,28 @@ def test_bench_label_reports_every_backend(tmp_path, capsys):
     assert rows["c"]["available"] and rows["c"]["labelled_grasps"] > 0 and rows["c"]["grasps_per_second"] > 0
     assert rows["c"]["compiles"] == 0
     assert "| c |" in capsys.readouterr().out
+
+
+def test_diverged_rollouts_are_counted_and_warned_about(tmp_path, grippers, objects, monkeypatch):
+    """A rollout that ends non-finite stays a failure in the shard, and the run says so."""
+    real = run_mod.label_batch
+
+    def diverging(*a, **k):
+        out = real(*a, **k)
+        for labels in out:
+            first = np.flatnonzero(labels.simulated)[:1]
+            labels.slip_translation[first] = np.nan
+            labels.success[first] = False
+        return out
+
+    monkeypatch.setattr(run_mod, "label_batch", diverging)
+    with pytest.warns(UserWarning, match="rollouts ended non-finite"):
+        summary = _run(tmp_path / "run", grippers[:1], objects[:3])
+    shards = [read_shard(p) for p in sorted((tmp_path / "run").glob("*.npz"))]
+    flagged = sum(int(mjx_label.diverged(~s["initial_collision"], s["slip_translation"], s["slip_rotation"]).sum())
+                  for s in shards)
+    expected = sum(bool(s["simulated"].any()) for s in shards)  # one per shard that simulated any
+    assert summary["diverged_rollouts"] == flagged == expected >= 1
+    assert sum(f["diverged"] for f in summary["per_family"].values()) == expected
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert sum(s["diverged"] for s in manifest["shards"]) == expected

@@ -54,7 +54,7 @@ from pathlib import Path
 
 import numpy as np
 
-from mjx_label import ShardError, read_shard, split_of
+from mjx_label import ShardError, diverged, read_shard, split_of
 
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f", "other")
 SOURCES = ("dataset_positive", "dataset_negative", "free_space", "generator_positive", "generator_negative")
@@ -333,6 +333,11 @@ def _read(path: Path, recorded: str | None) -> dict:
     return shard
 
 
+def _unknown(shard: dict) -> np.ndarray:
+    """(N,) bool, the shard's grasps whose rollout diverged: not negatives, not anything."""
+    return diverged(~np.asarray(shard["initial_collision"], bool), shard["slip_translation"], shard["slip_rotation"])
+
+
 def _surface(points: np.ndarray, normals: np.ndarray) -> _Surface:
     points = np.asarray(points, np.float64)
     lo, hi = points.min(axis=0), points.max(axis=0)
@@ -367,6 +372,8 @@ class GraspDataset:
         A pair with one positive adds zero extents, as in the official code. NaN when no pair has
         two distinct positives. Train the model with the train split's kappa.
       num_pairs, num_objects (distinct hashes), num_grippers, num_grasps, num_positives.
+      num_diverged: grasps left out because their rollout ended non-finite (`mjx_label.diverged`;
+        the shards label them failures); not counted in num_grasps.
       available_grippers: sorted names of every gripper in the data (any split, before the
         `DataConfig.grippers` filter).
       gripper_names: (K,) sorted; gripper_descriptors (K, 12) float32; gripper_families (K,) int32
@@ -391,7 +398,7 @@ class GraspDataset:
         grippers: dict[str, tuple[np.ndarray, int, Path]] = {}
         extents, pairs, hashes, available = [], [], set(), set()
         wanted = None if config.grippers is None else set(config.grippers)
-        self.num_grasps = self.num_positives = 0
+        self.num_grasps = self.num_positives = self.num_diverged = 0
         position = 0
         for folder in _as_dirs(data_dirs):
             for path, recorded in _shard_files(folder):
@@ -403,6 +410,7 @@ class GraspDataset:
                 if name in grippers and not np.array_equal(grippers[name][0], descriptor):
                     raise ValueError(f"{path}: gripper {name!r} has a different descriptor in {grippers[name][2]}")
                 success = np.asarray(shard["success"], bool)
+                unknown = _unknown(shard)
                 object_index, poses = shard["object_index"], shard["poses"]
                 for m, digest in enumerate(str(h) for h in shard["object_hashes"]):
                     if split_of(digest) != split:
@@ -410,8 +418,9 @@ class GraspDataset:
                     grippers.setdefault(name, (descriptor, family, path))
                     hashes.add(digest)
                     mine = object_index == m
-                    pos, neg = poses[mine & success], poses[mine & ~success]
-                    self.num_grasps += int(mine.sum())
+                    pos, neg = poses[mine & success], poses[mine & ~success & ~unknown]
+                    self.num_grasps += int((mine & ~unknown).sum())
+                    self.num_diverged += int((mine & unknown).sum())
                     self.num_positives += len(pos)
                     if len(pos):
                         t = pos[:, :3, 3].astype(np.float64)
@@ -459,11 +468,12 @@ class GraspDataset:
                 shard = _read(path, recorded)
                 name = cls._gripper_of(path, shard)[0]
                 success = np.asarray(shard["success"], bool)
+                unknown = _unknown(shard)
                 for m, digest in enumerate(str(h) for h in shard["object_hashes"]):
                     mine = shard["object_index"] == m
                     pos, neg = found.setdefault((name, digest), ([], []))
                     pos.append(shard["poses"][mine & success])
-                    neg.append(shard["poses"][mine & ~success])
+                    neg.append(shard["poses"][mine & ~success & ~unknown])
         return {k: (np.concatenate(p).astype(np.float32), np.concatenate(n).astype(np.float32))
                 for k, (p, n) in found.items()}
 

@@ -56,6 +56,7 @@ import time
 import numpy as np
 
 from mjx_label._src.scene import SceneOptions
+from mjx_label._src.shards import diverged
 
 # gx-1 -> gx-2: elliptic cones, impratio 10, object solref 0.008 s. gx-3 (400 Hz, torsional 0.02 m)
 # lived one commit; gx-4: object torsional friction 0.02 m and object solimp (0.95, 0.99) at 250 Hz
@@ -259,6 +260,11 @@ class Labels:
 
     def __len__(self) -> int:
         return len(self.success)
+
+    @property
+    def diverged(self) -> np.ndarray:
+        """(N,) bool, simulated grasps whose rollout ended non-finite (`diverged`)."""
+        return diverged(self.simulated, self.slip_translation, self.slip_rotation)
 
 
 # ---- pose helpers shared by the backends (numpy, batched) ---------------------------------------

@@ -33,7 +33,7 @@ import numpy as np
 from mjx_label._src.candidates import sample_candidates
 from mjx_label._src.protocol import PROTOCOL_VERSION, Protocol, label_batch, resolve_backend
 from mjx_label._src.scene import build_scene
-from mjx_label._src.shards import SHARD_FORMAT, ShardError, atomic_write_text, read_shard, write_shard
+from mjx_label._src.shards import SHARD_FORMAT, ShardError, atomic_write_text, diverged, read_shard, write_shard
 
 DEFAULT_OBJECTS_PER_SHARD = 10
 
@@ -213,19 +213,21 @@ def _shard_record(item, gripper, shard_or_payload, digest, status) -> dict:
         "grasps": int(len(success)),
         "positives": int(success.sum()),
         "initial_collisions": int(np.asarray(shard_or_payload["initial_collision"]).sum()),
+        "diverged": int(diverged(~np.asarray(shard_or_payload["initial_collision"], bool),
+                                 shard_or_payload["slip_translation"], shard_or_payload["slip_rotation"]).sum()),
         "sha256": digest,
         "status": status,
     }
 
 
 def _per_family(records) -> dict[str, dict]:
-    """{family: {"grasps", "positives", "initial_collisions", "positive_rate"}} over shard records."""
+    """{family: {"grasps", "positives", "initial_collisions", "diverged", "positive_rate"}} over
+    shard records."""
     per_family: dict[str, dict] = {}
     for rec in records:
-        f = per_family.setdefault(rec["family"], {"grasps": 0, "positives": 0, "initial_collisions": 0})
-        f["grasps"] += rec["grasps"]
-        f["positives"] += rec["positives"]
-        f["initial_collisions"] += rec["initial_collisions"]
+        f = per_family.setdefault(rec["family"], {"grasps": 0, "positives": 0, "initial_collisions": 0, "diverged": 0})
+        for key in ("grasps", "positives", "initial_collisions", "diverged"):
+            f[key] += rec.get(key, 0)
     for f in per_family.values():
         f["positive_rate"] = f["positives"] / f["grasps"] if f["grasps"] else None
     return per_family
@@ -425,6 +427,8 @@ def label_run(
         "total_grasps": total,
         # all grasps of the folder that needed a rollout (initial collisions are labelled without one)
         "simulated_grasps": total - sum(r["initial_collisions"] for r in records.values()),
+        # rollouts that ended non-finite: failures in the shards, left out of training (`diverged`)
+        "diverged_rollouts": sum(r.get("diverged", 0) for r in records.values()),
         "positive_rate": positives / total if total else None,
         "per_family": per_family,
         "shards": {"items": len(mine), **counts},
@@ -437,6 +441,10 @@ def label_run(
         "manifest": manifest_path.name,
     }
     atomic_write_text(summary_path, json.dumps(summary, indent=1, default=str) + "\n")
+    if summary["diverged_rollouts"]:
+        warnings.warn(f"{out_dir}: {summary['diverged_rollouts']} of {summary['simulated_grasps']} rollouts ended "
+                      "non-finite; they are labelled failures and left out of training (mjx_label.diverged)",
+                      stacklevel=2)
     return summary
 
 

@@ -181,3 +181,11 @@ def _atomic_write(path: Path, mode: str, write) -> None:
 def atomic_write_text(path, text: str) -> None:
     """Write a text file atomically (temp file in the same folder, fsync, `os.replace`)."""
     _atomic_write(Path(path), "w", lambda f: f.write(text))
+
+
+def diverged(simulated, slip_translation, slip_rotation) -> np.ndarray:
+    """(N,) bool, simulated grasps whose rollout blew up (a non-finite slip). The protocol's verdict
+    labels them failures, but the simulation said nothing about the grasp, so training leaves them
+    out and run summaries count them. Takes the shard fields (or `Labels`' own)."""
+    finite = np.isfinite(np.asarray(slip_translation, np.float64)) & np.isfinite(np.asarray(slip_rotation, np.float64))
+    return np.asarray(simulated, bool) & ~finite
