@@ -23,6 +23,9 @@ float32 (5 of parallel_2f_0000's box grasps in the MJX-vs-C agreement set; BUILD
    scale-free form (`elliptic_cone_hessian`), exact wherever t^3 > mjMINVAL. Only the `h` field of
    the solver context is replaced, after MJX's own `_update_constraint` has run.
 
+The patches are process-wide: any MJX simulation in a process that has imported the MJX backend
+gets them (both leave converged float64 steps unchanged).
+
 Measured on those 7 grasps (this CPU, BUILD_NOTES.md): without fixes 5 of 7 rollouts go NaN
 (float64 MJX: none); fix 2 alone: 3 go NaN; fix 1 alone: none, final object positions within
 1.9 mm of float64 MJX; both: none, within 0.2 mm.
