@@ -117,6 +117,17 @@ def test_sanity_cases_and_no_recompilation_across_objects(gripper, box_factory, 
     assert mjx_backend.compile_count() == count
 
 
+def test_rollout_matmuls_run_at_full_float32(gripper, compiled):
+    """XLA's GPU default would round these dots to TF32 (BUILD_NOTES: 9x more diverged rollouts).
+    A few of MJX's collision dots ask for "high" (3-pass bf16, about float32) themselves; none may
+    be left at the default."""
+    lab = mjx_backend.labeller(gripper, SHORT, 8, 1)
+    dots = [line for line in lab._compiled.as_text().splitlines() if " dot(" in line]
+    highest = [line for line in dots if "operand_precision={highest,highest}" in line]
+    assert dots and all("operand_precision={high" in line for line in dots)
+    assert len(highest) > len(dots) / 2
+
+
 def test_mjx_agrees_with_c(gripper, compiled):
     """The same grasps on both backends; the agreement at scale is measured by bench_label."""
     agree = total = 0

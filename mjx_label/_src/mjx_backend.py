@@ -52,6 +52,9 @@ from mjx_label._src.scene import Scene, build_scene, place
 mjx_fixes.install()  # before anything here is traced: see mjx_fixes for the two float32 failures
 
 MAX_OBJECTS_PER_CALL = 16  # M: objects one compiled batch can mix
+# XLA's GPU default rounds float32 dots to TF32 (10-bit mantissa); on an H100 that made 46 of 3500
+# rollouts diverge against 5 at full float32, at no cost in speed (BUILD_NOTES.md, fifth session)
+MATMUL_PRECISION = "highest"
 _PARKED = 100.0  # m: where unused template pieces sit (z of their geom position)
 # fields of the object body that MuJoCo computes from its mass and inertia, copied per object
 _BODY_FIELDS = (
@@ -381,6 +384,15 @@ class Labeller:
         self.compile_seconds = 0.0  # ahead-of-time compile of the rollout (once per Labeller)
         self.sim_seconds = 0.0
 
+    @staticmethod
+    def _lower(args, layout, p: Protocol):
+        return _rollout.lower(
+            *args,
+            layout=layout,
+            ref_step=p.close_steps - 1,
+            limits=(float(p.max_slip_translation), float(p.max_slip_rotation)),
+        ).compile()
+
     def _replicated(self, tree):
         return jax.tree_util.tree_map(lambda a: _sharded(a, self.mesh, ()), tree)
 
@@ -419,12 +431,8 @@ class Labeller:
             args = (self._model, table, _sharded(idx, self.mesh, ("grasp",)), _sharded(q, self.mesh, ("grasp",)), self._inputs)
             if self._compiled is None:
                 t0 = time.perf_counter()
-                self._compiled = _rollout.lower(
-                    *args,
-                    layout=layout,
-                    ref_step=p.close_steps - 1,
-                    limits=(float(p.max_slip_translation), float(p.max_slip_rotation)),
-                ).compile()
+                with jax.default_matmul_precision(MATMUL_PRECISION):
+                    self._compiled = self._lower(args, layout, p)
                 self.compile_seconds = time.perf_counter() - t0
                 start += self.compile_seconds
                 global _compile_seconds
