@@ -77,6 +77,20 @@ def test_sample_shapes_frames_and_no_recompilation(model):
     assert sample_mod._core._cache_size() == before
 
 
+def test_repeated_calls_compile_nothing_whatever_they_keep(model):
+    """Once warm, a call compiles nothing, even when the threshold keeps a different number of
+    grasps each time (indexing device arrays by a new count would compile a gather per count)."""
+    cloud = _box_cloud()
+    first = gxjax.sample(model, cloud, DESCRIPTOR, 3, num_grasps=16, topk=16)
+    thresholds = np.quantile(np.asarray(first.scores), [0.1, 0.4, 0.7])
+    compiles = []
+    jax.monitoring.register_event_duration_secs_listener(
+        lambda event, seconds, **_: compiles.append(event) if event.endswith("backend_compile_duration") else None)
+    kept = [len(gxjax.sample(model, cloud, DESCRIPTOR, 3, num_grasps=16, topk=16, threshold=float(t)))
+            for t in thresholds]
+    assert len(set(kept)) == 3 and compiles == []
+
+
 def test_planners_and_threshold(model):
     cloud = _box_cloud()
     obb = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=20, planner="obb")

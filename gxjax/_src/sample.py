@@ -36,6 +36,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.special import expit
 
 from gxjax._src import experts, models
 from gxjax._src.diffusion import DiffusionConfig
@@ -219,7 +220,7 @@ def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndar
     from scipy.spatial import cKDTree
 
     k = min(OUTLIER_NEIGHBOURS + 1, len(p))
-    dist, _ = cKDTree(p).query(p, k=k, p=1)
+    dist, _ = cKDTree(p).query(p, k=k, p=1, workers=-1)  # threaded: the bulk of the host-side time
     keep = dist[:, 1:].mean(axis=1) < OUTLIER_DISTANCE
     if keep.sum() >= MIN_POINTS:
         p = p[keep]
@@ -316,17 +317,21 @@ def _prepare(model: Model, points, gripper, key: jax.Array) -> _Prepared:
 
 
 def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> Grasps:
-    """The kept rows of one ranked candidate set: finite score, >= threshold, collision free."""
-    scores = jax.nn.sigmoid(logits)
-    keep = jnp.isfinite(logits)
+    """The kept rows of one ranked candidate set: finite score, >= threshold, collision free.
+
+    Filtered on the host after one transfer: the kept count changes from call to call, and
+    indexing device arrays by it would compile a new gather for every count."""
+    poses, logits, expert, free = jax.device_get((poses, logits, expert, collision_free))
+    keep = np.isfinite(logits)
+    scores = expit(np.where(keep, logits, 0.0)).astype(np.float32)
     if threshold is not None:
-        keep = keep & (scores >= threshold)
-    if collision_free is not None:
-        keep = keep & collision_free
-    keep = np.asarray(keep)
-    opening = jnp.asarray(opening)
-    return Grasps(poses=poses[keep], scores=scores[keep], expert=expert[keep],
-                  opening=jnp.broadcast_to(opening, (int(keep.sum()), len(opening))))
+        keep &= scores >= threshold
+    if free is not None:
+        keep &= np.asarray(free, bool)
+    n = int(keep.sum())
+    opening = np.broadcast_to(np.asarray(opening, np.float32), (n, np.size(opening)))
+    # device_put, not jnp.asarray: in this JAX, asarray compiles a staging function per new shape
+    return Grasps(*jax.device_put((poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))))
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
