@@ -189,8 +189,15 @@ SHARDED = textwrap.dedent(
     lab = mjx_backend.labeller(g, p, 8, 1)
     labels = label_grasps(g, obj, poses, backend="mjx", protocol=p, batch_size=8, max_pieces=1,
                           collides=np.zeros(len(poses), bool))
+    # two objects in one call: two slots of 8 (one per device), each padded
+    box = mjx_label.load_object("procedural", 0)
+    box_poses = np.load(sys.argv[2])
+    mixed = mjx_label.label_batch(g, [obj, box], [poses, box_poses], "mjx", p, batch_size=8, max_pieces=1,
+                                  collides=[np.zeros(len(poses), bool), np.zeros(len(box_poses), bool)])
     print(json.dumps({"success": labels.success.tolist(), "slip": labels.slip_translation.tolist(),
-                      "batch": lab.batch_size, "devices": len(lab.mesh.devices.ravel())}))
+                      "mixed_success": [m.success.tolist() for m in mixed],
+                      "mixed_slip": [m.slip_translation.tolist() for m in mixed],
+                      "batch": lab.batch_size, "slots": lab.slots, "devices": len(lab.mesh.devices.ravel())}))
     """
 )
 
@@ -199,18 +206,27 @@ def test_batches_shard_over_fake_cpu_devices(tmp_path, gripper, compiled):
     obj = mjx_label.load_object("procedural", 2)
     cands = mjx_label.sample_candidates(gripper, obj, 24, 3)
     poses = cands.poses[~cands.collides][:6]
+    box = mjx_label.load_object("procedural", 0)
+    box_cands = mjx_label.sample_candidates(gripper, box, 24, 4)
+    box_poses = box_cands.poses[~box_cands.collides][:5]
     np.save(tmp_path / "poses.npy", poses)
+    np.save(tmp_path / "box_poses.npy", box_poses)
     (tmp_path / "sharded.py").write_text(SHARDED)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     out = subprocess.run(
-        [sys.executable, str(tmp_path / "sharded.py"), str(tmp_path / "poses.npy")],
+        [sys.executable, str(tmp_path / "sharded.py"), str(tmp_path / "poses.npy"), str(tmp_path / "box_poses.npy")],
         env=env, capture_output=True, text=True, timeout=600, check=False,
     )
     assert out.returncode == 0, out.stderr[-3000:]
     result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert result["devices"] == 2 and result["batch"] % 2 == 0
+    assert result["devices"] == 2 and result["batch"] == 16 and result["slots"] == 2
     one = label_grasps(gripper, obj, poses, collides=np.zeros(len(poses), bool), **MJX)
     assert result["success"] == one.success.tolist()
     # the partitioned program may order float32 sums differently; a sphere between flat pads
     # amplifies that to ~0.1 mm of slip (gx-4), far below the 2 cm bound: the labels must agree
     assert np.allclose(result["slip"], one.slip_translation, atol=1e-3)
+    # two objects packed into one call come back to their own rows, as labelled one at a time here
+    alone = label_grasps(gripper, box, box_poses, collides=np.zeros(len(box_poses), bool), **MJX)
+    for got, slip, want in zip(result["mixed_success"], result["mixed_slip"], (one, alone)):
+        assert got == want.success.tolist()
+        assert np.allclose(slip, want.slip_translation, atol=1e-3)

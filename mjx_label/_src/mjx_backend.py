@@ -13,13 +13,17 @@ Objects are data, so there is one compile per gripper (not per gripper x object)
   touch nothing; and the object body's mass, inertia, inertial frame and the constraint weights
   MuJoCo derives from them (`body_invweight0`, `dof_invweight0`), read from the object's own compiled
   C scene, so both backends run the same model numbers;
-- a batch is B grasps of up to M objects (`MAX_OBJECTS_PER_CALL`), each grasp gathering its object's
-  fields by index; B and M are fixed per run, so shapes never change between calls. `compile_count()`
-  counts traces (each trace is a compile).
+- a batch is B grasps of up to M objects (`MAX_OBJECTS_PER_CALL`) in S = B / G slots of G grasps
+  of one object each (`default_group_size`): each slot gathers its object's fields by index and
+  its G grasps share that one model (a vmap over grasps inside a vmap over slots). Gathering per
+  grasp instead made vmap carry a model per grasp, every mesh and inertia field batched: 1.37x
+  slower a step on the CPU, ~3x on an H100 (BUILD_NOTES.md). An object's last slot is padded by
+  repeating its first grasp. B, G and M are fixed per run, so shapes never change between calls.
+  `compile_count()` counts traces (each trace is a compile).
 
-Multi-device: the grasp axis of a batch is sharded over all local devices with a 1-d
+Multi-device: the slot axis of a batch is sharded over all local devices with a 1-d
 `jax.sharding.Mesh` (axis "grasp"); the object table is replicated. B is rounded up to a multiple of
-the device count.
+G x the device count.
 
 Precision: MJX runs in JAX's default float32 (the C backend in float64); the MJX-vs-C agreement is
 measured in `experiments.bench_label --agreement` and BUILD_NOTES.md. Two float32 failures of MJX's
@@ -84,9 +88,20 @@ def compile_seconds() -> float:
     return _compile_seconds
 
 
+def _on_accelerator() -> bool:
+    return jax.default_backend() in ("gpu", "cuda", "rocm", "tpu")
+
+
 def default_batch_size() -> int:
     """Grasps per MJX call: large on accelerators (to fill them), small on CPU."""
-    return 8192 if jax.default_backend() in ("gpu", "cuda", "rocm", "tpu") else 64
+    return 8192 if _on_accelerator() else 64
+
+
+def default_group_size(batch_size: int) -> int:
+    """G, grasps per slot (one object, one shared model): 64 on accelerators, 8 on CPU, at most
+    the batch. Larger G shares the model more widely; smaller G pads less (an object's last slot
+    is padded up to G)."""
+    return max(1, min(64 if _on_accelerator() else 8, int(batch_size)))
 
 
 # ---- the per-gripper template -------------------------------------------------------------------
@@ -257,15 +272,16 @@ def _side_contacts(d, layout):
 
 @functools.partial(jax.jit, static_argnames=("layout", "ref_step", "limits"))
 def _rollout(model, table, index, qpos, inputs, *, layout, ref_step, limits):
-    """Run the protocol for a batch: qpos (B, nq), index (B,) into `table` (M, ...), inputs the
-    per-step (ctrl (T, nu), mocap_pos (T, 3), mocap_quat (T, 4), force per kg (T, 3)).
+    """Run the protocol for a batch of S slots of G grasps: qpos (S, G, nq), index (S,) into
+    `table` (M, ...) (the object of each slot, whose model its G grasps share), inputs the per-step
+    (ctrl (T, nu), mocap_pos (T, 3), mocap_quat (T, 4), force per kg (T, 3)).
 
     The scan runs one step more than the protocol, on the last inputs: MJX finds contacts at the
     start of a step, so that step's contacts are those of the protocol's final state (the C backend
     collides the final state itself); its result is otherwise discarded.
 
-    Returns (final qpos (B, nq), slip translation (B,), slip rotation (B,), steps held (B,),
-    contacts per side (B, S))."""
+    Returns (final qpos (S, G, nq), slip translation (S, G), slip rotation (S, G), steps held
+    (S, G), contacts per side (S, G, n_sides))."""
     global _compiles
     with _compiles_lock:  # runs once per trace; every trace here is followed by a compile
         _compiles += 1
@@ -273,13 +289,15 @@ def _rollout(model, table, index, qpos, inputs, *, layout, ref_step, limits):
     max_t, max_r = limits
     nstep = inputs[0].shape[0]
 
-    def one(idx, q0):
+    def slot_model(idx):
         fields = dict(jax.tree_util.tree_map(lambda a: a[idx], table))
         convex = list(model._impl.mesh_convex)
         for mesh, piece in zip(meshes, fields.pop("object_convex")):
             convex[mesh] = piece
         fields["_impl.mesh_convex"] = tuple(convex)
-        m = model.tree_replace(fields)
+        return model.tree_replace(fields)
+
+    def one(m, q0):
         d = mjx.make_data(m).replace(qpos=q0)
         mass = m.body_mass[obody]
 
@@ -316,7 +334,11 @@ def _rollout(model, table, index, qpos, inputs, *, layout, ref_step, limits):
         (d, _, _, held, _, trans, rot, q_end), _ = jax.lax.scan(step, init, extended)
         return q_end, trans, rot, held, _side_contacts(d, layout)
 
-    return jax.vmap(one)(index, qpos)
+    def slot(idx, qs):
+        m = slot_model(idx)
+        return jax.vmap(lambda q0: one(m, q0))(qs)
+
+    return jax.vmap(slot)(index, qpos)
 
 
 def _control_inputs(scene: Scene, protocol: Protocol):
@@ -370,13 +392,17 @@ class Labeller:
         batch_size: int | None = None,
         options=None,
         max_pieces: int = MAX_PIECES,
+        group_size: int | None = None,
     ):
         self.gripper = gripper
         self.protocol = protocol or Protocol()
         self.template = template_model(gripper, self.protocol, options, max_pieces)
         ndev = jax.local_device_count()
         b = int(batch_size or default_batch_size())
-        self.batch_size = -(-b // ndev) * ndev
+        self.group_size = int(group_size or default_group_size(b))
+        per_call = self.group_size * ndev
+        self.batch_size = -(-b // per_call) * per_call
+        self.slots = self.batch_size // self.group_size
         self.mesh = _mesh()
         self._model = self._replicated(self.template.model)
         self._inputs = None
@@ -414,20 +440,22 @@ class Labeller:
         layout = self.template.layout
         m = self.template.scene.model
         table = self._replicated(_stack([object_fields(self.template, s) for s in scenes], MAX_OBJECTS_PER_CALL))
-        qpos = np.concatenate([start_qpos(scene, ps) for scene, ps in zip(scenes, poses)] + [np.zeros((0, m.nq))])
-        counts = [len(np.asarray(ps).reshape(-1, 4, 4)) for ps in poses]
-        index = np.repeat(np.arange(len(scenes)), counts)
-        n = len(qpos)
+        qpos = [start_qpos(scene, ps) for scene, ps in zip(scenes, poses)]
+        g, n_slots = self.group_size, self.slots
+        # slots: (object, first row, rows) with rows <= G; an object's last slot is padded
+        slots = [(i, lo, min(g, len(q) - lo)) for i, q in enumerate(qpos) for lo in range(0, len(q), g)]
         results = {k: [] for k in ("qpos", "trans", "rot", "held", "contacts")}
         start = time.perf_counter()
-        b = self.batch_size
-        for lo in range(0, n, b):
-            q = np.zeros((b, m.nq), np.float32)
-            idx = np.zeros(b, np.int32)
-            chunk = slice(lo, min(n, lo + b))
-            q[: chunk.stop - lo] = np.asarray(qpos[chunk])
-            q[chunk.stop - lo :] = q[0]
-            idx[: chunk.stop - lo] = index[chunk]
+        for first in range(0, len(slots), n_slots):
+            chunk = slots[first : first + n_slots]
+            q = np.zeros((n_slots, g, m.nq), np.float32)
+            idx = np.zeros(n_slots, np.int32)
+            for k, (i, lo, rows) in enumerate(chunk):
+                q[k, :rows] = qpos[i][lo : lo + rows]
+                q[k, rows:] = qpos[i][lo]
+                idx[k] = i
+            q[len(chunk) :] = q[0]  # spare slots rerun the first one
+            idx[len(chunk) :] = idx[0]
             args = (self._model, table, _sharded(idx, self.mesh, ("grasp",)), _sharded(q, self.mesh, ("grasp",)), self._inputs)
             if self._compiled is None:
                 t0 = time.perf_counter()
@@ -439,16 +467,16 @@ class Labeller:
                 _compile_seconds += self.compile_seconds
             res = jax.device_get(self._compiled(*args))
             for key, value in zip(results, res):
-                results[key].append(np.asarray(value)[: chunk.stop - lo])
+                value = np.asarray(value)
+                results[key] += [value[k, :rows] for k, (_, _, rows) in enumerate(chunk)]
         self.sim_seconds += time.perf_counter() - start
-        if n == 0:
-            return [_outcomes(p, self.template, np.zeros((0, m.nq)), *(np.zeros(0),) * 3, np.zeros((0, layout[4])), s) for s in scenes]
-        cat = {k: np.concatenate(v) for k, v in results.items()}
-        out, lo = [], 0
-        for scene, c in zip(scenes, counts):
-            sl = slice(lo, lo + c)
-            out.append(_outcomes(p, self.template, cat["qpos"][sl], cat["trans"][sl], cat["rot"][sl], cat["held"][sl], cat["contacts"][sl], scene))
-            lo += c
+        empty = {"qpos": np.zeros((0, m.nq)), "trans": np.zeros(0), "rot": np.zeros(0), "held": np.zeros(0),
+                 "contacts": np.zeros((0, layout[4]))}
+        out = []
+        for i, scene in enumerate(scenes):
+            mine = [k for k, slot in enumerate(slots) if slot[0] == i]  # in row order
+            cat = {key: np.concatenate([v[k] for k in mine]) for key, v in results.items()} if mine else empty
+            out.append(_outcomes(p, self.template, cat["qpos"], cat["trans"], cat["rot"], cat["held"], cat["contacts"], scene))
         return out
 
 
