@@ -34,7 +34,7 @@ from experiments.label import make_grippers, resolve_backend
 
 
 def bench(backend: str, grippers, objects, grasps: int, seed: int, threads: int | None, batch_size=None,
-          max_pieces=None) -> dict:
+          max_pieces=None, sample_workers=None) -> dict:
     try:
         resolve_backend(backend)
     except ValueError as err:
@@ -44,14 +44,15 @@ def bench(backend: str, grippers, objects, grasps: int, seed: int, threads: int 
         start = time.perf_counter()
         summary = mjx_label.label_run(
             folder, grippers, objects, grasps, seed=seed, backend=backend, threads=threads, progress=False,
-            batch_size=batch_size, max_pieces=max_pieces,
+            batch_size=batch_size, max_pieces=max_pieces, sample_workers=sample_workers,
         )
         wall = time.perf_counter() - start
     finally:
         shutil.rmtree(folder, ignore_errors=True)
     keys = ("labelled_grasps", "grasps_per_second", "compile_seconds", "compiles", "sample_seconds",
             "sim_seconds", "write_seconds", "positive_rate", "device", "simulated_grasps")
-    row = {"backend": backend, "batch_size": batch_size, "available": True, "wall_seconds": wall,
+    row = {"backend": backend, "batch_size": batch_size, "sample_workers": summary["config"].get("sample_workers"),
+           "available": True, "wall_seconds": wall,
            **{k: summary.get(k) for k in keys}}
     # the folder is fresh, so all its grasps are this run's: rollouts per second, compile apart
     row["simulated_per_second"] = row["simulated_grasps"] / max(wall - row["compile_seconds"], 1e-9)
@@ -125,6 +126,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--threads", type=int, default=None, help="C backend threads (default: all cores)")
     parser.add_argument("--batch-sizes", type=int, nargs="+", default=[None],
                         help="MJX grasps per compiled call (default: the platform's default)")
+    parser.add_argument("--sample-workers", type=int, default=None,
+                        help="candidate sampling processes beside the simulation (default: label_run's)")
     parser.add_argument("--agreement", type=int, default=0, help="also compare MJX and C on this many grasps")
     parser.add_argument("--max-pieces", type=int, default=None,
                         help="MJX template pieces; objects are the first procedural ones that fit (default: all fit)")
@@ -140,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     for b in args.backends:
         for bs in args.batch_sizes if b == "mjx" else [None]:
-            rows.append(bench(b, grippers, objects, args.grasps, args.seed, args.threads, bs, args.max_pieces))
+            rows.append(bench(b, grippers, objects, args.grasps, args.seed, args.threads, bs, args.max_pieces,
+                              args.sample_workers))
             print(json.dumps(rows[-1], default=str), flush=True)
     result = {
         "config": vars(args) | {"out": str(args.out)},
