@@ -17,8 +17,9 @@ Objects are data, so there is one compile per gripper (not per gripper x object)
   of one object each (`default_group_size`): each slot gathers its object's fields by index and
   its G grasps share that one model (a vmap over grasps inside a vmap over slots). Gathering per
   grasp instead made vmap carry a model per grasp, every mesh and inertia field batched: 1.37x
-  slower a step on the CPU, ~3x on an H100 (BUILD_NOTES.md). An object's last slot is padded by
-  repeating its first grasp. B, G and M are fixed per run, so shapes never change between calls.
+  slower a step on the CPU; on an H100 the per-grasp-model rollout step cost ~3x a shared-model
+  `mjx.step` (BUILD_NOTES.md; the grouped rollout is not measured there yet). An object's last
+  slot is padded by repeating its first grasp. B, G and M are fixed per run, so shapes never change between calls.
   `compile_count()` counts traces (each trace is a compile).
 
 Multi-device: the slot axis of a batch is sharded over all local devices with a 1-d
