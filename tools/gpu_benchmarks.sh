@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# One device-tool call that measures every pending GPU figure (issues 3, 4 and 5), ~9 minutes:
+# One device-tool call that measures the pending GPU figures (issues 3 and 5), ~9.7 minutes:
 #   run(command="bash tools/gpu_benchmarks.sh", carry=[".whl"], timeout_s=600)
 # Each step has its own time limit, so one that hangs or runs long does not cost the others;
 # everything lands under $OUT (the log, one JSON folder per benchmark).
@@ -15,17 +15,16 @@ step() {  # step SECONDS NAME COMMAND...
   timeout "$limit" "$@" 2>&1 | grep -v "^$\|warp" | tail -n 25 | tee -a "$log"
   echo "== $name: rc ${PIPESTATUS[0]}" | tee -a "$log"
 }
-step 30 devices bash -c 'nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv;
+step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv;
   python3 -c "import jax, mujoco; print(jax.__version__, jax.devices(), mujoco.__version__)"'
-# issue 3: MJX labelling throughput at two batch sizes, then MJX vs C agreement (C on the host's cores)
-step 140 bench_label python3 -m experiments.bench_label --backends mjx --grippers 1 --objects 16 \
-  --grasps 1024 --max-pieces 1 --batch-sizes 4096 16384 --out "$OUT/bench_label"
-step 140 agreement python3 -m experiments.bench_label --backends --grippers 3 --objects 6 \
-  --agreement 660 --max-pieces 1 --batch-sizes 2048 --out "$OUT/agreement"
-# issue 5: gxjax.sample latency (200 and 2000 grasps, MoE on and off)
-step 70 bench_sample python3 -m experiments.bench_sample --grasps 200 2000 --out "$OUT/bench_sample"
-# issue 4: training steps/s of the small and full presets
-step 100 bench_train python3 -m experiments.bench_train --presets small full --steps 20 --out "$OUT/bench_train"
-# issue 3: where the MJX step time goes (template pieces, contact cap)
-step 60 profile_label python3 -m experiments.profile_label --max-pieces 1 8 --max-contacts 0 32 \
+# issue 3: MJX labelling throughput with the shared-model rollout (fifth session before it: 175
+# labelled grasps/s at 4096 on an H100), then where the step time goes
+step 120 bench_label python3 -m experiments.bench_label --backends mjx --grippers 1 --objects 16 \
+  --grasps 1024 --max-pieces 1 --batch-sizes 4096 --out "$OUT/bench_label"
+step 75 profile_label python3 -m experiments.profile_label --max-pieces 1 --max-contacts 0 32 \
   --batch 4096 --out "$OUT/profile_label"
+# issue 5: gxjax.sample latency (200 and 2000 grasps, MoE on and off; fifth session: 27-31 ms)
+step 70 bench_sample python3 -m experiments.bench_sample --grasps 200 2000 --out "$OUT/bench_sample"
+# issue 3: MJX vs C agreement on the GPU (C on the host's 16 cores); 240 s was too short for 330
+step 300 agreement python3 -m experiments.bench_label --backends --grippers 3 --objects 6 \
+  --agreement 330 --max-pieces 1 --batch-sizes 1024 --out "$OUT/agreement"
