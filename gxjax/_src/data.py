@@ -262,7 +262,7 @@ def mix_counts(total: int, fractions, available) -> np.ndarray:
 def _grasps_see_points(grasps: np.ndarray, points: np.ndarray, descriptor: np.ndarray) -> np.ndarray:
     """(N,) bool: grasp n's open box (descriptor[0:3] extents, [3:6] centre, base frame) holds a point."""
     rot, trans = grasps[:, :3, :3], grasps[:, :3, 3]
-    local = np.einsum("nji,npj->npi", rot, points[None, :, :] - trans[:, None, :])
+    local = np.matmul(points[None, :, :] - trans[:, None, :], rot)  # R^T (p - t); 3-4x einsum's speed
     inside = np.all(np.abs(local - descriptor[3:6]) <= descriptor[0:3] / 2, axis=-1)
     return inside.any(axis=-1)
 
