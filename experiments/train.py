@@ -62,6 +62,8 @@ class Args:
     process_id: int | None = None
     """With --distributed off a cluster: this process's index."""
     no_progress: bool = False
+    data_workers: int = 0
+    """Processes building batches ahead of the device (same batches); use several on a GPU host."""
 
 
 def config_of(args: Args):
@@ -92,7 +94,7 @@ def main(argv: list[str] | None = None) -> dict:
 
     cfg = config_of(args)
     summary = train(cfg, args.data, args.workdir, onpolicy_dirs=args.onpolicy, stop_at=args.stop_at,
-                    progress=not args.no_progress, init_from=args.init_from)
+                    progress=not args.no_progress, init_from=args.init_from, data_workers=args.data_workers)
     summary["preset"] = args.preset
     if jax.process_index() == 0:
         (args.workdir / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")

@@ -490,3 +490,18 @@ def test_diverged_rollouts_are_not_negatives(data, tmp_path):
     assert len(pair.negatives) == len(before.negatives) - 3
     for pose in payload["poses"][failures]:
         assert not np.any(np.all(np.isclose(pair.negatives, pose, atol=1e-7), axis=(1, 2)))
+
+
+def test_worker_processes_build_the_same_batches(data):
+    """Batches built ahead in spawned worker processes are the ones the loader builds itself."""
+    from gxjax._src.data import prefetched_batches
+
+    root, _, _ = data
+    args, kwargs = (root / "data", "train"), {"config": _cfg(), "seed": 3}
+    here = list(prefetched_batches(args, kwargs, 2, 6, workers=0))
+    there = list(prefetched_batches(args, kwargs, 2, 6, workers=2))
+    assert len(here) == len(there) == 4
+    for (g0, d0), (g1, d1) in zip(here, there):
+        assert g0.keys() == g1.keys() and d0.keys() == d1.keys()
+        for a, b in [(g0[k], g1[k]) for k in g0] + [(d0[k], d1[k]) for k in d0]:
+            np.testing.assert_array_equal(a, b)

@@ -622,3 +622,49 @@ class GraspDataset:
         source = np.concatenate(source)
         labels = np.isin(source, _POSITIVE_SOURCES).astype(np.float32)
         return points, camera, np.concatenate(grasps), {"labels": labels, "source": source}
+
+
+# ---------------------------------------------------------------------------------------------
+# Batches built in worker processes
+
+_worker_dataset: GraspDataset | None = None
+
+
+def _init_batch_worker(args: tuple, kwargs: dict) -> None:
+    global _worker_dataset
+    _worker_dataset = GraspDataset(*args, **kwargs)
+
+
+def _batches_of(step: int) -> tuple[dict, dict]:
+    return _worker_dataset.generator_batch(step), _worker_dataset.discriminator_batch(step)
+
+
+def prefetched_batches(dataset_args: tuple, dataset_kwargs: dict, start: int, end: int, workers: int, ahead: int = 0):
+    """Yield (generator_batch(step), discriminator_batch(step)) for step in [start, end), built by
+    `workers` spawned processes, each holding its own `GraspDataset(*dataset_args, **dataset_kwargs)`.
+
+    Batches are functions of the step alone, so these are the batches the main process would
+    build, in order; `ahead` (default 2 x workers) steps are in flight. With workers = 0 they are
+    built here, one at a time."""
+    if workers <= 0:
+        data = GraspDataset(*dataset_args, **dataset_kwargs)
+        for step in range(start, end):
+            yield data.generator_batch(step), data.discriminator_batch(step)
+        return
+    import collections
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    ahead = max(1, ahead or 2 * workers)
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
+                               initializer=_init_batch_worker, initargs=(dataset_args, dataset_kwargs))
+    try:
+        pending = collections.deque()
+        submitted = start
+        for step in range(start, end):
+            while submitted < end and len(pending) < ahead:
+                pending.append(pool.submit(_batches_of, submitted))
+                submitted += 1
+            yield pending.popleft().result()
+    finally:
+        pool.shutdown(wait=False, cancel_futures=True)

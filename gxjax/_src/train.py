@@ -53,7 +53,7 @@ import numpy as np
 import optax
 
 from gxjax._src import models
-from gxjax._src.data import DataConfig, GraspDataset
+from gxjax._src.data import DataConfig, GraspDataset, prefetched_batches
 from gxjax._src.metrics import nearest_errors, recall
 
 # keys of the loader's batches that the losses read (the rest are for mapping back and logging)
@@ -315,8 +315,13 @@ def train(
     stop_at: int | None = None,
     progress: bool = True,
     init_from=None,
+    data_workers: int = 0,
 ) -> dict:
     """Train (or resume) in `workdir` until `cfg.steps` (or `stop_at`, e.g. a job's time slice).
+
+    `data_workers`: processes that build the training batches ahead of the device (the same
+    batches as without them, `data.prefetched_batches`); 0 builds them in this process between
+    steps, which bounds a GPU run at the host's batch rate (BUILD_NOTES.md).
 
     `init_from`: another training workdir whose latest checkpoint starts this run (module docstring,
     "Fine-tuning"); recorded in config.json, so a rerun may pass it again or leave it out.
@@ -333,8 +338,9 @@ def train(
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     pid, nproc = jax.process_index(), jax.process_count()
-    train_data = GraspDataset(data_dirs, "train", pid, nproc, config=cfg.data, seed=cfg.seed,
-                              onpolicy_dirs=onpolicy_dirs)
+    train_args = (data_dirs, "train", pid, nproc)
+    train_kwargs = {"config": cfg.data, "seed": cfg.seed, "onpolicy_dirs": tuple(onpolicy_dirs)}
+    train_data = GraspDataset(*train_args, **train_kwargs)
     if not math.isfinite(train_data.kappa) or train_data.num_positives == 0:
         only = f" (grippers {list(cfg.data.grippers)})" if cfg.data.grippers is not None else ""
         raise ValueError(f"the train split of {data_dirs}{only} has no pair with two distinct positive grasps: "
@@ -440,9 +446,11 @@ def train(
         eval_seconds += time.perf_counter() - t0
     with tqdm(total=max(0, end - start_step), disable=not progress or pid != 0, unit="step", desc="training",
               dynamic_ncols=True) as bar:
-        for step in range(start_step, end):
-            gen = _device_batch(train_data.generator_batch(step), _GEN_KEYS, sharded)
-            disc = _device_batch(train_data.discriminator_batch(step), _DISC_KEYS, sharded)
+        batches = prefetched_batches(train_args, train_kwargs, start_step, end, data_workers) if data_workers > 0 else (
+            (train_data.generator_batch(s), train_data.discriminator_batch(s)) for s in range(start_step, end))
+        for step, (gen, disc) in zip(range(start_step, end), batches):
+            gen = _device_batch(gen, _GEN_KEYS, sharded)
+            disc = _device_batch(disc, _DISC_KEYS, sharded)
             if step_fn is None:  # compiled ahead of time, so its cost is reported apart
                 t0 = time.perf_counter()
                 step_fn = jax.jit(train_step, static_argnums=0, donate_argnums=1).lower(
