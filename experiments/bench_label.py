@@ -95,8 +95,9 @@ def agreement(grippers, objects, n: int, seed: int, batch_size=None, max_pieces=
         sel = np.array([r["family"] == fam for r in rows])
         per_family[fam] = {"grasps": int(sel.sum()), "agreement": float((c_bits[sel] == m_bits[sel]).mean())}
     # a rollout that ended non-finite is labelled a failure, but says nothing about the grasp
-    c_nan = np.array([not np.all(np.isfinite(r["c_slip"])) for r in rows], bool)
-    m_nan = np.array([not np.all(np.isfinite(r["mjx_slip"])) for r in rows], bool)
+    everyone = np.ones(len(rows), bool)  # every compared grasp was simulated
+    c_nan, m_nan = (mjx_label.diverged(everyone, *np.array([r[key] for r in rows]).reshape(-1, 2).T)
+                    for key in ("c_slip", "mjx_slip"))
     finite = ~c_nan & ~m_nan
     return {
         "grasps": total,

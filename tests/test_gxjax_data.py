@@ -497,9 +497,9 @@ def test_worker_processes_build_the_same_batches(data):
     from gxjax._src.data import prefetched_batches
 
     root, _, _ = data
-    args, kwargs = (root / "data", "train"), {"config": _cfg(), "seed": 3}
-    here = list(prefetched_batches(args, kwargs, 2, 6, workers=0))
-    there = list(prefetched_batches(args, kwargs, 2, 6, workers=2))
+    ds = GraspDataset(root / "data", "train", config=_cfg(), seed=3)
+    here = list(prefetched_batches(ds, 2, 6, workers=0))
+    there = list(prefetched_batches(ds, 2, 6, workers=2))
     assert len(here) == len(there) == 4
     for (g0, d0), (g1, d1) in zip(here, there):
         assert g0.keys() == g1.keys() and d0.keys() == d1.keys()

@@ -386,6 +386,9 @@ class GraspDataset:
                  config: DataConfig | None = None, seed: int = 0, onpolicy_dirs=()):
         self.config = config = DataConfig() if config is None else config
         self.split = split = config.split if split is None else split
+        # how to build this dataset again, in a batch worker (`prefetched_batches`)
+        self._init_args = ((data_dirs, split, process_index, process_count),
+                           {"config": config, "seed": seed, "onpolicy_dirs": tuple(_as_dirs(onpolicy_dirs))})
         if split not in ("train", "test"):
             raise ValueError(f"split must be 'train' or 'test', got {split!r}")
         if not 0 <= process_index < process_count:
@@ -639,17 +642,15 @@ def _batches_of(step: int) -> tuple[dict, dict]:
     return _worker_dataset.generator_batch(step), _worker_dataset.discriminator_batch(step)
 
 
-def prefetched_batches(dataset_args: tuple, dataset_kwargs: dict, start: int, end: int, workers: int, ahead: int = 0):
-    """Yield (generator_batch(step), discriminator_batch(step)) for step in [start, end), built by
-    `workers` spawned processes, each holding its own `GraspDataset(*dataset_args, **dataset_kwargs)`.
-
-    Batches are functions of the step alone, so these are the batches the main process would
-    build, in order; `ahead` (default 2 x workers) steps are in flight. With workers = 0 they are
-    built here, one at a time."""
+def prefetched_batches(dataset: GraspDataset, start: int, end: int, workers: int, ahead: int = 0):
+    """Yield (generator_batch(step), discriminator_batch(step)) of `dataset` for step in
+    [start, end). With workers > 0 they are built by that many spawned processes, each building its
+    own copy of `dataset` from the same shards; batches are functions of the step alone, so these
+    are the batches `dataset` would give, in order, with `ahead` (default 2 x workers) steps in
+    flight. With workers = 0 they are built here, one at a time."""
     if workers <= 0:
-        data = GraspDataset(*dataset_args, **dataset_kwargs)
         for step in range(start, end):
-            yield data.generator_batch(step), data.discriminator_batch(step)
+            yield dataset.generator_batch(step), dataset.discriminator_batch(step)
         return
     import collections
     import multiprocessing
@@ -657,7 +658,7 @@ def prefetched_batches(dataset_args: tuple, dataset_kwargs: dict, start: int, en
 
     ahead = max(1, ahead or 2 * workers)
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"),
-                               initializer=_init_batch_worker, initargs=(dataset_args, dataset_kwargs))
+                               initializer=_init_batch_worker, initargs=dataset._init_args)
     try:
         pending = collections.deque()
         submitted = start

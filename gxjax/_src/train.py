@@ -338,9 +338,8 @@ def train(
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     pid, nproc = jax.process_index(), jax.process_count()
-    train_args = (data_dirs, "train", pid, nproc)
-    train_kwargs = {"config": cfg.data, "seed": cfg.seed, "onpolicy_dirs": tuple(onpolicy_dirs)}
-    train_data = GraspDataset(*train_args, **train_kwargs)
+    train_data = GraspDataset(data_dirs, "train", pid, nproc, config=cfg.data, seed=cfg.seed,
+                              onpolicy_dirs=onpolicy_dirs)
     if not math.isfinite(train_data.kappa) or train_data.num_positives == 0:
         only = f" (grippers {list(cfg.data.grippers)})" if cfg.data.grippers is not None else ""
         raise ValueError(f"the train split of {data_dirs}{only} has no pair with two distinct positive grasps: "
@@ -446,8 +445,7 @@ def train(
         eval_seconds += time.perf_counter() - t0
     with tqdm(total=max(0, end - start_step), disable=not progress or pid != 0, unit="step", desc="training",
               dynamic_ncols=True) as bar:
-        batches = prefetched_batches(train_args, train_kwargs, start_step, end, data_workers) if data_workers > 0 else (
-            (train_data.generator_batch(s), train_data.discriminator_batch(s)) for s in range(start_step, end))
+        batches = prefetched_batches(train_data, start_step, end, data_workers)
         for step, (gen, disc) in zip(range(start_step, end), batches):
             gen = _device_batch(gen, _GEN_KEYS, sharded)
             disc = _device_batch(disc, _DISC_KEYS, sharded)
