@@ -7,6 +7,11 @@ discriminator ranking, top-k), for 200 and 2000 grasps, MoE on and off, compile 
 Speed does not depend on the weights, so without --workdir the preset's networks are initialised
 at random (kappa 4). The cloud is a 3000-point box surface. Median of --repeats calls after one
 warm-up call per configuration; results to <out>/bench_sample.json and a Markdown table.
+
+Each row also splits a call into its three stages, timed apart on the same inputs (medians):
+host preparation (checks, outlier filter, resampling: numpy/scipy), the jitted core (experts,
+discriminator, top-k; to `block_until_ready`) and the host-side result filter, so a latency above
+target says which stage to work on.
 """
 
 from __future__ import annotations
@@ -22,6 +27,7 @@ import numpy as np
 
 import gxjax
 from gxjax._src import models
+from gxjax._src import sample as sample_mod
 from gxjax._src.sample import Model
 from gxjax._src.train import TrainConfig
 
@@ -35,6 +41,25 @@ def box_cloud(n: int = 3000, seed: int = 0) -> np.ndarray:
     face = rng.integers(0, 3, n)
     p[np.arange(n), face] = np.sign(p[np.arange(n), face]) * half[face]
     return p
+
+
+def stages(model, cloud, n: int, planner: str, repeats: int) -> dict:
+    """Median seconds of `gxjax.sample`'s three stages (module docstring), called as `sample` calls them."""
+    times = {"host_prepare": [], "core": [], "result_filter": []}
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        one = sample_mod._prepare(model, cloud, DESCRIPTOR, jax.random.key(r + 1))
+        t1 = time.perf_counter()
+        out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
+                               jax.numpy.asarray(one.descriptor), jax.numpy.int32(one.family), one.key,
+                               num_grasps=n, topk=n, planner=planner, gravity=(0.0, 0.0, -1.0))
+        jax.block_until_ready(out)
+        t2 = time.perf_counter()
+        jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)
+        t3 = time.perf_counter()
+        for stage, seconds in zip(times, (t1 - t0, t2 - t1, t3 - t2)):
+            times[stage].append(seconds)
+    return {k: float(np.median(v)) for k, v in times.items()}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -67,15 +92,18 @@ def main(argv: list[str] | None = None) -> int:
             median = float(np.median(times))
             rows.append({"grasps": n, "planner": planner, "first_call_seconds": first, "median_seconds": median,
                          "grasps_per_second": n / median, "device": str(jax.devices()[0].device_kind),
-                         "model": model.source, "points": model.num_points})
+                         "model": model.source, "points": model.num_points,
+                         "stages_seconds": stages(model, cloud, n, planner, args.repeats)})
             print(json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_sample.json").write_text(json.dumps({"host": platform.node(), "results": rows}, indent=1) + "\n")
-    print("| grasps | planner | device | first call s (compile) | median ms | grasps/s |")
-    print("| ---: | --- | --- | ---: | ---: | ---: |")
+    print("| grasps | planner | device | first call s (compile) | median ms | grasps/s | host prep ms | core ms | filter ms |")
+    print("| ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
+        st = r["stages_seconds"]
         print(f"| {r['grasps']} | {r['planner']} | {r['device']} | {r['first_call_seconds']:.1f} | "
-              f"{1000 * r['median_seconds']:.1f} | {r['grasps_per_second']:.0f} |")
+              f"{1000 * r['median_seconds']:.1f} | {r['grasps_per_second']:.0f} | {1000 * st['host_prepare']:.1f} | "
+              f"{1000 * st['core']:.1f} | {1000 * st['result_filter']:.1f} |")
     return 0
 
 

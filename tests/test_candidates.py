@@ -58,7 +58,12 @@ def test_scene_layout_and_place(grippers, mug):
     scene = mjx_label.build_scene(g, mug)
     m = scene.model
     np.testing.assert_allclose(m.body_ipos[scene.object_body], 0.0, atol=1e-12)
-    np.testing.assert_allclose(m.body_mass[scene.object_body], mug.mass)
+    # light objects are simulated at the protocol's minimum mass, inertia scaled with it
+    floor = mjx_label.SceneOptions().min_object_mass
+    scale = max(1.0, floor / mug.mass)
+    np.testing.assert_allclose(m.body_mass[scene.object_body], max(mug.mass, floor))
+    np.testing.assert_allclose(np.sort(m.body_inertia[scene.object_body]), np.linalg.eigvalsh(mug.inertia) * scale,
+                               rtol=1e-6)
     np.testing.assert_allclose(m.body_pos[scene.object_body], mug.com)
     assert m.opt.timestep == pytest.approx(mjx_label.Protocol().timestep) == pytest.approx(0.004)
     np.testing.assert_allclose(m.opt.gravity, 0.0)
@@ -85,6 +90,23 @@ def test_scene_layout_and_place(grippers, mug):
     np.testing.assert_allclose(world @ grasp, np.eye(4), atol=1e-12)
     np.testing.assert_allclose(data.xpos[scene.base_body], 0.0, atol=1e-12)
     np.testing.assert_allclose(data.qpos[scene.gripper_qpos], g.q(0.0))
+
+
+def test_scene_mass_floor_keeps_heavy_objects(grippers):
+    from mjx_label._src.procedural import procedural
+
+    g = grippers["parallel"]
+    kind = mjx_label.procedural_kinds().index("box")
+    light = procedural(kind)  # ACRONYM's density: a few grams
+    heavy = procedural(kind, density=50 * light.density)
+    floor = mjx_label.SceneOptions().min_object_mass
+    assert light.mass < floor < heavy.mass
+    for obj, want in ((light, floor), (heavy, heavy.mass)):
+        scene = mjx_label.build_scene(g, obj)
+        assert scene.model.body_mass[scene.object_body] == pytest.approx(want, rel=1e-9)
+    # the floor is a scene option: zero simulates the object's own mass
+    scene = mjx_label.build_scene(g, light, mjx_label.SceneOptions(min_object_mass=0.0))
+    assert scene.model.body_mass[scene.object_body] == pytest.approx(light.mass, rel=1e-9)
 
 
 def test_scene_mjx_put_model(grippers, box):

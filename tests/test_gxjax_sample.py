@@ -162,6 +162,27 @@ def test_batched_sampling_matches_single_calls(model):
         gxjax.sample_batch(model, clouds, [DESCRIPTOR] * 3, key)
 
 
+def test_batched_scene_filter_matches_single_calls(model):
+    import procgrip
+
+    gripper = procgrip.generate("parallel_2f", 1)
+    clouds = [_box_cloud(seed=1), _box_cloud(seed=2, offset=(0.3, 0.0, 0.0))]
+    g = np.linspace(-0.4, 0.4, 25)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
+    shell = grid[np.abs(grid).max(axis=1) > 0.06]  # clutter all around the first object only
+    far = np.random.default_rng(0).uniform(-0.05, 0.05, (500, 3)) + [5.0, 5.0, 5.0]
+    key = jax.random.key(4)
+    batch = gxjax.sample_batch(model, clouds, gripper, key, num_grasps=8, topk=8, planner="diffusion",
+                               scene_points=[shell, far])
+    assert len(batch[0]) == 0 and len(batch[1]) == 8
+    for i, scene in enumerate((shell, far)):
+        one = gxjax.sample(model, clouds[i], gripper, jax.random.fold_in(key, i), num_grasps=8, topk=8,
+                           planner="diffusion", scene_points=scene)
+        np.testing.assert_allclose(np.asarray(batch[i].poses), np.asarray(one.poses), atol=1e-4)
+    with pytest.raises(ValueError, match="scene_points: 3 arrays for 2 pairs"):
+        gxjax.sample_batch(model, clouds, gripper, key, scene_points=[far] * 3)
+
+
 def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     from experiments import ship
 

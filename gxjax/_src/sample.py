@@ -352,13 +352,19 @@ def sample_batch(
     threshold: float | None = None,
     planner: str = "moe",
     gravity=(0.0, 0.0, -1.0),
+    scene_points=None,
+    gripper_points=None,
+    collision_threshold: float = 0.02,
 ) -> list[Grasps]:
     """`sample` for B (cloud, gripper) pairs in one jitted, vmapped call.
 
     points: a sequence of B clouds (N_i, 3) (or one cloud for all grippers); grippers: a sequence of
     B grippers or descriptors (or one for all clouds). Pair i uses the key `fold_in(key, i)`, so it
-    gets exactly what `sample(..., key=fold_in(key, i))` gives. The scene filter is per call
-    (`sample`). Returns B `Grasps`.
+    gets exactly what `sample(..., key=fold_in(key, i))` gives, the scene filter included.
+    scene_points: one scene cloud (S, 3) for every pair (several objects in one scene: each pair's
+    own cloud is removed from it as its target), or a sequence of B clouds, or None;
+    gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own).
+    Returns B `Grasps`.
     """
     _check_call(planner, num_grasps, topk)
     clouds = [points] if isinstance(points, np.ndarray) and np.ndim(points) == 2 else list(points)
@@ -367,6 +373,8 @@ def sample_batch(
     if len(clouds) not in (1, b) or len(grips) not in (1, b):
         raise ValueError(f"{len(clouds)} clouds and {len(grips)} grippers: give equal counts or one of either")
     clouds, grips = clouds * (b // len(clouds)), grips * (b // len(grips))
+    scenes = _per_pair(scene_points, b, "scene_points")
+    grip_points = _per_pair(gripper_points, b, "gripper_points")
     key = _as_key(key)
     prepared = [_prepare(model, c, g, jax.random.fold_in(key, i)) for i, (c, g) in enumerate(zip(clouds, grips))]
     poses, logits, expert = _core_batch(
@@ -377,7 +385,24 @@ def sample_batch(
         jnp.stack([p.key for p in prepared]),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
     )
-    return [_grasps(poses[i], logits[i], expert[i], p.opening, threshold) for i, p in enumerate(prepared)]
+    out = []
+    for i, p in enumerate(prepared):
+        free = None
+        if scenes[i] is not None:
+            free = _collision_free(poses[i], grips[i], grip_points[i], scenes[i], clouds[i], collision_threshold,
+                                   np.random.default_rng([int(w) for w in p.seed] + [7]))
+        out.append(_grasps(poses[i], logits[i], expert[i], p.opening, threshold, free))
+    return out
+
+
+def _per_pair(value, b: int, name: str) -> list:
+    """B entries of a per-pair argument given once for all pairs (one (n, 3) array or None) or as B."""
+    if value is None or (isinstance(value, np.ndarray) and value.ndim == 2):
+        return [value] * b
+    values = list(value)
+    if len(values) != b:
+        raise ValueError(f"{name}: {len(values)} arrays for {b} pairs; give one for all pairs or one per pair")
+    return values
 
 
 def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, rng) -> jax.Array:

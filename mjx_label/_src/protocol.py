@@ -40,7 +40,8 @@ are failures without simulation.
 Versioning: `PROTOCOL_VERSION` names the labels a protocol produces. Any change to a default that
 can change a label (a duration, amplitude, force, threshold, timestep, the scene's solver or
 contact settings in `SceneOptions`, or the success rule) bumps the number ("gx-1" -> "gx-2", the
-switch from pyramidal to elliptic cones; "gx-2" -> "gx-4", stiffer and torsionally stickier object contacts);
+switch from pyramidal to elliptic cones; "gx-2" -> "gx-4", stiffer and torsionally stickier object contacts;
+"gx-4" -> "gx-5", objects simulated at 50 g or more);
 changes that cannot change a label (speed, refactors) keep it. A `Protocol` whose fields differ from
 the defaults reports `version` = PROTOCOL_VERSION + "+custom-<hash of its fields>", so shards labelled
 with a non-default protocol never pass for default ones.
@@ -60,8 +61,9 @@ from mjx_label._src.shards import diverged
 
 # gx-1 -> gx-2: elliptic cones, impratio 10, object solref 0.008 s. gx-3 (400 Hz, torsional 0.02 m)
 # lived one commit; gx-4: object torsional friction 0.02 m and object solimp (0.95, 0.99) at 250 Hz
-# (BUILD_NOTES.md, MJX vs C agreement).
-PROTOCOL_VERSION = "gx-4"
+# (BUILD_NOTES.md, MJX vs C agreement); gx-5: objects lighter than 50 g simulated at 50 g
+# (`SceneOptions.min_object_mass`).
+PROTOCOL_VERSION = "gx-5"
 
 GRAVITY = 9.81  # m/s^2
 

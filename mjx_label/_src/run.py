@@ -193,7 +193,7 @@ def _label_item(item, gripper, objects, keys, sampled, backend, protocol, thread
         "object_names": np.asarray([o.name for o in objects]),
         "object_hashes": np.asarray([o.hash for o in objects]),
         "object_ids": np.arange(item.object_start, item.object_end, dtype=np.int64),
-        "object_mass": np.asarray([o.mass for o in objects], np.float32),
+        "object_mass": np.asarray([s.model.body_mass[s.object_body] for s in scenes], np.float32),
         "object_com": np.asarray([o.com for o in objects], np.float32).reshape(-1, 3),
         "surface_points": np.stack([np.asarray(o.surface_points, np.float32) for o in objects]),
         "surface_normals": np.stack([np.asarray(o.surface_normals, np.float32) for o in objects]),

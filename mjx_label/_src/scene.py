@@ -11,7 +11,8 @@ Layout (world frame = the gripper base frame at the start, DESIGN.md: +Z approac
 - `object`: a free body whose frame is the object's centre of mass (`obj.com`); its convex parts are
   mesh geoms offset by `-obj.com` (contype=1, conaffinity=2, so they touch the gripper, whose geoms
   have contype=2, conaffinity=1, and never each other); mass and full inertia from the object at the
-  body frame (explicit inertial). A grasp `T_obj_grasp` puts the object frame at `inverse(grasp)`
+  body frame (explicit inertial), raised to `SceneOptions.min_object_mass` for a lighter object
+  (`simulated_mass`). A grasp `T_obj_grasp` puts the object frame at `inverse(grasp)`
   in the world (`place`).
 - no floor; gravity 0 (the protocol sets gravity itself when it needs it).
 """
@@ -66,6 +67,14 @@ class SceneOptions:
         (0.9, 0.95) the clamped contacts stayed soft enough for the C engine to squeeze held
         objects out at the start of the shake where MJX kept them (a 400 Hz timestep, which lifts
         the clamp, fixed that too at 1.6x the steps).
+      min_object_mass: kg; a lighter object is simulated at this mass (its density raised, so the
+        inertia scales with it and the shape's mass distribution is kept). At ACRONYM's 150 kg/m^3
+        the small procedural objects weigh 3-25 g with inertias down to 3e-7 kg m^2: against
+        ~20 N of pad force, both engines' contact dynamics there are numerical (MuJoCo C
+        squeezed such objects out of grasps MJX held, and float32 MJX diverged on them:
+        BUILD_NOTES.md, gx-5); grasp evaluations in MuJoCo commonly fix the mass (0.2 kg in
+        NVIDIA's settings, REFERENCE.md). Heavier objects keep their own mass, so a grasp still
+        fails on an object too heavy for its grip.
       weld_solref: (timeconst, dampratio) of the hand-to-mocap weld; 0.008 s = 2 timesteps, the
         stiffest MuJoCo accepts at 250 Hz without clamping.
       weld_solimp: impedance of the weld, close to 1 so it holds under contact loads.
@@ -84,6 +93,7 @@ class SceneOptions:
     object_condim: int = 4
     object_solref: tuple[float, float] = (0.008, 1.0)
     object_solimp: tuple[float, float, float, float, float] = (0.95, 0.99, 0.001, 0.5, 2.0)
+    min_object_mass: float = 0.05
     weld_solref: tuple[float, float] = (0.008, 1.0)
     weld_solimp: tuple[float, float, float, float, float] = (0.99, 0.999, 0.001, 0.5, 2.0)
     prefix: str = "gripper/"
@@ -139,6 +149,14 @@ class Scene:
         return mujoco.MjData(self.model)
 
 
+def simulated_mass(obj, options: SceneOptions | None = None) -> tuple[float, np.ndarray]:
+    """(mass kg, inertia about the COM (3, 3) kg m^2) that the scene gives `obj`: its own, or both
+    scaled up to `options.min_object_mass` for a lighter object."""
+    opt = options or SceneOptions()
+    scale = max(1.0, float(opt.min_object_mass) / float(obj.mass))
+    return float(obj.mass) * scale, np.asarray(obj.inertia, dtype=np.float64) * scale
+
+
 def build_scene(gripper, obj, options: SceneOptions | None = None) -> Scene:
     """The scene of `gripper` (a `procgrip.Gripper`) and `obj` (an `mjx_label.Object`)."""
     opt = options or SceneOptions()
@@ -174,9 +192,9 @@ def build_scene(gripper, obj, options: SceneOptions | None = None) -> Scene:
     com = np.asarray(obj.com, dtype=np.float64)
     body = spec.worldbody.add_body(name="object", pos=com.tolist())
     body.add_freejoint(name="object_free")
-    inertia = np.asarray(obj.inertia, dtype=np.float64)
+    mass, inertia = simulated_mass(obj, opt)
     body.explicitinertial = True
-    body.mass = float(obj.mass)
+    body.mass = mass
     body.ipos = [0.0, 0.0, 0.0]
     body.fullinertia = [
         inertia[0, 0],

@@ -26,7 +26,8 @@ Members (N grasps, M objects in the chunk, S finger sides, P = `NUM_SURFACE_POIN
   object_names         (M,) str           `Object.name`
   object_hashes        (M,) str           `Object.hash` (content hash of the mesh)
   object_ids           (M,) int64         index of each object in the run's object list
-  object_mass          (M,) float32       kg
+  object_mass          (M,) float32       kg, as simulated (`scene.simulated_mass`: the object's own,
+                                          or the protocol's minimum for a lighter one)
   object_com           (M, 3) float32     object frame, m
   surface_points       (M, P, 3) float32  object frame, m (training point clouds)
   surface_normals      (M, P, 3) float32  outward unit normals
