@@ -11,7 +11,10 @@ warm-up call per configuration; results to <out>/bench_sample.json and a Markdow
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):
 host preparation (checks, outlier filter, resampling: numpy/scipy), the jitted core (experts,
 discriminator, top-k; to `block_until_ready`) and the host-side result filter, so a latency above
-target says which stage to work on.
+target says which stage to work on. The core is split further (`core_parts_seconds`): the
+generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
+moe candidate count, and the generator's conditioning alone (its PointNet++ pass and gripper MLP,
+computed once per call before the reverse chain).
 """
 
 from __future__ import annotations
@@ -26,7 +29,7 @@ import jax
 import numpy as np
 
 import gxjax
-from gxjax._src import models
+from gxjax._src import experts, models
 from gxjax._src import sample as sample_mod
 from gxjax._src.sample import Model
 from gxjax._src.train import TrainConfig
@@ -62,6 +65,41 @@ def stages(model, cloud, n: int, planner: str, repeats: int) -> dict:
     return {k: float(np.median(v)) for k, v in times.items()}
 
 
+def _median_call(fn, repeats: int) -> float:
+    jax.block_until_ready(fn(0))  # compile
+    times = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(r + 1))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def core_parts(model, cloud, n: int, repeats: int) -> dict:
+    """Median seconds of the core's parts, each jitted alone on the same inputs (module docstring)."""
+    cfg, params = model.config, model.params
+    one = sample_mod._prepare(model, cloud, DESCRIPTOR, jax.random.key(0))
+    pts = jax.numpy.asarray(one.cloud)[None]
+    desc = jax.numpy.asarray(one.descriptor)[None]
+    fam = jax.numpy.zeros(1, jax.numpy.int32)
+    gen = jax.jit(lambda k: models.generate(params, cfg, pts, desc, fam, k, n))
+    box = jax.jit(lambda k: experts.obb_candidates(pts[0] + 0.0 * k, desc[0]))
+    poses = jax.block_until_ready(gen(jax.random.key(0)))
+    n_box = int(jax.block_until_ready(box(0.0))[0].shape[0])
+    cand = jax.numpy.concatenate([poses, poses[:, : max(1, n_box)]], axis=1)[:, : n + n_box]
+    disc = jax.jit(lambda k: models.score(params, cfg, pts + 0.0 * k, desc, fam, cand))
+    denoiser = models.Denoiser(cfg)
+    enc = jax.jit(lambda k: denoiser.apply(params["generator"], pts + 0.0 * k, desc, fam,
+                                           method=models.Denoiser.condition))
+    return {
+        "generator": _median_call(lambda r: gen(jax.random.key(r)), repeats),
+        "obb_expert": _median_call(lambda r: box(float(r)), repeats),
+        "discriminator": _median_call(lambda r: disc(float(r)), repeats),
+        "discriminator_candidates": n + n_box,
+        "generator_condition": _median_call(lambda r: enc(float(r)), repeats),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments.bench_sample", description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=None, help="a training workdir (default: random weights)")
@@ -94,6 +132,8 @@ def main(argv: list[str] | None = None) -> int:
                          "grasps_per_second": n / median, "device": str(jax.devices()[0].device_kind),
                          "model": model.source, "points": model.num_points,
                          "stages_seconds": stages(model, cloud, n, planner, args.repeats)})
+            if planner == "moe":
+                rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats)
             print(json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_sample.json").write_text(json.dumps({"host": platform.node(), "results": rows}, indent=1) + "\n")

@@ -47,6 +47,17 @@ def test_rectangle_recovers_yaw_and_extents(yaw_deg):
     np.testing.assert_allclose(R[:, 2], [0, 0, 1], atol=1e-6)
 
 
+@pytest.mark.parametrize("n", [1, 2, 3, 51, 256, 2048])
+def test_percentile_range_equals_numpy_quantile(n):
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=(4, n)).astype(np.float32)
+    x[1] = np.round(x[1], 1)  # ties
+    lo, hi = experts._percentile_range(jnp.asarray(x))
+    want_lo, want_hi = np.quantile(x.astype(np.float64), np.array(experts.PERCENTILES) / 100.0, axis=-1)
+    np.testing.assert_allclose(np.asarray(lo), want_lo, atol=1e-6)
+    np.testing.assert_allclose(np.asarray(hi), want_hi, atol=1e-6)
+
+
 def test_rectangle_ignores_a_few_outliers():
     p = box_cloud((0.12, 0.06, 0.08), 30.0)
     p[:20] = np.array([0.5, 0.5, 0.5], np.float32)  # 0.7% of the points, far away: below the 2%
