@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # One device-tool call that measures the pending GPU figures (issues 3, 4 and 5), ~9.5 minutes:
-#   run(command="bash tools/gpu_benchmarks.sh", carry=[".whl"], timeout_s=600)
+#   run(command="bash tools/gpu_benchmarks.sh", carry=[".devsite"], timeout_s=600)  # tools/pack_device_site.sh
 # Each step has its own time limit, so one that hangs or runs long does not cost the others;
 # everything lands under $OUT (the log, one JSON folder per benchmark).
 set -o pipefail
