@@ -44,14 +44,16 @@ def _franka_urdf():
 # ---- every shipped gripper ----------------------------------------------------------------------
 def test_names():
     shipped = {"franka_panda", "wsg_50", "xarm_gripper", "robosuite_panda", "robosuite_rethink"}
-    assert set(NAMES) >= shipped | {"robotiq_2f85"}
+    assert set(NAMES) >= shipped | {"robotiq_2f85", "fourier_right_hand"}
 
 
 @pytest.mark.parametrize("name", PARAMS)
 def test_imports_with_conventions(name):
     g = _gripper(name)
-    assert g.name == name and g.family == CONFIGS[name].family and g.symmetric
-    assert g.family in ("parallel_2f", "revolute_2f")  # the shipped set: slide jaws and linkages
+    assert g.name == name and g.family == CONFIGS[name].family
+    # the shipped set: slide jaws and linkages (symmetric about Z), and the five-finger hand
+    assert g.family in ("parallel_2f", "revolute_2f", "other")
+    assert g.symmetric == (g.family in ("parallel_2f", "revolute_2f"))
     model = g.model()
     assert model.body(1).name == "base" and model.body_parentid[1] == 0 and model.body_jntnum[1] == 0
     assert np.allclose(model.body_pos[1], 0) and np.allclose(model.body_quat[1], [1, 0, 0, 0])
@@ -139,7 +141,8 @@ def test_descriptor_plausible(name):
     assert 0.02 <= g.stroke <= 0.25
     assert ext_half[0] < ext_open[0]
     assert 0.0 < ctr_open[2] < g.depth <= 0.3
-    assert abs(ctr_open[0]) < 2e-3  # symmetric hands: the box is centred on the closing axis
+    if g.symmetric:  # symmetric hands: the box is centred on the closing axis
+        assert abs(ctr_open[0]) < 2e-3
     lo, hi = np.asarray(g.bbox)
     assert np.all(hi - lo > 0) and np.max(hi - lo) < 0.5
 
@@ -157,6 +160,39 @@ def test_franka_open_box():
 def test_two_franka_sources_agree():
     a, b = _gripper("franka_panda"), _gripper("robosuite_panda")
     assert np.allclose(a.open_box[0], b.open_box[0], atol=0.003)
+
+
+@needs_robosuite
+def test_fourier_hand_thumb_against_fingers():
+    """The five-finger Fourier hand: one thumb pad on +X against the four fingertips on -X (the
+    candidate sampler's thumb mode), a human-sized opening in front of the palm, one actuator
+    driving all 11 joints, and closing brings the thumb and the fingertips together along X."""
+    from mjx_label._src.candidates import grasp_mode
+
+    g = _gripper("fourier_right_hand")
+    assert g.family == "other" and not g.symmetric and len(g.joints) == 11 and g.actuators == ("close",)
+    sides = dict(zip(g.pad_geoms, g.pad_sides))
+    assert sides.pop("R_thumb_distal_link_col") == 1
+    assert set(sides) == {f"R_{f}_intermediate_link_col" for f in ("index", "middle", "ring", "pinky")}
+    assert set(sides.values()) == {-1} and grasp_mode(g) == "thumb"
+    ext, ctr = g.open_box
+    assert 0.06 <= ext[0] <= 0.12 and np.all(ext[1:] >= 0.01), ext  # opening 6-12 cm
+    assert 0.06 < ctr[2] < g.depth, ctr  # the box sits in front of the palm, below the fingertips
+    model = g.model()
+    pads = np.array([model.geom(p).id for p in g.pad_geoms])
+    thumb = np.asarray(g.pad_sides) > 0
+
+    def gap(s):  # thumb pad centre X minus the fingertips' mean centre X
+        x = geometry.forward(model, g.joint_qpos_indices(model), g.q(s)).geom_xpos[pads, 0]
+        return x[thumb].mean() - x[~thumb].mean()
+
+    gaps = [gap(s) for s in np.linspace(0.0, 1.0, 11)]
+    assert np.all(np.diff(gaps) < 0) and gaps[0] > 0.08 and gaps[-1] < 0.03, gaps
+    # one leader: the closed posture is the config's, every finger curls and the thumb flexes
+    q_open, q_closed = dict(zip(g.joints, g.open)), dict(zip(g.joints, g.closed))
+    for joint in g.joints:
+        if joint != "R_thumb_proximal_yaw_joint":  # held, turned to oppose the fingers
+            assert q_closed[joint] > q_open[joint], joint
 
 
 # ---- the importer's pieces ------------------------------------------------------------------------
@@ -529,8 +565,13 @@ def test_points_in_the_open_box_are_free_and_between_the_fingers(name):
         assert not inside.any(), (geom, int(inside.sum()))
     pads = np.array([model.geom(p).id for p in g.pad_geoms])
     sides = np.asarray(g.pad_sides)
-    left = geometry.geoms_aabb(model, data, pads[sides < 0])
-    right = geometry.geoms_aabb(model, data, pads[sides > 0])
-    assert np.all(points[:, 0] > left[1, 0] - 1e-6) and np.all(points[:, 0] < right[0, 0] + 1e-6)
+    if g.symmetric:  # flat pads facing each other: the box lies between their AABBs
+        left = geometry.geoms_aabb(model, data, pads[sides < 0])
+        right = geometry.geoms_aabb(model, data, pads[sides > 0])
+        assert np.all(points[:, 0] > left[1, 0] - 1e-6) and np.all(points[:, 0] < right[0, 0] + 1e-6)
+    else:  # tilted fingertips (the hand): their AABB corners reach past the box outside its Y-Z
+        # slab, so the box lies between the pads' centres (the freedom check above is the exact one)
+        x = data.geom_xpos[pads, 0]
+        assert np.all(points[:, 0] > x[sides < 0].max()) and np.all(points[:, 0] < x[sides > 0].min())
     span = geometry.geoms_aabb(model, data, pads)
     assert np.all(points[:, 1:] >= span[0, 1:] - 1e-6) and np.all(points[:, 1:] <= span[1, 1:] + 1e-6)

@@ -24,6 +24,44 @@ from procgrip._src.real.config import RealGripperConfig
 
 Z_MINUS_90 = (float(np.cos(-np.pi / 4)), 0.0, 0.0, float(np.sin(-np.pi / 4)))  # asset +Y -> base +X
 
+
+def _affine_couplings(leader, open_, closed, followers):
+    """(follower, leader, ratio, offset) couplings that move each follower linearly from its `open_`
+    to its `closed` value while the leader does (ratio 0: a joint held at one value)."""
+    span = closed[leader] - open_[leader]
+    out = []
+    for j in followers:
+        ratio = (closed[j] - open_[j]) / span
+        out.append((j, leader, float(ratio), float(open_[j] - ratio * open_[leader])))
+    return tuple(out)
+
+
+# Fourier right hand (robosuite): 11 hinges, one leader. The asset's world frame has the fingers
+# along -Z, the palm facing -X and the fingers spread along Y (index +Y); the thumb sits at the
+# wrist end of the palm. Base frame: +Z = the palm normal tilted 20 degrees towards the fingers
+# (the line from the fingertips to the thumb tip in the open hand is the closing axis +X, the
+# thumb on +X), Y = asset Y: a 110-degree turn about Y; the origin stays at the asset's wrist.
+FOURIER_LEADER = "R_index_proximal_joint"
+FOURIER_FINGERS = ("index", "middle", "ring", "pinky")
+FOURIER_OPEN = {
+    **{f"R_{f}_proximal_joint": 0.85 for f in FOURIER_FINGERS},
+    **{f"R_{f}_intermediate_joint": 0.2 for f in FOURIER_FINGERS},
+    "R_thumb_proximal_yaw_joint": 1.65,
+    "R_thumb_proximal_pitch_joint": 0.0,
+    "R_thumb_distal_joint": 0.0,
+}
+FOURIER_CLOSED = {
+    **{f"R_{f}_proximal_joint": 1.45 for f in FOURIER_FINGERS},
+    **{f"R_{f}_intermediate_joint": 0.55 for f in FOURIER_FINGERS},
+    "R_thumb_proximal_yaw_joint": 1.65,
+    "R_thumb_proximal_pitch_joint": 0.6,
+    "R_thumb_distal_joint": 0.3,
+}
+FOURIER_TILT = np.deg2rad(20.0)
+FOURIER_QUAT = (
+    float(np.cos((np.pi / 2 + FOURIER_TILT) / 2)), 0.0, float(np.sin((np.pi / 2 + FOURIER_TILT) / 2)), 0.0
+)  # asset -> base: 110 degrees about Y (asset -X, the palm normal, -> base +Z tilted 20 degrees)
+
 CONFIGS: dict[str, RealGripperConfig] = {
     c.name: c
     for c in (
@@ -149,6 +187,45 @@ CONFIGS: dict[str, RealGripperConfig] = {
             "(file missing from the wheel) is dropped, the soft tendon couplings are replaced by "
             "exact parallel-linkage equalities (inner knuckles follow the drive, the inner fingers "
             "counter-rotate so the pads stay parallel). Pads: the fingerpad boxes.",
+        ),
+        RealGripperConfig(
+            name="fourier_right_hand",
+            family="other",
+            asset=("robosuite", "models/assets/grippers/fourier_right_hand.xml"),
+            format="mjcf",
+            angle="radian",
+            open={FOURIER_LEADER: FOURIER_OPEN[FOURIER_LEADER]},
+            closed={FOURIER_LEADER: FOURIER_CLOSED[FOURIER_LEADER]},
+            couplings=_affine_couplings(
+                FOURIER_LEADER, FOURIER_OPEN, FOURIER_CLOSED, [j for j in FOURIER_OPEN if j != FOURIER_LEADER]
+            ),
+            quat=FOURIER_QUAT,
+            pad_geoms=(
+                "R_thumb_distal_link_col",
+                *(f"R_{f}_intermediate_link_col" for f in FOURIER_FINGERS),
+            ),
+            # The only non-convex collision mesh is the thumb's base link (vol/hull 0.50), at the
+            # palm's face behind the thumb, 6 cm short of where the sampler puts objects: one hull
+            # (its 7 CoACD parts would be 7 more MJX geoms and 10 s of CoACD on a cold cache).
+            convex_threshold=0.45,
+            force_limit=2.0,
+            kp=65.0,
+            damping=1.0,
+            follower_damping=0.05,
+            notes="robosuite's Fourier right hand (five fingers, 11 hinges; the fingers' intermediate "
+            "links are their fingertips). One closing actuator on R_index_proximal_joint; the other ten "
+            "joints follow it through affine couplings (follower = ratio * leader + offset) that take "
+            "every joint from its open to its closed value; the thumb yaw is held at 1.65 rad (ratio 0), "
+            "turned to oppose the index and middle fingers. Open: fingers bent 0.85 rad at the knuckle and "
+            "0.2 rad at the middle joint (fingertips standing in front of the palm), thumb straight; "
+            "closed: knuckles 1.45, middle joints 0.55, thumb pitch 0.6 and distal 0.3 rad, so the thumb "
+            "tip and the fingertips converge in front of the palm (they meet at s = 0.87 with nothing in "
+            "between). Frame: +Z the palm normal tilted 20 degrees towards the fingers (the fingertips "
+            "and the thumb tip face each other along X), thumb on +X, origin at the asset's wrist. "
+            "Pads: the thumb's distal link (+X) and the four fingertips (-X), so the sampler uses its "
+            "thumb mode. The leader's torque limit (2 N m) squeezes about 12 N between thumb and fingers "
+            "(virtual work: the pads close about 0.17 m per leader radian). The asset gives every link "
+            "0.5 kg; kept as is.",
         ),
     )
 }

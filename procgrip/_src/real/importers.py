@@ -477,13 +477,20 @@ def _trajectory(spec, config: RealGripperConfig, what: str):
     available = _joint_names(spec)
     _check_joints(config, available, what)
     couplings = _joint_couplings(spec)
-    for follower, leader, ratio in config.couplings:
+    for coupling in config.couplings:
+        # (follower, leader, ratio) or (follower, leader, ratio, offset): follower = offset + ratio * leader
+        if len(coupling) not in (3, 4):
+            raise GripperError(
+                f"{what}: a coupling is (follower, leader, ratio[, offset]), got {tuple(coupling)!r}"
+            )
+        follower, leader, ratio = coupling[:3]
+        offset = float(coupling[3]) if len(coupling) == 4 else 0.0
         for j in (follower, leader):
             if j not in available:
                 raise GripperError(f"{what}: coupling names no joint {j!r}; joints: {sorted(available)}")
         if follower not in couplings:
-            build.couple_joints(spec, follower, leader, float(ratio))
-            couplings[follower] = (leader, np.array([0.0, float(ratio), 0.0, 0.0, 0.0]))
+            build.couple_joints(spec, follower, leader, float(ratio), offset)
+            couplings[follower] = (leader, np.array([offset, float(ratio), 0.0, 0.0, 0.0]))
     q_open, q_closed = dict(config.open), dict(config.closed)
     for _ in range(len(couplings) + 1):  # followers of followers
         for follower, (leader, coef) in couplings.items():
@@ -752,7 +759,7 @@ def assemble(
             open=q_open,
             closed=q_closed,
             pad_geoms=sorted(pad_names),
-            symmetric=config.family != "revolute_3f",
+            symmetric=config.family in ("parallel_2f", "revolute_2f"),  # a half turn about Z maps it onto itself
             params=_params(config, decomposed),
             source=source,
         )
