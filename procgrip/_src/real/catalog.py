@@ -38,9 +38,11 @@ def _affine_couplings(leader, open_, closed, followers):
 
 # Fourier right hand (robosuite): 11 hinges, one leader. The asset's world frame has the fingers
 # along -Z, the palm facing -X and the fingers spread along Y (index +Y); the thumb sits at the
-# wrist end of the palm. Base frame: +Z = the palm normal tilted 20 degrees towards the fingers
-# (the line from the fingertips to the thumb tip in the open hand is the closing axis +X, the
-# thumb on +X), Y = asset Y: a 110-degree turn about Y; the origin stays at the asset's wrist.
+# wrist end of the palm. Base frame: +Z = the palm normal tilted 20 degrees towards the fingers,
+# so that the open fingertips and thumb tip face each other along +X (untilted, the long thumb's
+# tip stands above the fingertips: at this open posture their Z ranges miss each other by 1 cm,
+# and no posture searched left more than 3 mm of overlap at a 5 cm opening), thumb on +X;
+# Y = asset Y: a 110-degree turn about Y. The origin stays at the asset's wrist (its mount flange).
 FOURIER_LEADER = "R_index_proximal_joint"
 FOURIER_FINGERS = ("index", "middle", "ring", "pinky")
 FOURIER_OPEN = {
@@ -205,8 +207,8 @@ CONFIGS: dict[str, RealGripperConfig] = {
                 *(f"R_{f}_intermediate_link_col" for f in FOURIER_FINGERS),
             ),
             # The only non-convex collision mesh is the thumb's base link (vol/hull 0.50), at the
-            # palm's face behind the thumb, 6 cm short of where the sampler puts objects: one hull
-            # (its 7 CoACD parts would be 7 more MJX geoms and 10 s of CoACD on a cold cache).
+            # palm's face, 6 cm below the open box's floor: one hull (its 7 CoACD parts would be
+            # 7 more MJX geoms and 10 s of CoACD on a cold cache).
             convex_threshold=0.45,
             force_limit=2.0,
             kp=65.0,
@@ -224,8 +226,9 @@ CONFIGS: dict[str, RealGripperConfig] = {
             "and the thumb tip face each other along X), thumb on +X, origin at the asset's wrist. "
             "Pads: the thumb's distal link (+X) and the four fingertips (-X), so the sampler uses its "
             "thumb mode. The leader's torque limit (2 N m) squeezes about 12 N between thumb and fingers "
-            "(virtual work: the pads close about 0.17 m per leader radian). The asset gives every link "
-            "0.5 kg; kept as is.",
+            "(the pads close about 0.17 m per leader radian; 11.7 N per side measured on a centred box "
+            "at the end of closing); kp saturates it 0.03 rad before the target, damping = torque / "
+            "2 rad/s. The asset gives every link 0.5 kg; kept as is.",
         ),
     )
 }

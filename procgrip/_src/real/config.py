@@ -29,8 +29,10 @@ class RealGripperConfig:
         (URDF mimic joints, asset equality constraints, `couplings`) may be left out: their values
         follow from the coupling. Listed coupled joints are checked against it.
       actuated: the joints that get a closing actuator (ctrl = s); default: the first joint of `open`.
-      couplings: (follower, leader, ratio) triples: follower = ratio * leader, added as equality
-        constraints where the asset has none for that follower.
+      couplings: (follower, leader, ratio) or (follower, leader, ratio, offset): follower = offset +
+        ratio * leader (offset 0 for a triple), added as equality constraints where the asset has
+        none for that follower. The offset lets a hand's joints move between any open and closed
+        values with one leader (ratio 0 holds a joint at `offset`).
       pos, quat: pose of the asset's root frame in our base frame (wxyz). Our frame: origin at the
         mount flange, +Z the approach (wrist -> fingertips), +X the closing direction.
       pad_bodies: bodies whose collision geoms are the finger pads (used for the swept volume).
@@ -71,7 +73,7 @@ class RealGripperConfig:
     format: str = "auto"
     root: str | None = None
     actuated: tuple[str, ...] = ()
-    couplings: tuple[tuple[str, str, float], ...] = ()
+    couplings: tuple[tuple, ...] = ()  # (follower, leader, ratio[, offset])
     pos: tuple[float, float, float] = (0.0, 0.0, 0.0)
     quat: tuple[float, float, float, float] = (1.0, 0.0, 0.0, 0.0)
     pad_bodies: tuple[str, ...] = ()

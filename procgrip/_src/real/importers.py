@@ -759,7 +759,7 @@ def assemble(
             open=q_open,
             closed=q_closed,
             pad_geoms=sorted(pad_names),
-            symmetric=config.family in ("parallel_2f", "revolute_2f"),  # a half turn about Z maps it onto itself
+            symmetric=config.family in ("parallel_2f", "revolute_2f"),  # a half turn about Z: the same hand
             params=_params(config, decomposed),
             source=source,
         )
