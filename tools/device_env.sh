@@ -17,5 +17,4 @@ fi
 export PYTHONPATH=/tmp/site:$PWD PYTHONUNBUFFERED=1 MUJOCO_GL=disable
 # compiled XLA programs survive between calls on the same warm machine
 export JAX_COMPILATION_CACHE_DIR=/tmp/jax_cache JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS=5
-# CoACD results carried in .devcache/ (tools/pack_device_cache.sh) or made there
-if [ -d .devcache ]; then export PROCGRIP_CACHE=$PWD/.devcache; else export PROCGRIP_CACHE=/tmp/procgrip_cache; fi
+export PROCGRIP_CACHE=/tmp/procgrip_cache

@@ -1,8 +1,9 @@
 #!/usr/bin/env bash
 # One device-tool call (~9.5 minutes) that labels training data on the GPU host's cores and trains
 # the small preset on it, then exports the model:
-#   bash tools/pack_device_site.sh && bash tools/pack_device_cache.sh   # once, on the build machine
-#   run(command="bash tools/gpu_train.sh", carry=[".devsite", ".devcache"], timeout_s=600)
+#   bash tools/pack_device_site.sh   # once, on the build machine
+#   run(command="bash tools/gpu_train.sh", carry=[".devsite"], timeout_s=600)
+# (procedural objects need no CoACD: their pieces are the generator's convex parts)
 # Labels come from the C backend on the host's 16 cores with candidate sampling in 4 worker
 # processes: the fifth session measured MJX on the H100 at ~180 labelled grasps/s, and C runs
 # ~50-65 rollouts/s per core, so the host's CPUs out-label its GPU for this protocol (measured
