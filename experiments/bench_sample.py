@@ -86,7 +86,8 @@ def core_parts(model, cloud, n: int, repeats: int) -> dict:
     box = jax.jit(lambda k: experts.obb_candidates(pts[0] + 0.0 * k, desc[0]))
     poses = jax.block_until_ready(gen(jax.random.key(0)))
     n_box = int(jax.block_until_ready(box(0.0))[0].shape[0])
-    cand = jax.numpy.concatenate([poses, poses[:, : max(1, n_box)]], axis=1)[:, : n + n_box]
+    # as many candidates as the moe core scores (the generator's n plus the box expert's n_box)
+    cand = jax.numpy.tile(poses, (1, -(-(n + n_box) // n), 1, 1))[:, : n + n_box]
     disc = jax.jit(lambda k: models.score(params, cfg, pts + 0.0 * k, desc, fam, cand))
     denoiser = models.Denoiser(cfg)
     enc = jax.jit(lambda k: denoiser.apply(params["generator"], pts + 0.0 * k, desc, fam,

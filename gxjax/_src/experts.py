@@ -60,23 +60,24 @@ def up_frame(gravity) -> jax.Array:
     return jnp.stack([e1, e2, up], axis=1)
 
 
-def _percentile_range(x: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """The `PERCENTILES` of x (..., P) along its last axis, as `jnp.quantile`'s linear method gives
-    them, from the order statistics next to each percentile: `lax.top_k` of the few smallest and
-    largest values instead of a full sort (the footprint search takes 2 x 131 percentile ranges of
-    P points per call; on the CPU the sort cost 15.5 ms against 1.4 ms for 45 x 2048 values)."""
+def _lower_quantile(x: jax.Array, q: float) -> jax.Array:
+    """`jnp.quantile(x, q, axis=-1)` (linear method) for q <= 0.5, from the order statistics next to
+    it: `lax.top_k` of the few smallest values instead of a full sort."""
     n = x.shape[-1]
-    values = []
-    for q, x_signed in ((PERCENTILES[0], x), (PERCENTILES[1], -x)):
-        # the q-th percentile of x from below is the (100 - q)-th of -x from below: same code
-        pos = (min(q, 100.0 - q) / 100.0) * (n - 1)
-        lower = int(np.floor(pos))
-        upper = min(lower + 1, n - 1)
-        smallest = -lax.top_k(-x_signed, upper + 1)[0]  # ascending order statistics 0..upper
-        a, b = smallest[..., lower], smallest[..., upper]
-        v = a + (pos - lower) * (b - a)
-        values.append(v if x_signed is x else -v)
-    return values[0], values[1]
+    pos = q * (n - 1)
+    lower = int(np.floor(pos))
+    upper = min(lower + 1, n - 1)
+    smallest = -lax.top_k(-x, upper + 1)[0]  # ascending order statistics 0..upper
+    a, b = smallest[..., lower], smallest[..., upper]
+    return a + (pos - lower) * (b - a)
+
+
+def _percentile_range(x: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The `PERCENTILES` of x (..., P) along its last axis, as `jnp.quantile` gives them. The
+    footprint search takes 2 x 131 percentile ranges of P points per call, and a full sort per row
+    cost 15.5 ms against 1.4 ms for these order statistics (45 x 2,048 values, this CPU)."""
+    lo, hi = PERCENTILES[0] / 100.0, PERCENTILES[1] / 100.0
+    return _lower_quantile(x, lo), -_lower_quantile(-x, 1.0 - hi)
 
 
 def min_area_rectangle(xy: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
