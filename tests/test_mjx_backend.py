@@ -161,6 +161,21 @@ def test_objects_with_more_pieces_than_the_template_are_refused(gripper, compile
         label_grasps(gripper, mug, centred, **MJX)
 
 
+def test_object_fields_for_a_hand_whose_first_meshes_are_visual():
+    """The Fourier hand's first meshes are visual only (MJX keeps no convex data for them): the
+    object's convex pieces must take the type of the template's own object mesh."""
+    try:
+        hand = procgrip.real_gripper("fourier_right_hand")
+    except procgrip.GripperError as err:  # robosuite's assets are not installed
+        pytest.skip(str(err))
+    template = mjx_backend.template_model(hand, SHORT, max_pieces=1)
+    assert template.model._impl.mesh_convex[0] is None  # the case this guards
+    box = mjx_label.load_object("procedural", 0)
+    fields = mjx_backend.object_fields(template, mjx_label.build_scene(hand, box, SHORT.scene_options()))
+    (piece,) = fields["object_convex"]
+    assert type(piece) is type(template.model._impl.mesh_convex[int(template.object_meshes[0])])
+
+
 def test_label_run_on_mjx_compiles_once_per_gripper(tmp_path, gripper, compiled):
     objects = [mjx_label.load_object("procedural", i) for i in (0, 2, 3)]
     summary = mjx_label.label_run(

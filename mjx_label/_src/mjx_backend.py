@@ -200,7 +200,8 @@ def object_fields(template: Template, scene: Scene) -> dict:
     geom_pos = np.asarray(tm.geom_pos, dtype=np.float32).copy()
     geom_quat = np.asarray(tm.geom_quat, dtype=np.float32).copy()
     geom_rbound = np.asarray(tm.geom_rbound, dtype=np.float32).copy()
-    mesh_type = type(template.model._impl.mesh_convex[0])
+    # the template's own object mesh: a gripper's first meshes may be visual only (no convex data)
+    mesh_type = type(template.model._impl.mesh_convex[int(template.object_meshes[0])])
     convex = []
     pieces = [
         np.asarray(p, dtype=np.float64)[np.asarray(vm, dtype=bool)]
