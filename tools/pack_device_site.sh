@@ -4,11 +4,16 @@
 # then run(command="source tools/device_env.sh && ...", carry=[".devsite"]).
 # A device call carries at most 64 MiB with the repo (12 MB); the wheels' zip compression leaves
 # the mujoco library nearly raw, xz halves it, which leaves room for label shards or checkpoints.
-# Needs .whl/ from ../shared/tools/device_wheels.sh plus the pins the device image lacks (see
-# tools/device_env.sh); the device has Python 3.12 on x86-64.
+# The wheels come from ../shared/tools/device_wheels.sh (fetched here when .whl/ has no mujoco
+# wheel) with the pins the device image lacks; the device has Python 3.12 on x86-64 and already
+# holds jax, numpy, scipy, lxml, absl-py, etils and tqdm.
 set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
-ls .whl/*.whl > /dev/null
+if ! ls .whl/mujoco-3.17.0-*.whl > /dev/null 2>&1; then
+  bash ../shared/tools/device_wheels.sh jaxlie==1.5.0 jax-dataclasses==1.6.3 tyro==1.0.17 docstring-parser \
+    typeguard tensorboardX==2.6.5 rtree embreex manifold3d==3.5.5 coacd==1.0.14 yourdfpy==0.0.60 > /dev/null
+  rm -f .whl/etils-* .whl/absl_py-* .whl/pyopengl-* .whl/glfw-*  # in the image, or never used there
+fi
 site=$(mktemp -d)
 trap 'rm -rf "$site"' EXIT
 python3 -m pip install -q --no-deps --no-index --no-compile --target "$site" --python-version 3.12 \
