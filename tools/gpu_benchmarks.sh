@@ -7,14 +7,7 @@ set -o pipefail
 source tools/device_env.sh || exit 1
 OUT=${OUT:-out/gpu}
 mkdir -p "$OUT"
-log="$OUT/all.log"
-step() {  # step SECONDS NAME COMMAND...
-  local limit=$1 name=$2
-  shift 2
-  echo "== $name ($(date -u +%H:%M:%S), limit ${limit}s)" | tee -a "$log"
-  timeout "$limit" "$@" 2>&1 | grep -v "^$\|warp" | tail -n 25 | tee -a "$log"
-  echo "== $name: rc ${PIPESTATUS[0]}" | tee -a "$log"
-}
+source tools/device_steps.sh
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv;
   python3 -c "import jax, mujoco; print(jax.__version__, jax.devices(), mujoco.__version__)"'
 # issue 3: MJX labelling throughput with the shared-model rollout (fifth session before it: 175

@@ -6,23 +6,16 @@
 # (procedural objects need no CoACD: their pieces are the generator's convex parts)
 # Labels come from the C backend on the host's 16 cores with candidate sampling in 4 worker
 # processes: the fifth session measured MJX on the H100 at ~180 labelled grasps/s, and C runs
-# ~50-65 rollouts/s per core, so the host's CPUs out-label its GPU for this protocol (measured
-# again by tools/gpu_benchmarks.sh's label_c step). Each step has its own time limit; a cut-off
-# labelling run leaves its finished shards, and training uses whatever is there. Results under
-# $OUT: the exported model (model/), the label summary and the training metrics.
+# 33-53 rollouts/s per core on the 2-core build machines, so the host's CPUs should out-label its
+# GPU for this protocol (measured by tools/gpu_benchmarks.sh's label_c step). Each step has its
+# own time limit; a cut-off labelling run leaves its finished shards, and training uses whatever
+# is there. Results under $OUT: the exported model (model/), the label summary, training metrics.
 set -o pipefail
 # LOCAL=1: a smoke run on the build machine (its own venv, no device packages)
 [ -n "${LOCAL:-}" ] || source tools/device_env.sh || exit 1
 OUT=${OUT:-out/gpu_train}
 mkdir -p "$OUT"
-log="$OUT/all.log"
-step() {  # step SECONDS NAME COMMAND...
-  local limit=$1 name=$2
-  shift 2
-  echo "== $name ($(date -u +%H:%M:%S), limit ${limit}s)" | tee -a "$log"
-  timeout "$limit" "$@" 2>&1 | grep -v "^$\|warp" | tail -n 25 | tee -a "$log"
-  echo "== $name: rc ${PIPESTATUS[0]}" | tee -a "$log"
-}
+source tools/device_steps.sh
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv; nproc'
 # 25 procedural grippers (10/10/5) x 48 procedural objects x 200 candidates = 240k labelled grasps
 # (sizes overridable for a smoke run on the build machine: GRIPPERS=3 OBJECTS=4 GRASPS=20 PRESET=ci)

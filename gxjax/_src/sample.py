@@ -283,7 +283,7 @@ def sample(
     collision_free = None
     if scene_points is not None:
         collision_free = _collision_free(poses, gripper, gripper_points, scene_points, points, collision_threshold,
-                                         np.random.default_rng([int(w) for w in one.seed] + [7]))
+                                         one.seed)
     return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
 
 
@@ -390,7 +390,7 @@ def sample_batch(
         free = None
         if scenes[i] is not None:
             free = _collision_free(poses[i], grips[i], grip_points[i], scenes[i], clouds[i], collision_threshold,
-                                   np.random.default_rng([int(w) for w in p.seed] + [7]))
+                                   p.seed)
         out.append(_grasps(poses[i], logits[i], expert[i], p.opening, threshold, free))
     return out
 
@@ -405,8 +405,10 @@ def _per_pair(value, b: int, name: str) -> list:
     return values
 
 
-def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, rng) -> jax.Array:
-    """(K,) bool: no gripper point of a grasp within `threshold` of the scene (target removed)."""
+def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, seed) -> jax.Array:
+    """(K,) bool: no gripper point of a grasp within `threshold` of the scene (target removed);
+    `seed` is the call's `_Prepared.seed`, from which the scene subsample is drawn."""
+    rng = np.random.default_rng([int(w) for w in seed] + [7])
     if gripper_points is None:
         if not hasattr(gripper, "surface_points"):
             raise ValueError("the scene filter needs gripper_points (M, 3) when the gripper is a raw descriptor")
