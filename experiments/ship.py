@@ -19,19 +19,48 @@ from pathlib import Path
 import gxjax
 
 
+def _partial_entries(folder: Path) -> list[dict]:
+    """Entries for a label run cut off before its summary (a time-limited job): what its
+    manifest*.json files record of the shards that did finish, marked "complete": False."""
+    out = []
+    for path in sorted(folder.glob("manifest*.json")):
+        m = json.loads(path.read_text())
+        shards = [s for s in m.get("shards", []) if s.get("status") == "labelled"]
+        grasps = sum(s["grasps"] for s in shards)
+        out.append({
+            "folder": str(folder),
+            "summary": None,
+            "manifest": path.name,
+            "complete": False,
+            "protocol": m.get("protocol_version"),
+            "backend": m.get("backend"),
+            "grippers": len({s["gripper"] for s in shards}),
+            "shards": len(shards),
+            "total_grasps": grasps,
+            "positive_rate": sum(s["positives"] for s in shards) / grasps if grasps else None,
+        })
+    return out
+
+
 def data_manifest(data_dirs) -> list[dict]:
-    """One entry per label folder: what `label_run` recorded in its summary*.json."""
+    """One entry per label folder: what `label_run` recorded in its summary*.json, or, for a run cut
+    off before it wrote one, what its manifest*.json says of the finished shards."""
     out = []
     for folder in map(Path, data_dirs):
         summaries = sorted(folder.glob("summary*.json"))
         if not summaries:
-            raise FileNotFoundError(f"{folder} has no summary.json: not a complete label_run folder")
+            partial = _partial_entries(folder)
+            if not partial:
+                raise FileNotFoundError(f"{folder} has neither summary.json nor manifest.json: not a label_run folder")
+            out += partial
+            continue
         for path in summaries:
             s = json.loads(path.read_text())
             cfg = s.get("config", {})
             out.append({
                 "folder": str(folder),
                 "summary": path.name,
+                "complete": True,
                 "protocol": cfg.get("protocol_version"),
                 "backend": s.get("backend"),
                 "device": s.get("device"),
@@ -86,8 +115,9 @@ def main(argv: list[str] | None = None) -> dict:
     ]
     for d in info["data"]:
         rate = d["positive_rate"]
-        lines.append(f"| {Path(d['folder']).name} | {d['protocol']} | {d['backend']} | {d['grippers']} | "
-                     f"{d['objects']} | {d['total_grasps']} | {rate if rate is None else f'{rate:.3f}'} |")
+        name = Path(d["folder"]).name + ("" if d["complete"] else f" (cut off: {d['shards']} shards)")
+        lines.append(f"| {name} | {d['protocol']} | {d['backend']} | {d['grippers']} | "
+                     f"{d.get('objects', '?')} | {d['total_grasps']} | {rate if rate is None else f'{rate:.3f}'} |")
     if info["last_eval"]:
         lines += ["", "Last evaluation on the held-out objects: `" + json.dumps(info["last_eval"]) + "`"]
     (args.out / "MANIFEST.md").write_text("\n".join(ln for ln in lines if ln is not None) + "\n")

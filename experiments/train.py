@@ -22,10 +22,12 @@ from typing import Literal
 
 import tyro
 
+from gxjax._src.diffusion import TRANSLATION_SCHEDULES
 from gxjax._src.encoders import GRIPPER_ENCODINGS
 
 # tyro turns a Literal into choices; built from the registry so a new encoding needs no CLI edit
 Encoding = Literal[GRIPPER_ENCODINGS]  # type: ignore[valid-type]
+TranslationSchedule = Literal[TRANSLATION_SCHEDULES]  # type: ignore[valid-type]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,6 +55,8 @@ class Args:
     """Train (and evaluate) only on the pairs of these gripper names (default: every gripper)."""
     encoding: Encoding | None = None
     """Gripper encoding of both networks (default: the preset's, swept_volume)."""
+    translation_schedule: TranslationSchedule | None = None
+    """The generator's translation noise schedule (default: the preset's; gxjax.diffusion)."""
     distributed: bool = False
     """Call jax.distributed.initialize() first (several processes or hosts)."""
     coordinator: str | None = None
@@ -67,13 +71,20 @@ class Args:
 
 
 def config_of(args: Args):
-    """The `TrainConfig` of the command line: the preset with --steps, --seed, --encoding, --grippers."""
+    """The `TrainConfig` of the command line: the preset with --steps, --seed, --encoding,
+    --translation-schedule, --grippers."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(args.preset)
     overrides = {k: v for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None}
+    model = cfg.model
     if args.encoding is not None:
-        overrides["model"] = dataclasses.replace(cfg.model, gripper_encoding=args.encoding)
+        model = dataclasses.replace(model, gripper_encoding=args.encoding)
+    if args.translation_schedule is not None:
+        model = dataclasses.replace(
+            model, diffusion=dataclasses.replace(model.diffusion, translation_schedule=args.translation_schedule))
+    if model != cfg.model:
+        overrides["model"] = model
     if args.grippers is not None:
         overrides["data"] = dataclasses.replace(cfg.data, grippers=args.grippers)
     return dataclasses.replace(cfg, **overrides)

@@ -47,6 +47,16 @@ def test_schedule_closed_forms():
     np.testing.assert_array_equal(SCHED.posterior_variance[0], 0.0)
 
 
+def test_cosine_translation_schedule_reaches_pure_noise():
+    sched = dm.schedules(dm.DiffusionConfig(translation_schedule="cosine"))
+    # translation now follows the rotation's schedule, so x_T is N(0, I) on all six dims, as sampling assumes
+    np.testing.assert_array_equal(sched.betas[:, :3], SCHED.betas[:, 3:])
+    assert sched.alphas_cumprod[-1, 0] < 1e-5
+    np.testing.assert_allclose(sched.posterior_mean_coef1[0], 1.0, rtol=1e-6)
+    with np.testing.assert_raises_regex(ValueError, "translation_schedule"):
+        dm.DiffusionConfig(translation_schedule="linear")
+
+
 def test_q_sample_statistics():
     n, t = 100_000, 7
     x0 = jnp.array([0.5, -0.3, 0.1, 0.8, -0.6, 0.2])

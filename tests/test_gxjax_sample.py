@@ -195,6 +195,25 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     assert f"| {mjx_label.PROTOCOL_VERSION} | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
 
 
+def test_ship_describes_a_label_run_cut_off_before_its_summary(ci_model_dir, tmp_path):
+    """A time-limited labelling job killed mid-run leaves finished shards and no summary.json; its
+    model still ships, with the folder marked incomplete and counted from the shard manifest."""
+    import shutil
+
+    from experiments import ship
+
+    (data_dir,) = json.loads((ci_model_dir / "config.json").read_text())["data_dirs"]
+    (full,) = ship.data_manifest([data_dir])
+    cut = shutil.copytree(data_dir, tmp_path / "cut")
+    (cut / "summary.json").unlink()
+    (partial,) = ship.data_manifest([cut])
+    assert full["complete"] and not partial["complete"]
+    assert partial["total_grasps"] == full["total_grasps"] and partial["protocol"] == full["protocol"]
+    assert abs(partial["positive_rate"] - full["positive_rate"]) < 1e-9
+    with pytest.raises(FileNotFoundError, match="neither summary.json nor manifest.json"):
+        ship.data_manifest([tmp_path])
+
+
 def test_shipped_model_loads_and_samples():
     shipped = gxjax.load()
     assert shipped.source.endswith("weights/default") and shipped.step > 0

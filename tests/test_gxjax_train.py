@@ -217,6 +217,9 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
     box = config_of(tyro.cli(Args, args=[*base, "--workdir", "x", "--encoding", "open_box", "--grippers", REVOLUTE]))
     assert box.model.gripper_encoding == "open_box" and box.data.grippers == (REVOLUTE,)
     assert dataclasses.replace(box.model, gripper_encoding="swept_volume") == TrainConfig.ci().model
+    cosine = config_of(tyro.cli(Args, args=[*base, "--workdir", "x", "--translation-schedule", "cosine"]))
+    assert cosine.model.diffusion.translation_schedule == "cosine"
+    assert cosine.model.diffusion.num_steps == TrainConfig.ci().model.diffusion.num_steps
     only = main([*base, "--workdir", str(tmp_path / "only"), "--grippers", REVOLUTE])
     record = json.loads((tmp_path / "only" / "config.json").read_text())
     assert record["train"]["data"]["grippers"] == [REVOLUTE] and only["init_from"] is None

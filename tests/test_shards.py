@@ -196,6 +196,14 @@ def test_changed_config_is_redone(tmp_path, grippers, objects):
     assert read_shard(next(out.glob("*.npz")))["meta"]["seed"] == 5
 
 
+def test_work_list_reaches_every_gripper_first(grippers):
+    """A job cut off after len(grippers) items has labelled every gripper (on the first objects)."""
+    items = run_mod.work_list(grippers, 5, 2)
+    assert len(items) == 3 * len(grippers) and len({i.file for i in items}) == len(items)
+    assert {i.gripper_index for i in items[: len(grippers)]} == set(range(len(grippers)))
+    assert all(i.object_start == 0 for i in items[: len(grippers)])
+
+
 def test_work_list_split_by_process(monkeypatch, tmp_path, grippers, objects):
     import jax
 

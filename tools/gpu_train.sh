@@ -9,7 +9,8 @@
 # 33-53 rollouts/s per core on the 2-core build machines, so the host's CPUs should out-label its
 # GPU for this protocol (measured by tools/gpu_benchmarks.sh's label_c step). Each step has its
 # own time limit; a cut-off labelling run leaves its finished shards, and training uses whatever
-# is there. Results under $OUT: the exported model (model/), the label summary, training metrics.
+# is there. Results under $OUT: the exported models (model_<schedule>/), the label summary, training
+# metrics (run_<schedule>/).
 set -o pipefail
 # LOCAL=1: a smoke run on the build machine (its own venv, no device packages)
 [ -n "${LOCAL:-}" ] || source tools/device_env.sh || exit 1
@@ -19,12 +20,22 @@ source tools/device_steps.sh
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv; nproc'
 # 25 procedural grippers (10/10/5) x 48 procedural objects x 200 candidates = 240k labelled grasps
 # (sizes overridable for a smoke run on the build machine: GRIPPERS=3 OBJECTS=4 GRASPS=20 PRESET=ci)
-step 270 label python3 -m experiments.label --grippers "${GRIPPERS:-25}" --objects "${OBJECTS:-48}" \
-  --grasps "${GRASPS:-200}" --backend c --threads "${THREADS:-12}" --sample-workers "${SAMPLERS:-4}" \
-  --out /tmp/labels_train
+# A warm machine keeps /tmp between calls: a second call reuses the first one's labels (a cut-off
+# run's too: its shards cover every gripper on the first objects, and ship marks the folder so).
+if ! ls /tmp/labels_train/*.npz > /dev/null 2>&1; then
+  step "${LABEL_S:-270}" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" --objects "${OBJECTS:-48}" \
+    --grasps "${GRASPS:-200}" --backend c --threads "${THREADS:-12}" --sample-workers "${SAMPLERS:-4}" \
+    --out /tmp/labels_train
+fi
 cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
-step 270 train python3 -m experiments.train --preset "${PRESET:-small}" --data /tmp/labels_train \
-  --workdir /tmp/run_small --no-progress --data-workers "${DATA_WORKERS:-8}"
-cp /tmp/run_small/metrics.jsonl /tmp/run_small/config.json "$OUT/" 2>/dev/null
-step 40 ship python3 -m experiments.ship --workdir /tmp/run_small --out "$OUT/model" \
-  --note "tools/gpu_train.sh: small preset on one GPU, C-labelled procedural data (gx-5)"
+# One model per translation noise schedule (SCHEDULES="cosine scaled_linear": gxjax.diffusion), each
+# exported to $OUT/model_<schedule>
+for sched in ${SCHEDULES:-cosine}; do
+  step "${TRAIN_S:-270}" "train_$sched" python3 -m experiments.train --preset "${PRESET:-small}" \
+    --data /tmp/labels_train --workdir "/tmp/run_$sched" --no-progress --data-workers "${DATA_WORKERS:-8}" \
+    --translation-schedule "$sched"
+  mkdir -p "$OUT/run_$sched"
+  cp "/tmp/run_$sched/metrics.jsonl" "/tmp/run_$sched/config.json" "$OUT/run_$sched/" 2>/dev/null
+  step 40 "ship_$sched" python3 -m experiments.ship --workdir "/tmp/run_$sched" --out "$OUT/model_$sched" \
+    --note "tools/gpu_train.sh: ${PRESET:-small} preset, $sched translation schedule, one GPU, C-labelled procedural data (gx-5)"
+done

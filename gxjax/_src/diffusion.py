@@ -6,9 +6,12 @@ shared/REFERENCE.md "Generator"): dims 0:3 of the pose vector (translation * kap
 timestep per sample drive both. Sampling visits every training step, T-1 ... 0 (diffusers'
 "leading" spacing with as many inference steps as training steps).
 
-Quirk kept on purpose: with T = 20 the translation schedule ends at alpha_bar = 0.863, so training
-never shows pure noise on translation, yet sampling starts from N(0, I) on all six dims. Changing
-this would not reproduce the official models' behaviour.
+The official schedule has a quirk: with T = 20 the translation schedule ends at alpha_bar = 0.863,
+so training never shows the network translation noise above 0.37 (in kappa units), yet sampling
+starts from N(0, I) on all six dims. `DiffusionConfig.translation_schedule="cosine"` gives
+translation the rotation's cosine schedule instead, which ends at alpha_bar = 6e-6 (pure noise at
+T, as sampling assumes). The dataclass default stays the official one, so a model saved before the
+field existed loads with the schedule it was trained with; the training presets choose.
 """
 
 from __future__ import annotations
@@ -25,6 +28,7 @@ from flax import struct
 # Dims [0, _SPLIT) are translation, [_SPLIT, 6) rotation.
 _SPLIT = 3
 _DIM = 6
+TRANSLATION_SCHEDULES = ("scaled_linear", "cosine")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +41,8 @@ class DiffusionConfig:
       cosine_s: offset s of the rotation cosine schedule (Nichol & Dhariwal).
       max_beta: cap on the cosine schedule's betas (its last beta would otherwise be 1).
       clip_x0: predicted x0 is clamped to [-clip_x0, clip_x0] in every dim while sampling.
+      translation_schedule: "scaled_linear" (official: beta_start..beta_end) or "cosine" (the
+        rotation's schedule on translation too: reaches pure noise at T).
     """
 
     num_steps: int = 20
@@ -45,6 +51,14 @@ class DiffusionConfig:
     cosine_s: float = 0.008
     max_beta: float = 0.999
     clip_x0: float = 1.0
+    translation_schedule: str = "scaled_linear"
+
+    def __post_init__(self):
+        if self.translation_schedule not in TRANSLATION_SCHEDULES:
+            raise ValueError(f"unknown translation_schedule {self.translation_schedule!r}; "
+                             f"choose from {TRANSLATION_SCHEDULES}")
+        if self.num_steps < 2:
+            raise ValueError(f"num_steps must be >= 2, got {self.num_steps}")
 
 
 @struct.dataclass
@@ -90,7 +104,8 @@ def schedules(cfg: DiffusionConfig) -> Schedule:
     float64 matters: in float32, 1 - (1 - 1e-4) carries a 6e-4 relative error, which would make
     the t = 0 posterior coefficient on x0 visibly differ from 1.
     """
-    betas = np.stack([_scaled_linear_betas(cfg), _cosine_betas(cfg)], axis=-1)  # (T, 2)
+    translation = _cosine_betas(cfg) if cfg.translation_schedule == "cosine" else _scaled_linear_betas(cfg)
+    betas = np.stack([translation, _cosine_betas(cfg)], axis=-1)  # (T, 2)
     alphas = 1.0 - betas
     abar = np.cumprod(alphas, axis=0)
     abar_prev = np.concatenate([np.ones((1, 2)), abar[:-1]], axis=0)

@@ -1,7 +1,7 @@
 """The labelling job: (gripper x object chunk) work items -> shards, a manifest and a summary.
 
-Work list: for gripper g (index gi in `grippers`) and the object chunk [start, end) of `objects`
-(chunks of `objects_per_shard`), one item, one shard `g{gi:04d}_{name}_o{start:05d}-{end:05d}.npz`.
+Work list (object chunk by object chunk, every gripper on each): for gripper g (index gi in
+`grippers`) and the object chunk [start, end) of `objects` (chunks of `objects_per_shard`), one item, one shard `g{gi:04d}_{name}_o{start:05d}-{end:05d}.npz`.
 Each (gripper, object) pair is sampled with the key `fold_in(fold_in(key(seed), gi), oi)`, so a
 pair's grasps depend only on the seed and the two indices (not on chunking, order or resumption).
 
@@ -47,12 +47,17 @@ class WorkItem:
 
 
 def work_list(grippers, num_objects: int, objects_per_shard: int) -> list[WorkItem]:
-    """All (gripper, object chunk) items, gripper-major, in a fixed order."""
+    """All (gripper, object chunk) items, object-chunk-major, in a fixed order.
+
+    Chunk-major so that a job cut off by a time limit has labelled every gripper on its first
+    objects (training wants all the embodiments more than all the objects), not every object for
+    its first grippers. The order changes neither the shards nor their keys, so resumption works
+    across orders."""
     if objects_per_shard < 1:
         raise ValueError(f"objects_per_shard must be >= 1, got {objects_per_shard}")
     items = []
-    for gi, g in enumerate(grippers):
-        for start in range(0, num_objects, objects_per_shard):
+    for start in range(0, num_objects, objects_per_shard):
+        for gi, g in enumerate(grippers):
             end = min(start + objects_per_shard, num_objects)
             items.append(WorkItem(gi, start, end, f"g{gi:04d}_{g.name}_o{start:05d}-{end:05d}.npz"))
     return items
