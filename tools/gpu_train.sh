@@ -28,6 +28,19 @@ if ! ls /tmp/labels_train/*.npz > /dev/null 2>&1; then
     --out /tmp/labels_train
 fi
 cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
+# DTR_DATA=<carried label folder of one gripper> (e.g. .devdata/labels_dtr, labelled on the build
+# machine: franka_panda's assets come from pybullet_data, which the device lacks): the zero-shot
+# table's single-gripper baseline, same preset, exported to $OUT/model_dtr
+# (before the schedules: a second call trains the baseline first)
+if [ -n "${DTR_DATA:-}" ]; then
+  step "${TRAIN_S:-270}" train_dtr python3 -m experiments.train --preset "${PRESET:-small}" --data "$DTR_DATA" \
+    --workdir /tmp/run_dtr --no-progress --data-workers "${DATA_WORKERS:-8}" --translation-schedule "${DTR_SCHEDULE:-cosine}"
+  mkdir -p "$OUT/run_dtr"
+  cp /tmp/run_dtr/metrics.jsonl /tmp/run_dtr/config.json "$OUT/run_dtr/" 2>/dev/null
+  step 40 ship_dtr python3 -m experiments.ship --workdir /tmp/run_dtr --out "$OUT/model_dtr" \
+    --note "tools/gpu_train.sh: DTR baseline, ${PRESET:-small} preset, one GPU, C-labelled ($DTR_DATA)"
+fi
+
 # One model per translation noise schedule (SCHEDULES="cosine scaled_linear": gxjax.diffusion), each
 # exported to $OUT/model_<schedule>
 for sched in ${SCHEDULES:-cosine}; do
