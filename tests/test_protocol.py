@@ -90,6 +90,17 @@ def test_too_heavy_slips(gripper, box_factory, centred):
     assert labels.time_held[0] < Protocol().duration - Protocol().close_time
 
 
+def test_a_rollout_that_blows_up_counts_as_diverged(gripper, box_factory, centred):
+    """MuJoCo C resets an unstable simulation to qpos0 and carries on, which would end finite and
+    look like a dropped object; the C backend must report it as diverged (non-finite), like MJX."""
+    protocol = Protocol(tug_g=1e8)  # a tug no contact can hold: QACC overflows during the tugs
+    scene = build_scene(gripper, box_factory(BOX), protocol.scene_options())
+    out = c_backend.simulate(scene, centred, protocol, threads=1)
+    assert np.isnan(out["slip_translation"]).all() and np.isnan(out["final_relative_pose"]).all()
+    assert not out["success"].any()
+    assert mjx_label._src.shards.diverged([True], out["slip_translation"], out["slip_rotation"]).all()
+
+
 def test_unknown_backend_is_refused(gripper, box_factory, centred):
     with pytest.raises(ValueError, match="unknown backend"):
         label_grasps(gripper, box_factory(BOX), centred, backend="isaac")

@@ -122,6 +122,12 @@ def simulate(
                 nstep=protocol.nstep,
             )
             rel = relative_pose(states[:, :, hq : hq + 7], states[:, :, oq : oq + 7], com)
+            # MuJoCo C answers an unstable step ("Nan, Inf or huge value in QACC") by resetting the
+            # data to qpos0 and going on, so a blown-up rollout ends finite, its clock restarted,
+            # with the object wherever qpos0 puts it. Its outcome says nothing about the grasp: make
+            # it non-finite, as MJX's blow-ups are, so it counts as diverged and training skips it.
+            restarted = np.any(np.diff(states[:, :, 0], axis=1) <= 0, axis=1)
+            rel[restarted] = np.nan
             trans, rot = slip(rel[:, ref_step : ref_step + 1], rel[:, ref_step:], com)
             out_of = (trans > protocol.max_slip_translation) | (rot > protocol.max_slip_rotation)
             first = np.where(out_of.any(1), out_of.argmax(1), out_of.shape[1])
