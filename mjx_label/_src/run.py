@@ -1,7 +1,8 @@
 """The labelling job: (gripper x object chunk) work items -> shards, a manifest and a summary.
 
 Work list (object chunk by object chunk, every gripper on each): for gripper g (index gi in
-`grippers`) and the object chunk [start, end) of `objects` (chunks of `objects_per_shard`), one item, one shard `g{gi:04d}_{name}_o{start:05d}-{end:05d}.npz`.
+`grippers`) and the object chunk [start, end) of `objects` (chunks of `objects_per_shard`), one
+item, one shard `g{gi:04d}_{name}_o{start:05d}-{end:05d}.npz`.
 Each (gripper, object) pair is sampled with the key `fold_in(fold_in(key(seed), gi), oi)`, so a
 pair's grasps depend only on the seed and the two indices (not on chunking, order or resumption).
 
