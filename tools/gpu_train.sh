@@ -32,7 +32,7 @@ cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
 # machine: franka_panda's assets come from pybullet_data, which the device lacks): the zero-shot
 # table's single-gripper baseline, same preset, exported to $OUT/model_dtr. Make it with
 #   python -m experiments.label --grippers 0 --real franka_panda --objects 48 --grasps 200 --backend c \
-#     --out .devdata/labels_dtr     # ~5 min on 2 cores, 1.3 MB; then carry=[".devsite", ".devdata"]
+#     --out .devdata/labels_dtr     # ~5 min on 2 cores, 3.9 MB; then carry=[".devsite", ".devdata"]
 # (before the schedules: a second call trains the baseline first)
 if [ -n "${DTR_DATA:-}" ]; then
   step "${TRAIN_S:-270}" train_dtr python3 -m experiments.train --preset "${PRESET:-small}" --data "$DTR_DATA" \
