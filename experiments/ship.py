@@ -21,12 +21,13 @@ import gxjax
 
 def _partial_entries(folder: Path) -> list[dict]:
     """Entries for a label run cut off before its summary (a time-limited job): what its
-    manifest*.json files record of the shards that did finish, marked "complete": False."""
+    manifest*.json files record of the shards that did finish (labelled or resumed: the
+    manifest's own running counts), marked "complete": False."""
     out = []
     for path in sorted(folder.glob("manifest*.json")):
         m = json.loads(path.read_text())
-        shards = [s for s in m.get("shards", []) if s.get("status") == "labelled"]
-        grasps = sum(s["grasps"] for s in shards)
+        counts = m["counts"]
+        grasps = counts["grasps"]
         out.append({
             "folder": str(folder),
             "summary": None,
@@ -34,10 +35,10 @@ def _partial_entries(folder: Path) -> list[dict]:
             "complete": False,
             "protocol": m.get("protocol_version"),
             "backend": m.get("backend"),
-            "grippers": len({s["gripper"] for s in shards}),
-            "shards": len(shards),
+            "grippers": len({s["gripper"] for s in m["shards"]}),
+            "shards": counts["shards_done"],
             "total_grasps": grasps,
-            "positive_rate": sum(s["positives"] for s in shards) / grasps if grasps else None,
+            "positive_rate": counts["positives"] / grasps if grasps else None,
         })
     return out
 

@@ -104,8 +104,9 @@ def schedules(cfg: DiffusionConfig) -> Schedule:
     float64 matters: in float32, 1 - (1 - 1e-4) carries a 6e-4 relative error, which would make
     the t = 0 posterior coefficient on x0 visibly differ from 1.
     """
-    translation = _cosine_betas(cfg) if cfg.translation_schedule == "cosine" else _scaled_linear_betas(cfg)
-    betas = np.stack([translation, _cosine_betas(cfg)], axis=-1)  # (T, 2)
+    rotation = _cosine_betas(cfg)
+    translation = rotation if cfg.translation_schedule == "cosine" else _scaled_linear_betas(cfg)
+    betas = np.stack([translation, rotation], axis=-1)  # (T, 2)
     alphas = 1.0 - betas
     abar = np.cumprod(alphas, axis=0)
     abar_prev = np.concatenate([np.ones((1, 2)), abar[:-1]], axis=0)
