@@ -28,6 +28,17 @@ if ! ls /tmp/labels_train/*.npz > /dev/null 2>&1; then
     --out /tmp/labels_train
 fi
 cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
+# train_and_ship NAME DATA SCHEDULE NOTE: one model from DATA into /tmp/run_NAME, its metrics to
+# $OUT/run_NAME, the export to $OUT/model_NAME
+train_and_ship() {
+  local name=$1 data=$2 sched=$3 note=$4
+  step "${TRAIN_S:-270}" "train_$name" python3 -m experiments.train --preset "${PRESET:-small}" --data "$data" \
+    --workdir "/tmp/run_$name" --no-progress --data-workers "${DATA_WORKERS:-8}" --translation-schedule "$sched"
+  mkdir -p "$OUT/run_$name"
+  cp "/tmp/run_$name/metrics.jsonl" "/tmp/run_$name/config.json" "$OUT/run_$name/" 2>/dev/null
+  step 40 "ship_$name" python3 -m experiments.ship --workdir "/tmp/run_$name" --out "$OUT/model_$name" \
+    --note "tools/gpu_train.sh: ${PRESET:-small} preset, $sched translation schedule, one GPU, $note"
+}
 # DTR_DATA=<carried label folder of one gripper> (e.g. .devdata/labels_dtr, labelled on the build
 # machine: franka_panda's assets come from pybullet_data, which the device lacks): the zero-shot
 # table's single-gripper baseline, same preset, exported to $OUT/model_dtr. Make it with
@@ -35,22 +46,11 @@ cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
 #     --out .devdata/labels_dtr     # ~5 min on 2 cores, 3.9 MB; then carry=[".devsite", ".devdata"]
 # (before the schedules: a second call trains the baseline first)
 if [ -n "${DTR_DATA:-}" ]; then
-  step "${TRAIN_S:-270}" train_dtr python3 -m experiments.train --preset "${PRESET:-small}" --data "$DTR_DATA" \
-    --workdir /tmp/run_dtr --no-progress --data-workers "${DATA_WORKERS:-8}" --translation-schedule "${DTR_SCHEDULE:-cosine}"
-  mkdir -p "$OUT/run_dtr"
-  cp /tmp/run_dtr/metrics.jsonl /tmp/run_dtr/config.json "$OUT/run_dtr/" 2>/dev/null
-  step 40 ship_dtr python3 -m experiments.ship --workdir /tmp/run_dtr --out "$OUT/model_dtr" \
-    --note "tools/gpu_train.sh: DTR baseline, ${PRESET:-small} preset, one GPU, C-labelled ($DTR_DATA)"
+  train_and_ship dtr "$DTR_DATA" "${DTR_SCHEDULE:-cosine}" "DTR baseline, C-labelled ($DTR_DATA)"
 fi
 
 # One model per translation noise schedule (SCHEDULES="cosine scaled_linear": gxjax.diffusion), each
 # exported to $OUT/model_<schedule>
 for sched in ${SCHEDULES:-cosine}; do
-  step "${TRAIN_S:-270}" "train_$sched" python3 -m experiments.train --preset "${PRESET:-small}" \
-    --data /tmp/labels_train --workdir "/tmp/run_$sched" --no-progress --data-workers "${DATA_WORKERS:-8}" \
-    --translation-schedule "$sched"
-  mkdir -p "$OUT/run_$sched"
-  cp "/tmp/run_$sched/metrics.jsonl" "/tmp/run_$sched/config.json" "$OUT/run_$sched/" 2>/dev/null
-  step 40 "ship_$sched" python3 -m experiments.ship --workdir "/tmp/run_$sched" --out "$OUT/model_$sched" \
-    --note "tools/gpu_train.sh: ${PRESET:-small} preset, $sched translation schedule, one GPU, C-labelled procedural data (gx-5)"
+  train_and_ship "$sched" /tmp/labels_train "$sched" "C-labelled procedural data (gx-5)"
 done
