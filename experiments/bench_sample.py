@@ -14,7 +14,8 @@ discriminator, top-k; to `block_until_ready`) and the host-side result filter, s
 target says which stage to work on. The core is split further (`core_parts_seconds`): the
 generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
 moe candidate count, and the generator's conditioning alone (its PointNet++ pass and gripper MLP,
-computed once per call before the reverse chain).
+computed once per call before the reverse chain), and the encoder's first farthest-point-sampling
+level alone at a few loop unrolls.
 """
 
 from __future__ import annotations
@@ -29,11 +30,12 @@ import jax
 import numpy as np
 
 import gxjax
-from gxjax._src import experts, models
+from gxjax._src import encoders, experts, models
 from gxjax._src import sample as sample_mod
 from gxjax._src.sample import Model
 from gxjax._src.train import TrainConfig
 
+FPS_UNROLLS = (1, 8, 32)
 DESCRIPTOR = np.array([0.08, 0.02, 0.02, 0.0, 0.0, 0.1, 0.04, 0.02, 0.02, 0.0, 0.0, 0.1], np.float32)
 
 
@@ -92,13 +94,19 @@ def core_parts(model, cloud, n: int, repeats: int) -> dict:
     denoiser = models.Denoiser(cfg)
     enc = jax.jit(lambda k: denoiser.apply(params["generator"], pts + 0.0 * k, desc, fam,
                                            method=models.Denoiser.condition))
-    return {
+    parts = {
         "generator": _median_call(lambda r: gen(jax.random.key(r)), repeats),
         "obb_expert": _median_call(lambda r: box(float(r)), repeats),
         "discriminator": _median_call(lambda r: disc(float(r)), repeats),
         "discriminator_candidates": n + n_box,
         "generator_condition": _median_call(lambda r: enc(float(r)), repeats),
     }
+    # the encoder's first FPS level alone, by loop unroll: a GPU pays per loop iteration
+    for unroll in FPS_UNROLLS:
+        fps = jax.jit(lambda k, u=unroll: encoders.farthest_point_sample(pts + 0.0 * k, cfg.pointnet.num_centroids[0],
+                                                                        unroll=u))
+        parts[f"fps_unroll{unroll}"] = _median_call(lambda r, f=fps: f(float(r)), repeats)
+    return parts
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -2,10 +2,30 @@
 
 from __future__ import annotations
 
-import numpy as np
-import pytest
+import os
+import shutil
+import tempfile
 
-import mjx_label
+# One persistent XLA cache for the whole run, set before anything imports jax: the two pytest-xdist
+# workers, the subprocesses they start and the many `train()` calls that build fresh jitted closures
+# compile the same ci-sized programs over and over (the ci networks' init alone takes 7 s of XLA CPU
+# compile). The workers inherit the directory from the controller's environment; a fresh one per run,
+# so a test never sees programs compiled by older code.
+if "GXJAX_TEST_XLA_CACHE" not in os.environ:
+    os.environ["GXJAX_TEST_XLA_CACHE"] = tempfile.mkdtemp(prefix="gxjax-tests-xla-")
+    os.environ["GXJAX_TEST_XLA_CACHE_OWNER"] = str(os.getpid())
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["GXJAX_TEST_XLA_CACHE"])
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+
+import numpy as np  # noqa: E402
+import pytest  # noqa: E402
+
+import mjx_label  # noqa: E402
+
+
+def pytest_unconfigure(config):
+    if os.environ.get("GXJAX_TEST_XLA_CACHE_OWNER") == str(os.getpid()):
+        shutil.rmtree(os.environ["GXJAX_TEST_XLA_CACHE"], ignore_errors=True)
 
 
 @pytest.fixture(scope="module")

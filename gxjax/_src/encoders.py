@@ -41,7 +41,7 @@ def _is_concrete(*xs) -> bool:
 # Sampling and grouping
 
 
-def farthest_point_sample(points, num: int, valid=None):
+def farthest_point_sample(points, num: int, valid=None, unroll: int = 1):
     """Farthest point sampling with fixed shapes.
 
     Args:
@@ -49,6 +49,8 @@ def farthest_point_sample(points, num: int, valid=None):
       num: number of points to pick (static).
       valid: (B, N) bool or None (all valid). Invalid (padding) points are never picked while a
         valid one exists; a cloud with no valid point at all is sampled as if every point were valid.
+      unroll: picks per iteration of the compiled loop (static; the same result for any value). A
+        GPU pays a fixed cost per loop iteration, which can dominate FPS's tiny per-pick work.
 
     Returns:
       (B, num) int32 indices into N. The first pick is the first valid point (index 0 without
@@ -80,7 +82,7 @@ def farthest_point_sample(points, num: int, valid=None):
         nxt = jnp.argmax(dist, axis=-1).astype(jnp.int32)
         return idx.at[:, i].set(nxt), dist, nxt
 
-    idx, _, _ = lax.fori_loop(1, num, body, (idx, dist, start))
+    idx, _, _ = lax.fori_loop(1, num, body, (idx, dist, start), unroll=max(1, min(int(unroll), num - 1)))
     return idx
 
 
