@@ -120,16 +120,25 @@ def find_inputs(data_dirs) -> list[InputShard]:
 
 
 # ---- the checkpoint ------------------------------------------------------------------------------
+# ModelConfig fields that do not change parameter shapes
+_SHAPELESS = ("diffusion", "hard_fraction")
+
+
 def _plain(x):
     return json.loads(json.dumps(x, default=str))
 
 
 def checkpoint_step(workdir: Path, preset: str):
-    """(TrainConfig of `preset`, the latest checkpoint step) of the run in `workdir`, without loading
-    it. Raises OnPolicyError when there is no run or checkpoint, or the preset's networks are not
-    the ones the run trained (config.json records them)."""
+    """(TrainConfig of `preset` with the run's own model config, the latest checkpoint step) of the run
+    in `workdir`, without loading it. Raises OnPolicyError when there is no run or checkpoint, or the
+    preset's networks are not the ones the run trained (config.json records them).
+
+    Only the networks must match the preset: settings that leave the parameters' shapes alone (the
+    diffusion schedules and steps, hard mining) are the run's, so a run trained with
+    `--translation-schedule cosine` samples with the cosine schedule it learnt."""
     import orbax.checkpoint as ocp
 
+    from gxjax._src.sample import _model_config
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(preset)
@@ -137,12 +146,16 @@ def checkpoint_step(workdir: Path, preset: str):
     if not config.is_file():
         raise OnPolicyError(f"no checkpoint in {workdir}: no config.json (train a run there first: "
                             "python -m experiments.train --workdir ...)")
-    trained = json.loads(config.read_text())["train"]["model"]
-    if trained != _plain(dataclasses.asdict(cfg.model)):
-        match = [p for p in ("ci", "small", "full")
-                 if _plain(dataclasses.asdict(TrainConfig.preset(p).model)) == trained]
+    trained = _model_config(json.loads(config.read_text())["train"]["model"])
+
+    def networks(model) -> dict:
+        return {k: v for k, v in _plain(dataclasses.asdict(model)).items() if k not in _SHAPELESS}
+
+    if networks(trained) != networks(cfg.model):
+        match = [p for p in ("ci", "small", "full") if networks(TrainConfig.preset(p).model) == networks(trained)]
         hint = f"it was trained with --preset {match[0]}" if match else "its networks match no preset"
         raise OnPolicyError(f"--preset {preset} does not match the checkpoint's shapes in {workdir}: {hint}")
+    cfg = dataclasses.replace(cfg, model=trained)
     if not (workdir / "checkpoints").is_dir():
         raise OnPolicyError(f"no checkpoint in {workdir}: no checkpoints/ folder")
     manager = ocp.CheckpointManager(workdir / "checkpoints")

@@ -169,3 +169,22 @@ def test_clear_errors(data, run, tmp_path):
         onpolicy.main(_argv([labels], run, tmp_path / "o2", "--preset", "small"))  # the last --preset wins
     with pytest.raises(SystemExit, match="no train-split objects"):
         onpolicy.main(_argv([test_only], run, tmp_path / "o3"))
+
+
+def test_samples_with_the_runs_own_schedule(run, tmp_path):
+    """A run trained with the cosine translation schedule generates with it: --preset names the
+    networks (shapes), not the diffusion settings the checkpoint learnt."""
+    from pathlib import Path
+
+    cosine = tmp_path / "cosine_run"
+    shutil.copytree(run, cosine)
+    record = json.loads((cosine / "config.json").read_text())
+    record["train"]["model"]["diffusion"]["translation_schedule"] = "cosine"
+    (cosine / "config.json").write_text(json.dumps(record))
+    cfg, step = onpolicy.checkpoint_step(Path(cosine), "ci")
+    assert cfg.model.diffusion.translation_schedule == "cosine" and step == 2
+    assert onpolicy.checkpoint_step(Path(run), "ci")[0].model.diffusion.translation_schedule == "scaled_linear"
+    record["train"]["model"]["gripper_width"] *= 2  # other networks are still refused
+    (cosine / "config.json").write_text(json.dumps(record))
+    with pytest.raises(onpolicy.OnPolicyError, match="match no preset"):
+        onpolicy.checkpoint_step(Path(cosine), "ci")
