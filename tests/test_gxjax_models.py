@@ -26,6 +26,7 @@ from gxjax._src.models import (
     generator_loss,
     init_params,
     score,
+    shared_centres,
 )
 
 CFG = ModelConfig.ci()
@@ -243,6 +244,27 @@ def test_score_invariant_to_translating_cloud_and_grasps(params, fns):
     assert np.abs(np.asarray(fns["score"](params, batch["points"], *args, moved)) - logits).max() > 1e-3
     with pytest.raises(ValueError, match="grasps"):
         score(params, CFG, batch["points"], *args, batch["grasps"][:, :, :3])
+
+
+def test_shared_fps_centres_change_nothing(params, fns):
+    """`gxjax.sample` runs FPS once for both encoders: the generator's samples are bit for bit its
+    own, and so are the discriminator's logits when the two kappas are equal (as trained)."""
+    batch = make_batch(8)
+    args = (batch["descriptor"], batch["family"])
+    same = {**params, "kappa_disc": params["kappa_gen"]}
+    key = jax.random.key(3)
+
+    @jit
+    def shared(p, pts, descriptor, family, grasps, key):
+        centres = shared_centres(p, CFG, pts)
+        return (generate(p, CFG, pts, descriptor, family, key, NUM_SAMPLES, centres),
+                score(p, CFG, pts, descriptor, family, grasps, centres))
+
+    gen, logits = shared(same, batch["points"], *args, batch["grasps"], key)
+    np.testing.assert_array_equal(gen, fns["generate"](same, batch["points"], *args, key, NUM_SAMPLES))
+    np.testing.assert_array_equal(logits, fns["score"](same, batch["points"], *args, batch["grasps"]))
+    other = dataclasses.replace(CFG, disc_pointnet=dataclasses.replace(CFG.disc_pointnet, num_centroids=(16, 8)))
+    assert shared_centres(same, other, batch["points"]) is None  # counts differ: each encoder its own
 
 
 # ---------------------------------------------------------------------------------------- losses

@@ -157,8 +157,9 @@ class SetAbstraction(nn.Module):
     group_all: bool = False
 
     @nn.compact
-    def __call__(self, xyz, features=None, valid=None):
-        """xyz (B, N, 3), features (B, N, C) or None, valid (B, N) bool or None.
+    def __call__(self, xyz, features=None, valid=None, centre_idx=None):
+        """xyz (B, N, 3), features (B, N, C) or None, valid (B, N) bool or None, centre_idx
+        (B, num_centroids) int or None: the FPS picks, when the caller computed them already.
 
         Returns (new_xyz, new_features): (B, M, 3) and (B, M, mlp[-1]); M = 1 with `group_all`,
         whose new_xyz is the origin. Without `group_all` every output row is a real centroid.
@@ -181,7 +182,8 @@ class SetAbstraction(nn.Module):
         else:
             if not (self.num_centroids and self.radius and self.num_samples):
                 raise ValueError("num_centroids, radius and num_samples must be positive without group_all")
-            centre_idx = farthest_point_sample(xyz, self.num_centroids, valid)
+            if centre_idx is None:
+                centre_idx = farthest_point_sample(xyz, self.num_centroids, valid)
             new_xyz = _gather(xyz, centre_idx)
             nbr = ball_query(xyz, new_xyz, self.radius, self.num_samples, valid)
             grouped = (_gather(xyz, nbr) - new_xyz[:, :, None]) / self.radius
@@ -245,19 +247,21 @@ class PointNetPP(nn.Module):
     config: PointNetConfig = PointNetConfig()
 
     @nn.compact
-    def __call__(self, points, valid=None):
-        """points (B, N, 3) float, valid (B, N) bool or None -> (B, config.out_dim)."""
+    def __call__(self, points, valid=None, centres=None):
+        """points (B, N, 3) float, valid (B, N) bool or None, centres: `fps_centres(points, config,
+        valid)` or None (computed here) -> (B, config.out_dim)."""
         points = jnp.asarray(points)
         if points.ndim != 3 or points.shape[-1] != 3:
             raise ValueError(f"points must be (B, N, 3), got {points.shape}")
         if _is_concrete(points, valid):
             check_points(points, valid)
         cfg = self.config
+        first, second = (None, None) if centres is None else centres
         xyz, feat = SetAbstraction(cfg.num_centroids[0], cfg.radii[0], cfg.num_samples[0], cfg.sa_mlps[0])(
-            points, None, valid)
+            points, None, valid, first)
         # Centroids come from valid points only, so no mask is needed after the first level.
         xyz, feat = SetAbstraction(cfg.num_centroids[1], cfg.radii[1], cfg.num_samples[1], cfg.sa_mlps[1])(
-            xyz, feat)
+            xyz, feat, None, second)
         _, feat = SetAbstraction(mlp=cfg.sa_mlps[2], group_all=True)(xyz, feat)
         h = feat[:, 0]
         for i, width in enumerate(cfg.head):
@@ -265,6 +269,21 @@ class PointNetPP(nn.Module):
             if i < len(cfg.head) - 1:
                 h = nn.relu(h)
         return h
+
+
+def fps_centres(points, config: PointNetConfig, valid=None):
+    """The farthest-point picks of both radius levels of `PointNetPP(config)` on `points`, as it
+    makes them: ((B, num_centroids[0]), (B, num_centroids[1])) int32, the second indexing the first
+    level's centroids.
+
+    FPS needs no weights and is the encoder's only sequential part, so two encoders of the same
+    centroid counts can share one pass (`gxjax.sample` scores with the discriminator what the
+    generator sampled, on the same cloud). The picks do not change with a uniform scale or a shift
+    of the cloud but for float rounding, and are exactly the encoder's own on the cloud given here.
+    """
+    first = farthest_point_sample(points, config.num_centroids[0], valid)
+    second = farthest_point_sample(_gather(jnp.asarray(points), first), config.num_centroids[1])
+    return first, second
 
 
 def check_points(points, valid=None) -> None:

@@ -30,7 +30,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from gxjax._src import diffusion, se3
+from gxjax._src import diffusion, encoders, se3
 from gxjax._src.diffusion import DiffusionConfig
 from gxjax._src.encoders import GRIPPER_ENCODINGS, GripperEncoder, PointNetConfig, PointNetPP
 
@@ -157,10 +157,11 @@ class Denoiser(nn.Module):
         self.head_mid = nn.Dense(d // 4)
         self.head_out = nn.Dense(6)
 
-    def condition(self, points, descriptor, family):
-        """points (B, P, 3) centred and kappa-scaled, descriptor (B, 12) metres, family (B,) int ->
+    def condition(self, points, descriptor, family, centres=None):
+        """points (B, P, 3) centred and kappa-scaled, descriptor (B, 12) metres, family (B,) int,
+        centres: the encoder's FPS picks or None (`encoders.fps_centres`) ->
         {"object": (B, 1, D/2) object + gripper + bias terms, "time": (T, D/2) time terms}."""
-        obj = self.object_encoder(points)
+        obj = self.object_encoder(points, None, centres)
         grip = self.gripper_encoder(descriptor, family)
         per_object = self.head_in.part(2, obj) + self.head_in.part(3, grip) + self.head_in.bias()
         steps = jnp.arange(self.config.diffusion.num_steps)
@@ -198,10 +199,10 @@ class Discriminator(nn.Module):
         self.head_mid = nn.Dense(d // 4)
         self.head_out = nn.Dense(1)
 
-    def __call__(self, points, descriptor, family, x):
+    def __call__(self, points, descriptor, family, x, centres=None):
         """points (B, P, 3) centred and kappa-scaled, descriptor (B, 12), family (B,) int,
-        x (B, G, 6) pose vectors -> (B, G) logits."""
-        obj = self.object_encoder(points)
+        x (B, G, 6) pose vectors, centres: the encoder's FPS picks or None -> (B, G) logits."""
+        obj = self.object_encoder(points, None, centres)
         grip = self.gripper_encoder(descriptor, family)
         per_object = self.head_in.part(1, obj) + self.head_in.part(2, grip) + self.head_in.bias()
         pose = self.pose_out(nn.relu(self.pose_hidden(x)))
@@ -339,7 +340,8 @@ def discriminator_loss(params: dict, cfg: ModelConfig, batch: dict):
     return loss, metrics
 
 
-def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: jax.Array, num_grasps: int):
+def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: jax.Array, num_grasps: int,
+             centres=None):
     """Sample grasps with the whole DDPM reverse chain (one `lax.scan`, the cloud encoded once).
 
     Jit with `static_argnames=("cfg", "num_grasps")`.
@@ -351,6 +353,7 @@ def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: ja
       descriptor: (B, 12) metres; family: (B,) int index into GRIPPER_TYPES.
       key: PRNG key.
       num_grasps: G, grasps per object (static).
+      centres: `shared_centres(params, cfg, points)` or None (the encoder picks its own, the same).
 
     Returns:
       (B, G, 4, 4) float32 `T_caller_grasp`, metres. The x0 clamp of the sampler bounds every
@@ -364,7 +367,7 @@ def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: ja
     kappa = _kappa(params, "kappa_gen")
     mean = jnp.mean(points, axis=1)
     model = Denoiser(cfg)
-    cond = model.apply(params["generator"], (points - mean[:, None]) * kappa, descriptor, family,
+    cond = model.apply(params["generator"], (points - mean[:, None]) * kappa, descriptor, family, centres,
                        method=Denoiser.condition)
 
     def denoise(x, t):
@@ -374,7 +377,7 @@ def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: ja
     return _translate(se3.vector_to_pose(x0, kappa), mean)
 
 
-def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps):
+def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps, centres=None):
     """Discriminator logits for given grasps (sigmoid gives the success probability).
 
     Args:
@@ -383,6 +386,7 @@ def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps):
       points: (B, P, 3) metres, in the caller's frame.
       descriptor: (B, 12) metres; family: (B,) int index into GRIPPER_TYPES.
       grasps: (B, G, 4, 4) `T_caller_grasp`, metres, same frame as `points`.
+      centres: `shared_centres(params, cfg, points)` or None (the encoder's own FPS picks).
 
     Returns:
       (B, G) float32 logits; unchanged when points and grasps move together.
@@ -394,4 +398,19 @@ def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps):
     mean = jnp.mean(points, axis=1)
     x = se3.pose_to_vector(_translate(grasps, -mean), kappa)
     return Discriminator(cfg).apply(params["discriminator"], (points - mean[:, None]) * kappa, descriptor,
-                                    family, x)
+                                    family, x, centres)
+
+
+def shared_centres(params: dict, cfg: ModelConfig, points):
+    """One set of FPS picks for both networks' encoders on `points` (B, P, 3) metres, or None when
+    their centroid counts differ.
+
+    They are the generator's own picks (on its centred, kappa_gen-scaled cloud), so `generate` gives
+    exactly what it gives without them, and `score` too whenever kappa_disc equals kappa_gen (both
+    come from the same training data); otherwise the discriminator's picks could differ from its own
+    only where float rounding breaks a near-tie between two farthest points."""
+    if cfg.pointnet.num_centroids != cfg.disc_pointnet.num_centroids:
+        return None
+    points = jnp.asarray(points, jnp.float32)
+    centred = (points - jnp.mean(points, axis=1)[:, None]) * _kappa(params, "kappa_gen")
+    return encoders.fps_centres(centred, cfg.pointnet)

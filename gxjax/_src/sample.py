@@ -233,8 +233,10 @@ def _core(params, cfg, points, descriptor, family, key, *, num_grasps, topk, pla
     """points (P, 3), descriptor (12,), family () -> (poses (K, 4, 4), logits (K,), expert (K,))."""
     pts, desc, fam = points[None], descriptor[None], family[None]
     candidates, valid, source = [], [], []
+    # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
+    centres = models.shared_centres(params, cfg, pts) if planner != "obb" else None
     if planner in ("moe", "diffusion"):
-        gen = models.generate(params, cfg, pts, desc, fam, key, num_grasps)[0]
+        gen = models.generate(params, cfg, pts, desc, fam, key, num_grasps, centres)[0]
         candidates.append(gen)
         valid.append(jnp.ones(num_grasps, bool))
         source.append(jnp.zeros(num_grasps, jnp.int32))
@@ -244,7 +246,7 @@ def _core(params, cfg, points, descriptor, family, key, *, num_grasps, topk, pla
         valid.append(ok)
         source.append(jnp.ones(box.shape[0], jnp.int32))
     poses = jnp.concatenate(candidates)
-    logits = models.score(params, cfg, pts, desc, fam, poses[None])[0]
+    logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
     logits = jnp.where(jnp.concatenate(valid), logits, -jnp.inf)
     k = min(topk, poses.shape[0])
     top, order = jax.lax.top_k(logits, k)
