@@ -30,10 +30,12 @@ fi
 cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
 # train_and_ship NAME DATA SCHEDULE NOTE: one model from DATA into /tmp/run_NAME, its metrics to
 # $OUT/run_NAME, the export to $OUT/model_NAME
+# (extra arguments go to experiments.train)
 train_and_ship() {
   local name=$1 data=$2 sched=$3 note=$4
+  shift 4
   step "${TRAIN_S:-270}" "train_$name" python3 -m experiments.train --preset "${PRESET:-small}" --data "$data" \
-    --workdir "/tmp/run_$name" --no-progress --data-workers "${DATA_WORKERS:-8}" --translation-schedule "$sched"
+    --workdir "/tmp/run_$name" --no-progress --data-workers "${DATA_WORKERS:-8}" --translation-schedule "$sched" "$@"
   mkdir -p "$OUT/run_$name"
   cp "/tmp/run_$name/metrics.jsonl" "/tmp/run_$name/config.json" "$OUT/run_$name/" 2>/dev/null
   step 40 "ship_$name" python3 -m experiments.ship --workdir "/tmp/run_$name" --out "$OUT/model_$name" \
@@ -49,8 +51,24 @@ if [ -n "${DTR_DATA:-}" ]; then
   train_and_ship dtr "$DTR_DATA" "${DTR_SCHEDULE:-cosine}" "DTR baseline, C-labelled ($DTR_DATA)"
 fi
 
-# One model per translation noise schedule (SCHEDULES="cosine scaled_linear": gxjax.diffusion), each
-# exported to $OUT/model_<schedule>
-for sched in ${SCHEDULES:-cosine}; do
+# One model per translation noise schedule (SCHEDULES="cosine scaled_linear": gxjax.diffusion; default
+# cosine, none if set empty), each exported to $OUT/model_<schedule>
+for sched in ${SCHEDULES-cosine}; do
   train_and_ship "$sched" /tmp/labels_train "$sched" "C-labelled procedural data (gx-5)"
 done
+
+# ONPOLICY_FROM=<schedule> SCHEDULES= (a later call on the same warm machine; the empty SCHEDULES
+# skips the loop above): the paper's on-generator round.
+# The generator of /tmp/run_<schedule> samples the training pairs, the host's cores label them
+# (experiments.onpolicy), and a run started from that checkpoint trains on with them in the
+# discriminator's mix, exported to $OUT/model_<schedule>_onp. The eighth session did this round on
+# the CPU (BUILD_NOTES.md): the generator's own samples are 78% colliding for parallel grippers.
+if [ -n "${ONPOLICY_FROM:-}" ]; then
+  src=/tmp/run_$ONPOLICY_FROM
+  step "${ONPOLICY_S:-150}" onpolicy python3 -m experiments.onpolicy --data /tmp/labels_train --workdir "$src" \
+    --preset "${PRESET:-small}" --out /tmp/onpolicy --grasps "${ONPOLICY_GRASPS:-64}" --backend c \
+    --threads "${THREADS:-12}" --no-progress
+  cp /tmp/onpolicy/summary.json "$OUT/onpolicy_summary.json" 2>/dev/null
+  train_and_ship "${ONPOLICY_FROM}_onp" /tmp/labels_train "$ONPOLICY_FROM" "on-generator round from $src" \
+    --onpolicy /tmp/onpolicy --init-from "$src"
+fi
