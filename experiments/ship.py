@@ -79,6 +79,34 @@ def data_manifest(data_dirs) -> list[dict]:
     return out
 
 
+def onpolicy_manifest(onpolicy_dirs) -> list[dict]:
+    """One entry per on-generator folder (`experiments.onpolicy`): its summary.json's counts and the
+    checkpoint whose generator sampled it."""
+    out = []
+    for folder in map(Path, onpolicy_dirs):
+        path = folder / "summary.json"
+        if not path.is_file():
+            raise FileNotFoundError(f"{folder} has no summary.json: not a finished experiments.onpolicy folder")
+        s = json.loads(path.read_text())
+        out.append({
+            "folder": str(folder),
+            "source": "on_generator",
+            "complete": True,
+            "protocol": s.get("protocol_version"),
+            "backend": s.get("backend"),
+            "device": s.get("device"),
+            "pairs": s.get("pairs"),
+            "grasps_per_pair": s.get("grasps_per_pair"),
+            "total_grasps": s.get("total_grasps"),
+            "positive_rate": s.get("positive_rate"),
+            "per_family": s.get("per_family"),
+            "sampled_by": {"workdir": s.get("workdir"), "checkpoint_step": s.get("checkpoint_step")},
+            "grasps_per_second": s.get("grasps_per_second"),
+            "wall_seconds": s.get("wall_seconds"),
+        })
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="python -m experiments.ship", description=__doc__.splitlines()[0])
     p.add_argument("--workdir", type=Path, required=True, help="a training workdir")
@@ -100,6 +128,7 @@ def main(argv: list[str] | None = None) -> dict:
         "last_metrics": last[-1] if last else None,
         "last_eval": evals[-1] if evals else None,
         "data": data_manifest(record["data_dirs"]),
+        "onpolicy": onpolicy_manifest(record.get("onpolicy_dirs", [])),
         "note": args.note,
     }
     gxjax.save_model(model, args.out, info)
@@ -119,6 +148,15 @@ def main(argv: list[str] | None = None) -> dict:
         name = Path(d["folder"]).name + ("" if d["complete"] else f" (cut off: {d['shards']} shards)")
         lines.append(f"| {name} | {d['protocol']} | {d['backend']} | {d['grippers']} | "
                      f"{d.get('objects', '?')} | {d['total_grasps']} | {rate if rate is None else f'{rate:.3f}'} |")
+    if info["onpolicy"]:
+        lines += ["", "On-generator discriminator data (`experiments.onpolicy`):", "",
+                  "| folder | sampled by | protocol | backend | pairs | grasps | positives |",
+                  "| --- | --- | --- | --- | ---: | ---: | ---: |"]
+        for d in info["onpolicy"]:
+            by = d["sampled_by"]
+            lines.append(f"| {Path(d['folder']).name} | {Path(str(by['workdir'])).name} step {by['checkpoint_step']} | "
+                         f"{d['protocol']} | {d['backend']} | {d['pairs']} | {d['total_grasps']} | "
+                         f"{'?' if d['positive_rate'] is None else format(d['positive_rate'], '.3f')} |")
     if info["last_eval"]:
         lines += ["", "Last evaluation on the held-out objects: `" + json.dumps(info["last_eval"]) + "`"]
     (args.out / "MANIFEST.md").write_text("\n".join(ln for ln in lines if ln is not None) + "\n")

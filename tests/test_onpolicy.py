@@ -188,3 +188,22 @@ def test_samples_with_the_runs_own_schedule(run, tmp_path):
     (cosine / "config.json").write_text(json.dumps(record))
     with pytest.raises(onpolicy.OnPolicyError, match="match no preset"):
         onpolicy.checkpoint_step(Path(cosine), "ci")
+
+
+def test_training_records_the_on_generator_folders_and_ship_lists_them(data, first, tmp_path):
+    """What trained a shipped model includes its on-generator data: config.json names the folders
+    (a resume with other ones is refused), and the exported MANIFEST.md lists them with their counts."""
+    from experiments import ship
+    from gxjax._src.train import TrainConfig, train
+
+    out, summary = first
+    workdir = tmp_path / "with_onpolicy"
+    cfg = dataclasses.replace(TrainConfig.ci(), steps=2)
+    train(cfg, data[0], workdir, onpolicy_dirs=[out], stop_at=1, progress=False)
+    assert json.loads((workdir / "config.json").read_text())["onpolicy_dirs"] == [str(out.resolve())]
+    with pytest.raises(ValueError, match="another config or data"):
+        train(cfg, data[0], workdir, stop_at=1, progress=False)
+    info = ship.main(["--workdir", str(workdir), "--out", str(tmp_path / "shipped")])
+    (entry,) = info["onpolicy"]
+    assert entry["total_grasps"] == summary["total_grasps"] and entry["sampled_by"]["checkpoint_step"] == 2
+    assert f"| {out.name} | run step 2 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()

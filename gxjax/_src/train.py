@@ -1,8 +1,9 @@
 """Training the generator and the discriminator from labeller shards, resumable, data-parallel.
 
 One run = one workdir:
-  config.json        the resolved `TrainConfig`, the data folders, both kappas and `init_from`
-                     (written once; a rerun with another config in the same workdir is refused)
+  config.json        the resolved `TrainConfig`, the label and on-generator data folders, both
+                     kappas and `init_from` (written once; a rerun with another config or other
+                     data in the same workdir is refused)
   checkpoints/       orbax `CheckpointManager` (the `TrainState`: step, parameters, optimiser state)
   metrics.jsonl      one JSON object per logged step (losses, discriminator metrics, steps/s) and per
                      evaluation (`evaluate`: held-out AP, errors of generated grasps to the nearest
@@ -278,10 +279,11 @@ _score = jax.jit(models.score, static_argnames=("cfg",))
 
 
 def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: float,
-                   init_from: dict | None = None) -> dict:
+                   init_from: dict | None = None, onpolicy_dirs=()) -> dict:
     return {
         "train": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
         "data_dirs": [str(Path(d).resolve()) for d in data_dirs],
+        "onpolicy_dirs": [str(Path(d).resolve()) for d in onpolicy_dirs],
         "kappa_gen": kappa_gen,
         "kappa_disc": kappa_disc,
         "init_from": init_from,
@@ -291,7 +293,9 @@ def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: fl
 
 def _same_run(saved: dict, now: dict) -> bool:
     strip = {**now["train"], "steps": None}
-    return {**saved["train"], "steps": None} == strip and saved["data_dirs"] == now["data_dirs"]
+    # (runs recorded before on-generator folders were recorded are taken at their word)
+    same_onpolicy = saved.get("onpolicy_dirs", now["onpolicy_dirs"]) == now["onpolicy_dirs"]
+    return {**saved["train"], "steps": None} == strip and saved["data_dirs"] == now["data_dirs"] and same_onpolicy
 
 
 def _step_config(cfg: TrainConfig) -> TrainConfig:
@@ -335,6 +339,7 @@ def train(
     from tqdm import tqdm
 
     data_dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
+    onpolicy_dirs = [onpolicy_dirs] if isinstance(onpolicy_dirs, (str, Path)) else list(onpolicy_dirs)
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     pid, nproc = jax.process_index(), jax.process_count()
@@ -380,7 +385,7 @@ def train(
         state = init_state(cfg, kappa, kappa)
     kappa_gen, kappa_disc = float(state.kappa_gen), float(state.kappa_disc)
 
-    record = _config_record(cfg, data_dirs, kappa_gen, kappa_disc, source)
+    record = _config_record(cfg, data_dirs, kappa_gen, kappa_disc, source, onpolicy_dirs)
     if saved is not None:
         if not _same_run(saved, record):
             raise ValueError(f"{workdir} holds a run with another config or data; use a new --workdir")
