@@ -3,6 +3,7 @@
 # the small preset on it, then exports the model:
 #   bash tools/pack_device_site.sh   # once, on the build machine
 #   run(command="bash tools/gpu_train.sh", carry=[".devsite"], timeout_s=600)
+#   then, on the warm machine: run(command="ONPOLICY_FROM=cosine SCHEDULES= bash tools/gpu_train.sh", ...)
 # (procedural objects need no CoACD: their pieces are the generator's convex parts)
 # Labels come from the C backend on the host's 16 cores with candidate sampling in 4 worker
 # processes: the fifth session measured MJX on the H100 at ~180 labelled grasps/s, and C runs
