@@ -17,10 +17,10 @@ if "GXJAX_TEST_XLA_CACHE" not in os.environ:
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["GXJAX_TEST_XLA_CACHE"])
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
 
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
+import numpy as np
+import pytest
 
-import mjx_label  # noqa: E402
+import mjx_label
 
 
 def pytest_unconfigure(config):

@@ -234,6 +234,12 @@ def _kappa(params, name: str):
     return jax.lax.stop_gradient(jnp.asarray(params[name], jnp.float32))
 
 
+def _centred(points, kappa):
+    """(mean (B, 3), the cloud centred on it and scaled by kappa (B, P, 3)): every network's input."""
+    mean = jnp.mean(points, axis=1)
+    return mean, (points - mean[:, None]) * kappa
+
+
 def _translate(poses, offset):
     """poses (B, G, 4, 4), offset (B, 3) -> poses moved by offset in the frame they are expressed in."""
     return poses.at[..., :3, 3].add(offset[:, None, :])
@@ -365,10 +371,9 @@ def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: ja
     if num_grasps < 1:
         raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
     kappa = _kappa(params, "kappa_gen")
-    mean = jnp.mean(points, axis=1)
+    mean, cloud = _centred(points, kappa)
     model = Denoiser(cfg)
-    cond = model.apply(params["generator"], (points - mean[:, None]) * kappa, descriptor, family, centres,
-                       method=Denoiser.condition)
+    cond = model.apply(params["generator"], cloud, descriptor, family, centres, method=Denoiser.condition)
 
     def denoise(x, t):
         return model.apply(params["generator"], cond, x, t, method=Denoiser.eps)
@@ -395,10 +400,9 @@ def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps, ce
     descriptor, family = jnp.asarray(descriptor, jnp.float32), jnp.asarray(family, jnp.int32)
     _check_inputs(points, descriptor, family, grasps)
     kappa = _kappa(params, "kappa_disc")
-    mean = jnp.mean(points, axis=1)
+    mean, cloud = _centred(points, kappa)
     x = se3.pose_to_vector(_translate(grasps, -mean), kappa)
-    return Discriminator(cfg).apply(params["discriminator"], (points - mean[:, None]) * kappa, descriptor,
-                                    family, x, centres)
+    return Discriminator(cfg).apply(params["discriminator"], cloud, descriptor, family, x, centres)
 
 
 def shared_centres(params: dict, cfg: ModelConfig, points):
@@ -411,6 +415,5 @@ def shared_centres(params: dict, cfg: ModelConfig, points):
     only where float rounding breaks a near-tie between two farthest points."""
     if cfg.pointnet.num_centroids != cfg.disc_pointnet.num_centroids:
         return None
-    points = jnp.asarray(points, jnp.float32)
-    centred = (points - jnp.mean(points, axis=1)[:, None]) * _kappa(params, "kappa_gen")
-    return encoders.fps_centres(centred, cfg.pointnet)
+    _, cloud = _centred(jnp.asarray(points, jnp.float32), _kappa(params, "kappa_gen"))
+    return encoders.fps_centres(cloud, cfg.pointnet)

@@ -54,7 +54,7 @@ import numpy as np
 import optax
 
 from gxjax._src import models
-from gxjax._src.data import DataConfig, GraspDataset, prefetched_batches
+from gxjax._src.data import DataConfig, GraspDataset, _as_dirs, prefetched_batches
 from gxjax._src.metrics import nearest_errors, recall
 
 # keys of the loader's batches that the losses read (the rest are for mapping back and logging)
@@ -339,7 +339,7 @@ def train(
     from tqdm import tqdm
 
     data_dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
-    onpolicy_dirs = [onpolicy_dirs] if isinstance(onpolicy_dirs, (str, Path)) else list(onpolicy_dirs)
+    onpolicy_dirs = _as_dirs(onpolicy_dirs)
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     pid, nproc = jax.process_index(), jax.process_count()
