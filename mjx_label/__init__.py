@@ -15,8 +15,10 @@ Public surface (objects; metres, kilograms, object frame = the mesh origin):
   load_object(source="procedural", index=0)
                             object `index` of a registered source (deterministic)
   object_sources(), source_size(source)
-                            "procedural" (default, unbounded, index = seed) and "pybullet_random"
-                            (1000 objects from the pybullet wheel: pip install -e .[objects])
+                            "procedural" (default, unbounded, index = seed), "pybullet_random"
+                            (1000 objects from the pybullet wheel: pip install -e .[objects]) and
+                            "procedural_large" (unbounded; shapes scaled past the size range, 0.22-
+                            0.40 m, mass kept: the objects a hand can be too small for)
   split_of(obj)             "train" or "test" (80/20, fixed by the content hash)
   procedural_kinds()        the procedural kinds; seed % len(kinds) picks one
   ObjectError               raised for bad object input, with a message naming the problem

@@ -33,6 +33,7 @@ def test_registry():
     assert "pybullet_random" in mjx_label.object_sources()
     assert mjx_label.source_size("procedural") is None
     assert mjx_label.source_size("pybullet_random") == 1000
+    assert mjx_label.source_size("procedural_large") is None
     assert set(COMPOSITES) <= set(KINDS) and len(KINDS) == 11
     with pytest.raises(ObjectError, match="unknown object source"):
         load_object("nope", 0)
@@ -105,6 +106,25 @@ def test_procedural_kind(seed):
     # immutable
     with pytest.raises(ValueError):
         obj.vertices[0, 0] = 1.0
+
+
+@pytest.mark.parametrize("index", [1, 7])  # a sphere (one hull) and a mug (parts)
+def test_procedural_large_is_the_procedural_shape_scaled_past_the_size_range(index):
+    from mjx_label._src.procedural import LARGE_LONGEST_MAX, LARGE_LONGEST_MIN, LARGE_SEED_OFFSET
+
+    big = load_object("procedural_large", index)
+    base = load_object("procedural", LARGE_SEED_OFFSET + index)
+    assert big.source == "procedural_large" and big.name.startswith("procedural_large_")
+    assert LARGE_LONGEST_MIN <= big.extents.max() <= LARGE_LONGEST_MAX and not big.in_size_range
+    factor = big.extents.max() / base.extents.max()
+    assert np.allclose(big.extents, base.extents * factor, rtol=1e-6)
+    # the mass stays the unscaled object's, so a failure means "does not fit", not "too heavy"
+    assert np.isclose(big.mass, base.mass, rtol=1e-6)
+    assert big.decomposition == base.decomposition and len(big.parts) == len(base.parts)
+    assert np.all(big.pieces[big.vertex_mask] <= big.vertices.max(0) + 1e-3)
+    assert mjx_label._src.procedural.procedural_large(index).hash == big.hash  # deterministic
+    with pytest.raises(ObjectError, match="index"):
+        load_object("procedural_large", -1)
 
 
 def test_split_stable_and_roughly_80_20():

@@ -33,6 +33,9 @@ from mjx_label._src.objects import (
 )
 
 LO, HI, THIN = LONGEST_EXTENT_MIN, LONGEST_EXTENT_MAX, SHORTEST_EXTENT_MIN
+# `procedural_large`: longest extent range (m) and where its seeds start
+LARGE_LONGEST_MIN, LARGE_LONGEST_MAX = 0.22, 0.40
+LARGE_SEED_OFFSET = 1_000_000
 # Neighbouring sectors / ring segments overlap by this fraction of their angle: parts that only
 # touch along a shared face leave double inner walls in manifold3d's union (measured: 5-16% of
 # the surface samples of rings and bowls landed on such hidden faces); overlapping parts do not.
@@ -230,8 +233,9 @@ def _union(parts: list[np.ndarray]):
     return keep[0] if len(keep) == 1 else trimesh.util.concatenate(keep)
 
 
-def procedural(seed: int, density: float = DEFAULT_DENSITY) -> Object:
-    """The procedural object of a seed (>= 0): kind `kind_of(seed)`, dimensions from the seed."""
+def _shape(seed: int):
+    """(kind, vertices (V, 3), faces (F, 3), convex parts or None) of a seed's object, in its
+    bounding-box frame, clamped into the size range (uniform scale)."""
     import trimesh
 
     if int(seed) != seed or seed < 0:
@@ -245,7 +249,6 @@ def procedural(seed: int, density: float = DEFAULT_DENSITY) -> Object:
     else:
         parts = [np.asarray(p, np.float64) for p in COMPOSITE_KINDS[kind](rng)]
         mesh = _union(parts)
-    # frame: the bounding-box centre; then clamp into the size range (uniform scale)
     centre = mesh.bounds.mean(axis=0)
     vertices = np.asarray(mesh.vertices) - centre
     extents = np.ptp(vertices, axis=0)
@@ -257,11 +260,44 @@ def procedural(seed: int, density: float = DEFAULT_DENSITY) -> Object:
         raise ObjectError(
             f"procedural seed {seed} ({kind}) fell outside the size range: {np.ptp(vertices, axis=0)}"
         )
+    return kind, vertices, np.asarray(mesh.faces), parts
+
+
+def procedural(seed: int, density: float = DEFAULT_DENSITY) -> Object:
+    """The procedural object of a seed (>= 0): kind `kind_of(seed)`, dimensions from the seed."""
+    kind, vertices, faces, parts = _shape(seed)
     return build_object(
         vertices,
-        mesh.faces,
-        name=f"procedural_{seed:05d}_{kind}",
+        faces,
+        name=f"procedural_{int(seed):05d}_{kind}",
         source="procedural",
         density=density,
         parts=parts,
+    )
+
+
+def procedural_large(index: int, density: float = DEFAULT_DENSITY) -> Object:
+    """An oversized object: procedural seed `LARGE_SEED_OFFSET + index` scaled up uniformly so that
+    its longest extent is uniform in [LARGE_LONGEST_MIN, LARGE_LONGEST_MAX] m (drawn from the index).
+
+    Why: the size range stops at 0.20 m, so no training object is wider than a wide hand's opening
+    in every direction and the discriminator never sees "this hand cannot hold this object" (the
+    non-graspable check). The labeller's verdicts on these objects are the missing negatives (and
+    the positives where a thin side still fits). The mass is kept at the unscaled object's
+    (`density` / factor^3): a failure then says the hand does not fit, not that the object got
+    heavy. The offset keeps the seeds apart from `procedural`'s, so no held-out shape comes back
+    scaled up in training.
+    """
+    if int(index) != index or index < 0:
+        raise ObjectError(f"procedural_large objects take an index >= 0, got {index!r}")
+    kind, vertices, faces, parts = _shape(LARGE_SEED_OFFSET + int(index))
+    rng = np.random.default_rng([int(index), 0x1A4CE])
+    factor = float(rng.uniform(LARGE_LONGEST_MIN, LARGE_LONGEST_MAX) / np.ptp(vertices, axis=0).max())
+    return build_object(
+        vertices * factor,
+        faces,
+        name=f"procedural_large_{int(index):05d}_{kind}",
+        source="procedural_large",
+        density=density / factor**3,
+        parts=None if parts is None else [p * factor for p in parts],
     )

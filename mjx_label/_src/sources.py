@@ -7,6 +7,8 @@
   outside the size range. They are non-convex unions of blobs, so CoACD decomposes them (cached on
   disk by content: the first load of an object takes seconds, later loads milliseconds). Only the
   data files are read; pybullet itself is not imported.
+- `procedural_large`: procedural shapes scaled past the size range (longest extent 0.22-0.40 m, the
+  unscaled mass kept), the objects a hand may be too small for (see `procedural.procedural_large`).
 """
 
 from __future__ import annotations
@@ -21,7 +23,7 @@ import numpy as np
 
 from mjx_label._src.errors import ObjectError
 from mjx_label._src.objects import DEFAULT_DENSITY, Object, build_object, size_factor
-from mjx_label._src.procedural import procedural
+from mjx_label._src.procedural import procedural, procedural_large
 
 PYBULLET_RANDOM_COUNT = 1000
 
@@ -69,8 +71,13 @@ def pybullet_random(index: int, density: float = DEFAULT_DENSITY) -> Object:
     )
 
 
-SOURCES: dict[str, Callable[[int], Object]] = {"procedural": procedural, "pybullet_random": pybullet_random}
-SOURCE_SIZES: dict[str, int | None] = {"procedural": None, "pybullet_random": PYBULLET_RANDOM_COUNT}
+SOURCES: dict[str, Callable[[int], Object]] = {
+    "procedural": procedural,
+    "pybullet_random": pybullet_random,
+    "procedural_large": procedural_large,
+}
+SOURCE_SIZES: dict[str, int | None] = {"procedural": None, "pybullet_random": PYBULLET_RANDOM_COUNT,
+                                       "procedural_large": None}
 
 
 def object_sources() -> tuple[str, ...]:
