@@ -176,6 +176,7 @@ def run(
     seed: int = 0,
     test_grippers: str = "procedural:25:5",
     objects: int = 10,
+    object_source: str = "procedural",
     gt_grasps: int = 200,
     pred_grasps: int = 100,
     backend: str = "c",
@@ -216,7 +217,7 @@ def run(
                 base, data=dataclasses.replace(base.data, grippers=resolve_subset(spec, available))
             )
 
-    grippers, test_objs = evaluate.parse_grippers(test_grippers), evaluate.test_objects(objects)
+    grippers, test_objs = evaluate.parse_grippers(test_grippers), evaluate.test_objects(objects, object_source)
     results = {}
     for label, cfg in specs.items():
         tag = variant_tag(kind, label)
@@ -257,6 +258,7 @@ def run(
             "seed": seed,
             "test_grippers": test_grippers,
             "objects": objects,
+            "object_source": object_source,
             "gt_grasps": gt_grasps,
             "pred_grasps": pred_grasps,
             "backend": backend,
@@ -322,6 +324,7 @@ def main(argv=None) -> dict:
         seed=a.seed,
         test_grippers=a.test_grippers,
         objects=a.objects,
+        object_source=a.object_source,
         gt_grasps=a.gt_grasps,
         pred_grasps=a.pred_grasps,
         backend=resolve_backend(a.backend),

@@ -10,7 +10,9 @@ Test set (REFERENCE.md "Evaluation"):
             25 keeps every test gripper out of any training set of up to 62 grippers (its largest
             family then holds 25 seeds, 0..24). Items of a comma list may mix such specs and real
             names (`procgrip.real_gripper`).
-  objects   the first M procedural objects whose `mjx_label.split_of` is "test" (the held-out 20%).
+  objects   the first M objects of `--object-source` (default procedural; pybullet_random, ...) whose
+            `mjx_label.split_of` is "test" (the held-out 20%). Ground truth and predictions are cached
+            per pair position, so another source is evaluated into another --out.
 
 Ground truth: `mjx_label.label_run` with `--gt-grasps` antipodal candidates per (gripper, object)
 into <out>/ground_truth; its successful grasps are the positives. label_run resumes, so a rerun (or
@@ -467,7 +469,9 @@ def add_test_set_arguments(p: argparse.ArgumentParser, grippers_flag: str = "--g
     zero_shot, ablate): test grippers, held-out objects, GT / prediction counts, backend, threads."""
     p.add_argument(grippers_flag, default="procedural:25:5",
                    help="procedural:OFFSET:N and/or real gripper names, comma separated")
-    p.add_argument("--objects", type=int, default=10, help="the first M held-out procedural objects (default 10)")
+    p.add_argument("--objects", type=int, default=10, help="the first M held-out objects of --object-source (default 10)")
+    p.add_argument("--object-source", default="procedural", choices=mjx_label.object_sources(),
+                   help="where the held-out objects come from (default procedural; a new source needs its own --out)")
     p.add_argument("--gt-grasps", type=int, default=200, help="GT candidates per pair (default 200)")
     p.add_argument("--pred-grasps", type=int, default=100, help="predictions per pair (default 100)")
     p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
@@ -504,7 +508,7 @@ def main(argv=None) -> dict:
 
     backend = resolve_backend(args.backend)
     grippers = parse_grippers(args.grippers)
-    objects = test_objects(args.objects)
+    objects = test_objects(args.objects, args.object_source)
     name = args.model if args.model in ("obb", "antipodal") else "model"
     tag, predict, identity = make_method(name, model_dir=args.model, ranker_dir=args.ranker, planner=args.planner)
     tag = args.tag or tag

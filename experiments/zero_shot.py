@@ -330,7 +330,7 @@ def main(argv=None) -> dict:
         raise SystemExit(f"zero_shot: {e}") from e
     backend = resolve_backend(args.backend)
     grippers = ev.parse_grippers(args.grippers)
-    objects = ev.test_objects(args.objects)
+    objects = ev.test_objects(args.objects, args.object_source)
     out = Path(args.out)
     records = {}
     for tag, (predict, identity) in make_methods(

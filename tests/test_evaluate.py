@@ -105,6 +105,13 @@ def test_test_set_and_fixed_order():
         with pytest.raises(ValueError):
             evaluate.parse_grippers(bad)
     assert all(mjx_label.split_of(o) == "test" for o in evaluate.test_objects(3))
+    large = evaluate.test_objects(2, "procedural_large")  # held-out objects of another source
+    assert [o.source for o in large] == ["procedural_large"] * 2
+    assert all(mjx_label.split_of(o) == "test" for o in large)
+    args = evaluate.parse_args(["--model", "obb", "--out", "x", "--object-source", "procedural_large"])
+    assert args.object_source == "procedural_large"
+    with pytest.raises(SystemExit):
+        evaluate.parse_args(["--model", "obb", "--out", "x", "--object-source", "ycb"])
     order = evaluate.van_der_corput_order(36)
     assert sorted(order) == list(range(36)) and list(order[:4]) == [0, 18, 9, 27]
     scores = evaluate.obb_fixed_scores(36, 5)
