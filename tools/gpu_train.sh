@@ -24,18 +24,32 @@ step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv; 
 # A warm machine keeps /tmp between calls: a second call reuses the first one's labels (a cut-off
 # run's too: its shards cover every gripper on the first objects, and ship marks the folder so).
 if ! ls /tmp/labels_train/*.npz > /dev/null 2>&1; then
-  step "${LABEL_S:-270}" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" --objects "${OBJECTS:-48}" \
+  step "${LABEL_S:-200}" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" --objects "${OBJECTS:-48}" \
     --grasps "${GRASPS:-200}" --backend c --threads "${THREADS:-12}" --sample-workers "${SAMPLERS:-4}" \
     --out /tmp/labels_train
 fi
 cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
+# the same grippers on LARGE_OBJECTS (default 16) oversized objects (mjx_label "procedural_large",
+# 22-40 cm): the labels and, in the on-generator round, the negatives of hands too small for an
+# object (BUILD_NOTES.md, ninth session); LARGE_OBJECTS=0 leaves them out
+DATA=/tmp/labels_train
+if [ "${LARGE_OBJECTS:-16}" -gt 0 ]; then
+  if ! ls /tmp/labels_large/*.npz > /dev/null 2>&1; then
+    step "${LARGE_S:-75}" label_large python3 -m experiments.label --grippers "${GRIPPERS:-25}" \
+      --objects "${LARGE_OBJECTS:-16}" --object-source procedural_large --grasps "${LARGE_GRASPS:-100}" --backend c \
+      --threads "${THREADS:-12}" --sample-workers "${SAMPLERS:-4}" --out /tmp/labels_large
+  fi
+  cp /tmp/labels_large/summary.json "$OUT/label_large_summary.json" 2>/dev/null
+  ls /tmp/labels_large/*.npz > /dev/null 2>&1 && DATA="$DATA /tmp/labels_large"
+fi
 # train_and_ship NAME DATA SCHEDULE NOTE: one model from DATA into /tmp/run_NAME, its metrics to
 # $OUT/run_NAME, the export to $OUT/model_NAME
 # (extra arguments go to experiments.train)
 train_and_ship() {
   local name=$1 data=$2 sched=$3 note=$4
   shift 4
-  step "${TRAIN_S:-270}" "train_$name" python3 -m experiments.train --preset "${PRESET:-small}" --data "$data" \
+  # shellcheck disable=SC2086  # DATA may name several folders
+  step "${TRAIN_S:-230}" "train_$name" python3 -m experiments.train --preset "${PRESET:-small}" --data $data \
     --workdir "/tmp/run_$name" --no-progress --data-workers "${DATA_WORKERS:-8}" --translation-schedule "$sched" "$@"
   mkdir -p "$OUT/run_$name"
   cp "/tmp/run_$name/metrics.jsonl" "/tmp/run_$name/config.json" "$OUT/run_$name/" 2>/dev/null
@@ -55,7 +69,7 @@ fi
 # One model per translation noise schedule (SCHEDULES="cosine scaled_linear": gxjax.diffusion; default
 # cosine, none if set empty), each exported to $OUT/model_<schedule>
 for sched in ${SCHEDULES-cosine}; do
-  train_and_ship "$sched" /tmp/labels_train "$sched" "C-labelled procedural data (gx-5)"
+  train_and_ship "$sched" "$DATA" "$sched" "C-labelled procedural data (gx-5)"
 done
 
 # ONPOLICY_FROM=<schedule> SCHEDULES= (a later call on the same warm machine; the empty SCHEDULES
@@ -66,10 +80,11 @@ done
 # the CPU (BUILD_NOTES.md): the generator's own samples are 78% colliding for parallel grippers.
 if [ -n "${ONPOLICY_FROM:-}" ]; then
   src=/tmp/run_$ONPOLICY_FROM
-  step "${ONPOLICY_S:-150}" onpolicy python3 -m experiments.onpolicy --data /tmp/labels_train --workdir "$src" \
+  # shellcheck disable=SC2086
+  step "${ONPOLICY_S:-150}" onpolicy python3 -m experiments.onpolicy --data $DATA --workdir "$src" \
     --preset "${PRESET:-small}" --out /tmp/onpolicy --grasps "${ONPOLICY_GRASPS:-64}" --backend c \
     --threads "${THREADS:-12}" --no-progress
   cp /tmp/onpolicy/summary.json "$OUT/onpolicy_summary.json" 2>/dev/null
-  train_and_ship "${ONPOLICY_FROM}_onp" /tmp/labels_train "$ONPOLICY_FROM" "on-generator round from $src" \
+  train_and_ship "${ONPOLICY_FROM}_onp" "$DATA" "$ONPOLICY_FROM" "on-generator round from $src" \
     --onpolicy /tmp/onpolicy --init-from "$src"
 fi
