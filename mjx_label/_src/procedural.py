@@ -15,6 +15,9 @@ parts, which are kept as the collision pieces (at most 8, so no merging and no C
 
 The surface mesh of a composite is the boolean union of its parts (trimesh with manifold3d), so
 its surface samples never lie on hidden inner faces and its mass counts overlaps once.
+
+`procedural_large(i)` is the shape of seed 1,000,000 + i scaled past the size range (longest
+extent 0.22-0.40 m) with the unscaled mass: objects a hand may be too small for.
 """
 
 from __future__ import annotations
