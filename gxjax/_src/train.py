@@ -338,8 +338,7 @@ def train(
     """
     from tqdm import tqdm
 
-    data_dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
-    onpolicy_dirs = _as_dirs(onpolicy_dirs)
+    data_dirs, onpolicy_dirs = _as_dirs(data_dirs), _as_dirs(onpolicy_dirs)
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     pid, nproc = jax.process_index(), jax.process_count()
@@ -347,7 +346,7 @@ def train(
                               onpolicy_dirs=onpolicy_dirs)
     if not math.isfinite(train_data.kappa) or train_data.num_positives == 0:
         only = f" (grippers {list(cfg.data.grippers)})" if cfg.data.grippers is not None else ""
-        raise ValueError(f"the train split of {data_dirs}{only} has no pair with two distinct positive grasps: "
+        raise ValueError(f"the train split of {[str(d) for d in data_dirs]}{only} has no pair with two distinct positive grasps: "
                          "label more grasps or objects")
     kappa = float(train_data.kappa)
     test_config = dataclasses.replace(cfg.data, objects_per_batch=cfg.eval_objects, partial_fraction=0.0,
