@@ -73,8 +73,9 @@ def data_manifest(data_dirs) -> list[dict]:
                 "total_grasps": s.get("total_grasps"),
                 "positive_rate": s.get("positive_rate"),
                 "per_family": s.get("per_family"),
-                "grasps_per_second": s.get("grasps_per_second"),
-                "wall_seconds": s.get("wall_seconds"),
+                # over every call that labelled (a later no-op resume reports 0 at the top level)
+                "grasps_per_second": s.get("labelling", s).get("grasps_per_second"),
+                "wall_seconds": s.get("labelling", s).get("wall_seconds"),
             })
     return out
 

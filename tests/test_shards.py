@@ -149,14 +149,18 @@ def test_rerun_skips_everything(first_run, grippers, objects, monkeypatch):
     summary = _run(out, grippers, objects)
     assert calls == []
     assert summary["shards"]["skipped"] == 4 and summary["labelled_grasps"] == 0
+    # the folder's labelling figures are the first run's, not the verifying rerun's zeros
+    first = first_run[1]["labelling"]
+    assert first["labelled_grasps"] == first_run[1]["labelled_grasps"] > 0 and len(first["runs"]) == 1
+    assert summary["labelling"] == first
     assert json.loads((out / "manifest.json").read_text())["counts"]["shards_done"] == 4
 
 
 def test_deleted_and_corrupted_shards_are_redone(tmp_path, first_run, grippers, objects, monkeypatch):
-    src, _ = first_run
+    src, first = first_run
     out = tmp_path / "copy"
     out.mkdir()
-    for p in src.glob("*.npz"):
+    for p in [*src.glob("*.npz"), src / "summary.json"]:
         (out / p.name).write_bytes(p.read_bytes())
     shards = sorted(out.glob("*.npz"))
     shards[0].unlink()
@@ -168,6 +172,9 @@ def test_deleted_and_corrupted_shards_are_redone(tmp_path, first_run, grippers, 
         summary = _run(out, grippers, objects)
     assert len(calls) == 2  # one object per shard: one label_batch call per redone shard
     assert summary["shards"] == {"items": 4, "skipped": 2, "corrupted": 1, "stale": 0, "labelled": 2}
+    history = summary["labelling"]  # the first run and this one, each with what it labelled
+    assert [r["labelled_grasps"] for r in history["runs"]] == [first["labelled_grasps"], summary["labelled_grasps"]]
+    assert history["labelled_grasps"] == first["labelled_grasps"] + summary["labelled_grasps"]
     for p in sorted(src.glob("*.npz")):  # redone shards equal the originals (determinism)
         assert read_shard(out / p.name)["sha256"] == read_shard(p)["sha256"]
 

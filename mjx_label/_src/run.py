@@ -17,6 +17,11 @@ Scale-out: the work list is split round-robin by `jax.process_index()` / `jax.pr
 process the job writes `manifest.json` and `summary.json`; with several, each process writes
 `manifest-<i>-of-<n>.json` and `summary-<i>-of-<n>.json` (no collectives, no shared file).
 The manifest is rewritten (atomically) after every shard, with `complete` false until the end.
+
+Summary: its top-level timings and counts describe this call (a rerun that finds every shard done
+reports 0 labelled grasps); its "labelling" entry describes the folder's labelling over every call
+that labelled something (`_labelling_history`), so a resumed folder's throughput and wall time
+survive the reruns that only verified it.
 """
 
 from __future__ import annotations
@@ -239,6 +244,30 @@ def _per_family(records) -> dict[str, dict]:
     return per_family
 
 
+def _labelling_history(summary_path: Path, this_run: dict) -> dict:
+    """The folder's labelling over all calls: the runs of the previous summary.json (a summary
+    written before histories were kept counts as one run, if it labelled anything) plus `this_run`
+    when it labelled something. Returns {"runs": [...], "labelled_grasps", "wall_seconds",
+    "compile_seconds", "grasps_per_second"} (grasps/s end to end over those runs, compile apart)."""
+    runs = []
+    try:
+        previous = json.loads(summary_path.read_text())
+    except (OSError, ValueError):  # no summary yet, or one cut off mid-write by an older version
+        previous = {}
+    if isinstance(previous.get("labelling"), dict):
+        runs = list(previous["labelling"].get("runs", []))
+    elif previous.get("labelled_grasps"):
+        runs = [{k: previous.get(k) for k in ("wall_seconds", "compile_seconds", "labelled_grasps", "backend",
+                                              "device", "host")}]
+    if this_run["labelled_grasps"]:
+        runs.append(this_run)
+    wall = sum(r["wall_seconds"] or 0.0 for r in runs)
+    compile_s = sum(r["compile_seconds"] or 0.0 for r in runs)
+    grasps = sum(r["labelled_grasps"] for r in runs)
+    return {"runs": runs, "labelled_grasps": grasps, "wall_seconds": wall, "compile_seconds": compile_s,
+            "grasps_per_second": grasps / max(wall - compile_s, 1e-9) if grasps else 0.0}
+
+
 def label_run(
     out_dir,
     grippers,
@@ -422,6 +451,15 @@ def label_run(
     positives = sum(r["positives"] for r in records.values())
     device = jax.devices()[0]
     compile_s = mjx_backend.compile_seconds() - compile_seconds_before  # 0 for C: it compiles nothing
+    this_run = {
+        "wall_seconds": wall,
+        "compile_seconds": compile_s,
+        "labelled_grasps": labelled,
+        "backend": backend,
+        "device": f"{device.platform}:{getattr(device, 'device_kind', '')}",
+        "host": platform.node(),
+        "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+    }
     summary = {
         "wall_seconds": wall,
         "compile_seconds": compile_s,
@@ -445,6 +483,7 @@ def label_run(
         "versions": versions(),
         "config": run_config,
         "manifest": manifest_path.name,
+        "labelling": _labelling_history(summary_path, this_run),
     }
     atomic_write_text(summary_path, json.dumps(summary, indent=1, default=str) + "\n")
     if summary["diverged_rollouts"]:
