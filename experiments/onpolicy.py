@@ -167,25 +167,14 @@ def checkpoint_step(workdir: Path, preset: str):
 
 
 def load_params(workdir: Path, cfg, step: int) -> dict:
-    """The model parameters (with both kappas) of checkpoint `step`.
+    """The model parameters (with both kappas; the run's parameter average when it keeps one) of
+    checkpoint `step`, restored without computing an initialisation (`train.restore`)."""
+    from gxjax._src.train import restore
 
-    `train.load_state` restores into a freshly initialised state; the abstract state of
-    `jax.eval_shape` restores the same values without computing an initialisation (0.8 s instead
-    of 6.5 s for the ci networks on a CPU)."""
-    import jax
-    import orbax.checkpoint as ocp
-
-    from gxjax._src.train import init_state
-
-    record = json.loads((workdir / "config.json").read_text())
-    abstract = jax.eval_shape(lambda: init_state(cfg, record["kappa_gen"], record["kappa_disc"]))
-    manager = ocp.CheckpointManager(workdir / "checkpoints")
     try:
-        state = manager.restore(step, args=ocp.args.StandardRestore(abstract))
+        state, _ = restore(workdir, step, cfg.model)
     except (ValueError, TypeError, KeyError) as e:  # orbax's shape / structure mismatches
         raise OnPolicyError(f"checkpoint {step} in {workdir} does not fit --preset's shapes: {e}") from e
-    finally:
-        manager.close()
     return state.model_params()
 
 

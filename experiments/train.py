@@ -57,6 +57,14 @@ class Args:
     """Gripper encoding of both networks (default: the preset's, swept_volume)."""
     translation_schedule: TranslationSchedule | None = None
     """The generator's translation noise schedule (default: the preset's; gxjax.diffusion)."""
+    checkpoint_every: int | None = None
+    """Steps between checkpoints (default: the preset's)."""
+    keep: int | None = None
+    """Checkpoints kept (default: the preset's 3; keep more to choose one by validation afterwards,
+    python -m experiments.validate)."""
+    ema_decay: float | None = None
+    """Decay of the parameter average that evaluation and sampling use (default: the preset's;
+    0 keeps none, as runs before the tenth session did: resume those with --ema-decay 0)."""
     distributed: bool = False
     """Call jax.distributed.initialize() first (several processes or hosts)."""
     coordinator: str | None = None
@@ -72,11 +80,12 @@ class Args:
 
 def config_of(args: Args):
     """The `TrainConfig` of the command line: the preset with --steps, --seed, --encoding,
-    --translation-schedule, --grippers."""
+    --translation-schedule, --grippers, --ema-decay, --checkpoint-every, --keep."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(args.preset)
-    overrides = {k: v for k, v in (("steps", args.steps), ("seed", args.seed)) if v is not None}
+    overrides = {k: v for k, v in (("steps", args.steps), ("seed", args.seed), ("checkpoint_every", args.checkpoint_every),
+                                   ("max_to_keep", args.keep)) if v is not None}
     model = cfg.model
     if args.encoding is not None:
         model = dataclasses.replace(model, gripper_encoding=args.encoding)
@@ -87,6 +96,8 @@ def config_of(args: Args):
         overrides["model"] = model
     if args.grippers is not None:
         overrides["data"] = dataclasses.replace(cfg.data, grippers=args.grippers)
+    if args.ema_decay is not None:
+        overrides["ema_decay"] = args.ema_decay or None
     return dataclasses.replace(cfg, **overrides)
 
 

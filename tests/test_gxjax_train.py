@@ -77,7 +77,9 @@ def test_killed_run_resumes_to_the_same_parameters(shards, ci_run, tmp_path):
     rest = train(_cfg(), shards, tmp_path / "split", progress=False)
     assert rest["start_step"] == 3 and rest["steps_done"] == 3
     a, b = load_state(workdir, _cfg()), load_state(tmp_path / "split", _cfg())
-    for x, y in zip(jax.tree_util.tree_leaves(a.params), jax.tree_util.tree_leaves(b.params)):
+    assert a.ema_params is not None  # the ci preset keeps a parameter average: it resumes too
+    for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
+                    jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
     assert whole["last_metrics"]["loss_generator"] == pytest.approx(rest["last_metrics"]["loss_generator"], rel=1e-5)
     # the split run logs each step once (3: where it stopped)
@@ -89,6 +91,67 @@ def test_killed_run_resumes_to_the_same_parameters(shards, ci_run, tmp_path):
 def test_another_config_in_the_same_workdir_is_refused(shards, ci_run):
     with pytest.raises(ValueError, match="another config"):
         train(_cfg(learning_rate=5e-4), shards, ci_run[0], progress=False)
+
+
+def test_parameter_average_is_what_a_workdir_samples_with(shards, tmp_path):
+    """After one step the average is 0.1 start + 0.9 trained (its warm-up weight at step 0), and
+    `gxjax.load` of the workdir uses it, not the raw parameters."""
+    import gxjax
+
+    cfg = _cfg(steps=1)
+    summary = train(cfg, shards, tmp_path / "one", progress=False)
+    start = train_mod.init_state(cfg, summary["kappa"], summary["kappa"]).params
+    state = load_state(tmp_path / "one", cfg)
+    for s0, p1, e1 in zip(*map(_leaves, (start, state.params, state.ema_params)), strict=True):
+        np.testing.assert_allclose(e1, 0.1 * s0 + 0.9 * p1, rtol=1e-5, atol=1e-7)
+    assert max(float(np.abs(p - e).max()) for p, e in zip(_leaves(state.params), _leaves(state.ema_params))) > 0
+    loaded = gxjax.load(tmp_path / "one").params
+    for a, b in zip(_leaves(loaded["generator"]), _leaves(state.ema_params["generator"]), strict=True):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_a_run_without_average_loads_and_refuses_one_on_resume(shards, tmp_path):
+    """Workdirs from before the average (ema_decay None) still load, with their raw parameters; resuming
+    one with the average on is refused, naming the setting."""
+    import gxjax
+
+    plain = _cfg(steps=2, ema_decay=None)
+    train(plain, shards, tmp_path / "plain", progress=False)
+    state = load_state(tmp_path / "plain", plain)
+    assert state.ema_params is None
+    loaded = gxjax.load(tmp_path / "plain").params
+    for a, b in zip(_leaves(loaded["generator"]), _leaves(state.params["generator"]), strict=True):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="ema_decay"):
+        train(_cfg(steps=4), shards, tmp_path / "plain", progress=False)
+
+
+def test_a_workdir_from_before_the_average_loads_and_resumes(shards, tmp_path):
+    """The layout older workdirs have on disk (no ema_decay in config.json, no ema_params entry in
+    the checkpoint) loads, and resumes with --ema-decay 0."""
+    import orbax.checkpoint as ocp
+
+    import gxjax
+
+    plain = _cfg(steps=2, ema_decay=None)
+    train(plain, shards, tmp_path / "new", progress=False)
+    state = load_state(tmp_path / "new", plain)
+    old = tmp_path / "old"
+    old.mkdir()
+    record = json.loads((tmp_path / "new" / "config.json").read_text())
+    del record["train"]["ema_decay"]
+    (old / "config.json").write_text(json.dumps(record))
+    manager = ocp.CheckpointManager(old / "checkpoints", options=ocp.CheckpointManagerOptions(create=True))
+    fields = {f.name: getattr(state, f.name) for f in dataclasses.fields(state) if f.name != "ema_params"}
+    manager.save(2, args=ocp.args.StandardSave(fields))
+    manager.wait_until_finished()
+    manager.close()
+    loaded = gxjax.load(old)
+    assert loaded.step == 2
+    for a, b in zip(_leaves(loaded.params["generator"]), _leaves(state.params["generator"]), strict=True):
+        np.testing.assert_array_equal(a, b)
+    resumed = train(_cfg(steps=3, ema_decay=None), shards, old, progress=False)
+    assert resumed["start_step"] == 2 and resumed["final_step"] == 3
 
 
 def test_average_precision():
@@ -154,8 +217,10 @@ def test_init_from_starts_at_the_source_parameters(shards, ci_run, tmp_path):
     cfg = _only(_cfg(), REVOLUTE)
     state, rec = train_mod.init_state_from(cfg, source)
     assert int(state.step) == 0 and rec["step"] == 6 and rec["workdir"] == str(source.resolve())
-    for a, b in zip(_leaves(state.params), _leaves(load_state(source, _cfg()).params), strict=True):
-        np.testing.assert_array_equal(a, b)  # exactly the source's trained parameters
+    used = load_state(source, _cfg()).model_params()  # the source's average: the model it samples with
+    used = {k: used[k] for k in ("generator", "discriminator")}
+    for a, b in zip(_leaves(state.params), _leaves(used), strict=True):
+        np.testing.assert_array_equal(a, b)  # exactly the source's parameters
     assert float(state.kappa_gen) == pytest.approx(summary["kappa"])
     # the source's momenta are not carried over: a fresh AdamW state
     assert all(float(np.abs(x).max()) == 0 for x in _leaves(state.opt_state) if x.ndim)
@@ -271,3 +336,19 @@ def test_importing_the_packages_leaves_jax_uninitialised():
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ, JAX_PLATFORMS="cpu"),
                          capture_output=True, text=True, timeout=300, check=False)
     assert out.returncode == 0, out.stderr[-3000:]
+
+
+def test_cli_flags_reach_the_config():
+    import tyro
+
+    from experiments.train import Args, config_of
+
+    def parsed(*flags):
+        return config_of(tyro.cli(Args, args=["--data", "d", "--workdir", "w", "--preset", "small", *flags]))
+
+    assert parsed().ema_decay == TrainConfig.small().ema_decay == 0.999
+    off = parsed("--ema-decay", "0", "--keep", "7", "--checkpoint-every", "500")
+    assert off.ema_decay is None and off.max_to_keep == 7 and off.checkpoint_every == 500
+    assert parsed("--ema-decay", "0.99").ema_decay == 0.99
+    with pytest.raises(ValueError, match="ema_decay"):
+        parsed("--ema-decay", "1.5")

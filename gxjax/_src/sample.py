@@ -105,7 +105,7 @@ def load(path=None, step: int | None = None) -> Model:
       `python -m experiments.ship`; its model.json says how it was trained); a folder written by
       `save_model` (model.json + params.msgpack); or a training workdir
       (`python -m experiments.train --workdir`), whose latest checkpoint is read unless `step` is
-      given.
+      given (its parameter average when the run keeps one, `TrainConfig.ema_decay`).
     """
     folder = SHIPPED if path is None else Path(path).resolve()
     if (folder / "model.json").exists():
@@ -115,8 +115,6 @@ def load(path=None, step: int | None = None) -> Model:
     if path is None:
         raise FileNotFoundError(f"the shipped gxjax model is missing from {folder}: reinstall gxjax, or pass a "
                                 "training workdir (python -m experiments.train --workdir DIR)")
-    import orbax.checkpoint as ocp
-
     from gxjax._src import train as train_mod
 
     config_path = folder / "config.json"
@@ -124,17 +122,10 @@ def load(path=None, step: int | None = None) -> Model:
         raise FileNotFoundError(f"{folder} is neither a training workdir (no config.json) nor an exported model "
                                 "(no model.json)")
     record = json.loads(config_path.read_text())
-    cfg = _model_config(record["train"]["model"])
-    manager = ocp.CheckpointManager(folder / "checkpoints")
-    step = manager.latest_step() if step is None else step
-    if step is None:
-        raise FileNotFoundError(f"{folder} has no checkpoint")
-    tcfg = dataclasses.replace(train_mod.TrainConfig.ci(), model=cfg)
-    abstract = jax.eval_shape(lambda: train_mod.init_state(tcfg, record["kappa_gen"], record["kappa_disc"]))
-    state = manager.restore(step, args=ocp.args.StandardRestore(abstract))
-    manager.close()
+    state, step = train_mod.restore(folder, step)
     num_points = int(record["train"]["data"]["num_points"])
-    return Model(params=state.model_params(), config=cfg, num_points=num_points, step=int(step), source=str(folder))
+    cfg = _model_config(record["train"]["model"])
+    return Model(params=state.model_params(), config=cfg, num_points=num_points, step=step, source=str(folder))
 
 
 def save_model(model: Model, folder, info: dict | None = None) -> Path:

@@ -32,6 +32,16 @@ workdir and step; once the fine-tune run has a checkpoint, a rerun resumes from 
 the source again (a rerun before its first checkpoint re-initialises from the recorded source step).
 `DataConfig.grippers` restricts both splits to some grippers (fine-tuning on one, ablations).
 
+Parameter averaging (`TrainConfig.ema_decay`): the state also carries an exponential moving
+average of both networks' parameters, updated after every step; the held-out evaluation, `load`,
+`experiments.ship` and every command that samples a workdir use the average (`model_params`).
+Why: the same run two thousand steps apart scored 0.103 and 0.092 zero-shot mAUC on CPU (ninth
+session), a checkpoint-to-checkpoint spread as large as the margins being measured; an average over
+the last ~1/(1 - decay) steps is the usual cure for diffusion models (the raw parameters go on
+training, the average is what is used). The official recipe has none; `full` keeps its defaults
+apart from this. The average warms up as min(decay, (1 + step) / (10 + step)), so a short run's
+average is not dominated by its initialisation.
+
 Data parallelism: a 1-d mesh over all devices with axis "data"; parameters and optimiser state are
 replicated, each batch is sharded along its objects axis (B must divide by the local device count).
 Every process reads its own slice of the pairs (`process_index`), and its local batch becomes its
@@ -76,6 +86,8 @@ class TrainConfig:
         step 0 of a fresh run, the start of the curve).
       eval_objects: held-out (test split) pairs per evaluation; eval_grasps: generated per pair.
       max_to_keep: checkpoints kept.
+      ema_decay: decay of the parameter average (module docstring); None: no average (runs before
+        the tenth session, and configs that want the raw parameters).
     """
 
     model: models.ModelConfig = dataclasses.field(default_factory=models.ModelConfig.full)
@@ -91,6 +103,7 @@ class TrainConfig:
     eval_objects: int = 16
     eval_grasps: int = 200
     max_to_keep: int = 3
+    ema_decay: float | None = None
 
     def __post_init__(self):
         for name in ("steps", "log_every", "checkpoint_every", "eval_objects", "eval_grasps", "max_to_keep"):
@@ -98,23 +111,26 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.eval_every < 0 or not self.learning_rate > 0:
             raise ValueError("TrainConfig.eval_every must be >= 0 and learning_rate > 0")
+        if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
+            raise ValueError(f"TrainConfig.ema_decay must be in (0, 1) or None, got {self.ema_decay}")
 
     @classmethod
     def ci(cls) -> TrainConfig:
         """Tiny networks and batches, 6 steps: a CPU test of the whole loop."""
         return cls(model=models.ModelConfig.ci(), data=DataConfig.ci(), steps=6, learning_rate=1e-3,
-                   log_every=2, checkpoint_every=3, eval_every=0, eval_objects=2, eval_grasps=8)
+                   log_every=2, checkpoint_every=3, eval_every=0, eval_objects=2, eval_grasps=8, ema_decay=0.99)
 
     @classmethod
     def small(cls) -> TrainConfig:
         """Half-width networks, `DataConfig.small` batches, 20k steps: a useful model on one GPU."""
         return cls(model=models.ModelConfig.small(), data=DataConfig.small(), steps=20_000, learning_rate=2e-4,
-                   log_every=50, checkpoint_every=2000, eval_every=5000, eval_objects=16, eval_grasps=100)
+                   log_every=50, checkpoint_every=2000, eval_every=5000, eval_objects=16, eval_grasps=100,
+                   ema_decay=0.999)
 
     @classmethod
     def full(cls) -> TrainConfig:
-        """The paper's networks and per-GPU batch (780k generator steps)."""
-        return cls()
+        """The paper's networks and per-GPU batch (780k generator steps), with a parameter average."""
+        return cls(ema_decay=0.9999)
 
     @classmethod
     def preset(cls, name: str) -> TrainConfig:
@@ -125,17 +141,21 @@ class TrainConfig:
 
 @flax.struct.dataclass
 class TrainState:
-    """step () int32; params {"generator", "discriminator"}; opt_state; kappa_gen, kappa_disc () float32."""
+    """step () int32; params {"generator", "discriminator"}; opt_state; kappa_gen, kappa_disc () float32;
+    ema_params: the average of `params` (same tree), or None when the run keeps none."""
 
     step: jax.Array
     params: dict
     opt_state: optax.OptState
     kappa_gen: jax.Array
     kappa_disc: jax.Array
+    ema_params: dict | None = None
 
-    def model_params(self) -> dict:
-        """The parameters in `models`' layout (with both kappas), for `generate` and `score`."""
-        return {**self.params, "kappa_gen": self.kappa_gen, "kappa_disc": self.kappa_disc}
+    def model_params(self, average: bool = True) -> dict:
+        """The parameters in `models`' layout (with both kappas), for `generate` and `score`: the
+        average when the run keeps one (unless `average` is False), else the trained ones."""
+        params = self.ema_params if average and self.ema_params is not None else self.params
+        return {**params, "kappa_gen": self.kappa_gen, "kappa_disc": self.kappa_disc}
 
 
 def _shapes(tree) -> dict:
@@ -144,7 +164,8 @@ def _shapes(tree) -> dict:
 
 def init_state_from(cfg: TrainConfig, source, step: int | None = None) -> tuple[TrainState, dict]:
     """A step-0 `TrainState` holding the generator and discriminator parameters of `source`'s latest
-    (or given) checkpoint, SOURCE's kappas and a fresh optimiser state for `cfg` (module docstring).
+    (or given) checkpoint (its parameter average when it keeps one: the model it samples with),
+    SOURCE's kappas and a fresh optimiser state for `cfg` (module docstring).
 
     Returns (state, record): record {"workdir": resolved source, "step": its checkpoint step,
     "kappa_gen", "kappa_disc"}. Raises FileNotFoundError when `source` is not a workdir with a
@@ -167,8 +188,14 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None) -> tuple[
                          f"{' ...' if len(diff) > 6 else ''}. Use the source's --preset and --encoding")
     params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
     state = TrainState(step=jnp.int32(0), params=params, opt_state=optimizer(cfg).init(params),
-                       kappa_gen=jnp.float32(kappa_gen), kappa_disc=jnp.float32(kappa_disc))
+                       kappa_gen=jnp.float32(kappa_gen), kappa_disc=jnp.float32(kappa_disc),
+                       ema_params=_fresh_average(cfg, params))
     return state, {"workdir": str(source), "step": model.step, "kappa_gen": kappa_gen, "kappa_disc": kappa_disc}
+
+
+def _fresh_average(cfg: TrainConfig, params):
+    # a copy, not the same buffers: train_step donates the state, and aliased leaves cannot be donated
+    return jax.tree_util.tree_map(jnp.copy, params) if cfg.ema_decay is not None else None
 
 
 def _decayed(params):
@@ -190,6 +217,7 @@ def init_state(cfg: TrainConfig, kappa_gen: float, kappa_disc: float) -> TrainSt
         opt_state=optimizer(cfg).init(params),
         kappa_gen=full["kappa_gen"],
         kappa_disc=full["kappa_disc"],
+        ema_params=_fresh_average(cfg, params),
     )
 
 
@@ -220,7 +248,12 @@ def train_step(cfg: TrainConfig, state: TrainState, gen_batch: dict, disc_batch:
     updates, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
     metrics["grad_norm"] = optax.tree.norm(grads)
-    return state.replace(step=state.step + 1, params=params, opt_state=opt_state), metrics
+    ema = state.ema_params
+    if cfg.ema_decay is not None:
+        step = state.step.astype(jnp.float32)
+        decay = jnp.minimum(cfg.ema_decay, (1.0 + step) / (10.0 + step))
+        ema = jax.tree_util.tree_map(lambda e, p: decay * e + (1.0 - decay) * p, ema, params)
+    return state.replace(step=state.step + 1, params=params, opt_state=opt_state, ema_params=ema), metrics
 
 
 # ---- evaluation ----------------------------------------------------------------------------------
@@ -293,6 +326,8 @@ def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: fl
 
 def _same_run(saved: dict, now: dict) -> bool:
     strip = {**now["train"], "steps": None}
+    # runs recorded before the parameter average existed kept none
+    saved = {**saved, "train": {"ema_decay": None, **saved["train"]}}
     # (runs recorded before on-generator folders were recorded are taken at their word)
     same_onpolicy = saved.get("onpolicy_dirs", now["onpolicy_dirs"]) == now["onpolicy_dirs"]
     return {**saved["train"], "steps": None} == strip and saved["data_dirs"] == now["data_dirs"] and same_onpolicy
@@ -303,7 +338,8 @@ def _step_config(cfg: TrainConfig) -> TrainConfig:
     in length, logging, data selection or evaluation (fine-tuning arms, gripper-subset ablations, a
     resumed run) then share one jit cache entry, i.e. one compile per process."""
     return dataclasses.replace(TrainConfig.ci(), model=cfg.model, learning_rate=cfg.learning_rate,
-                               weight_decay=cfg.weight_decay, grad_clip=cfg.grad_clip, seed=cfg.seed)
+                               weight_decay=cfg.weight_decay, grad_clip=cfg.grad_clip, seed=cfg.seed,
+                               ema_decay=cfg.ema_decay)
 
 
 def _device_batch(batch: dict, keys, sharding) -> dict:
@@ -387,7 +423,11 @@ def train(
     record = _config_record(cfg, data_dirs, kappa_gen, kappa_disc, source, onpolicy_dirs)
     if saved is not None:
         if not _same_run(saved, record):
-            raise ValueError(f"{workdir} holds a run with another config or data; use a new --workdir")
+            was, now = {"ema_decay": None, **saved["train"]}, record["train"]
+            differ = sorted(k for k in was.keys() | now.keys() if k != "steps" and was.get(k) != now.get(k))
+            differ += [k for k in ("data_dirs", "onpolicy_dirs") if saved.get(k, record[k]) != record[k]]
+            raise ValueError(f"{workdir} holds a run with another config or data (differs in {', '.join(differ)}); "
+                             "use a new --workdir")
     elif pid == 0:
         config_path.write_text(json.dumps(record, indent=1) + "\n")
 
@@ -403,7 +443,7 @@ def train(
     start_step = 0
     if latest is not None:
         abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, state)
-        state = manager.restore(latest, args=ocp.args.StandardRestore(abstract))
+        state = _restore_into(manager, latest, abstract)
         start_step = int(state.step)
     end = min(cfg.steps, stop_at) if stop_at is not None else cfg.steps
 
@@ -503,19 +543,57 @@ def train(
     }
 
 
-def load_state(workdir, cfg: TrainConfig, step: int | None = None) -> TrainState:
-    """The `TrainState` of a workdir's latest (or given) checkpoint; `cfg` is the run's `TrainConfig`
-    (config.json records it; the network shapes must match)."""
+def _restore_into(manager, step: int, abstract: TrainState) -> TrainState:
+    """Checkpoint `step` restored into `abstract`'s structure. Checkpoints written before the state
+    had an `ema_params` field lack its (empty) entry, which orbax counts as another tree: those are
+    restored field by field into a state without an average."""
+    import orbax.checkpoint as ocp
+
+    try:
+        return manager.restore(step, args=ocp.args.StandardRestore(abstract))
+    except ValueError:
+        if abstract.ema_params is not None:
+            raise
+    fields = {f.name: getattr(abstract, f.name) for f in dataclasses.fields(abstract) if f.name != "ema_params"}
+    return TrainState(**manager.restore(step, args=ocp.args.StandardRestore(fields)))
+
+
+def checkpoint_config(record: dict, model: models.ModelConfig | None = None) -> TrainConfig:
+    """A `TrainConfig` whose `init_state` has the structure of the checkpoints of the run recorded in
+    `record` (a workdir's config.json): its networks (or `model`), its optimiser chain (`grad_clip`)
+    and whether it keeps a parameter average. The other fields are the ci preset's."""
+    from gxjax._src.sample import _model_config
+
+    train_record = record["train"]
+    return dataclasses.replace(
+        TrainConfig.ci(), model=model if model is not None else _model_config(train_record["model"]),
+        grad_clip=train_record.get("grad_clip"), ema_decay=train_record.get("ema_decay"))
+
+
+def restore(workdir, step: int | None = None, model: models.ModelConfig | None = None) -> tuple[TrainState, int]:
+    """(state, step) of a workdir's latest (or given) checkpoint, restored into the structure
+    `checkpoint_config` gives (no initialisation is computed). Raises FileNotFoundError when
+    `workdir` holds no run or no checkpoint."""
     import orbax.checkpoint as ocp
 
     workdir = Path(workdir).resolve()
+    if not (workdir / "config.json").is_file():
+        raise FileNotFoundError(f"{workdir} is not a training workdir (no config.json)")
     record = json.loads((workdir / "config.json").read_text())
-    state = init_state(cfg, record["kappa_gen"], record["kappa_disc"])
+    cfg = checkpoint_config(record, model)
+    abstract = jax.eval_shape(lambda: init_state(cfg, record["kappa_gen"], record["kappa_disc"]))
     manager = ocp.CheckpointManager(workdir / "checkpoints")
-    step = manager.latest_step() if step is None else step
-    if step is None:
-        raise ValueError(f"{workdir} has no checkpoint")
-    abstract = jax.tree_util.tree_map(ocp.utils.to_shape_dtype_struct, state)
-    state = manager.restore(step, args=ocp.args.StandardRestore(abstract))
-    manager.close()
-    return state
+    try:
+        step = manager.latest_step() if step is None else step
+        if step is None:
+            raise FileNotFoundError(f"{workdir} has no checkpoint")
+        state = _restore_into(manager, step, abstract)
+    finally:
+        manager.close()
+    return state, int(step)
+
+
+def load_state(workdir, cfg: TrainConfig, step: int | None = None) -> TrainState:
+    """The `TrainState` of a workdir's latest (or given) checkpoint; `cfg` is the run's `TrainConfig`
+    (config.json records it; the network shapes must match)."""
+    return restore(workdir, step, cfg.model)[0]
