@@ -118,13 +118,16 @@ def parse_grippers(spec: str) -> list:
     return grippers
 
 
-def test_objects(m: int, source: str = "procedural") -> list:
-    """The first `m` objects of `source` (index order) whose split is "test"."""
-    out, i = [], 0
+def test_objects(m: int, source: str = "procedural", skip: int = 0) -> list:
+    """The first `m` objects of `source` (index order) whose split is "test", after the first `skip`
+    of them (`experiments.validate` takes the ones after the reported test objects)."""
+    out, seen, i = [], 0, 0
     while len(out) < m:
         obj = mjx_label.load_object(source, i)
         if mjx_label.split_of(obj) == "test":
-            out.append(obj)
+            if seen >= skip:
+                out.append(obj)
+            seen += 1
         i += 1
     return out
 
@@ -201,10 +204,11 @@ def obb_fixed_scores(yaws: int, depths: int) -> np.ndarray:
     return 1.0 - position / (yaws * depths)
 
 
-def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"):
+def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe", step: int | None = None):
     """(tag, predict, identity) for `--model`: predict(gripper, obj, cloud, k, key) -> (poses, scores,
     collides); identity (a JSON dict: the model's workdir, step and planner) goes into the cache
-    metadata, so a retrained model never reuses an older model's predictions."""
+    metadata, so a retrained model never reuses an older model's predictions. `step`: the model
+    workdir's checkpoint (default: its latest)."""
     if name == "antipodal":
         def predict(gripper, obj, cloud, k, key):
             cands = mjx_label.sample_candidates(gripper, obj, k, key)
@@ -231,7 +235,7 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
 
     import gxjax
 
-    model = gxjax.load(ranker_dir if name == "obb" else model_dir)
+    model = gxjax.load(ranker_dir, None) if name == "obb" else gxjax.load(model_dir, step)
     planner = "obb" if name == "obb" else planner
 
     def predict(gripper, obj, cloud, k, key):

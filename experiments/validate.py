@@ -1,0 +1,184 @@
+"""Choose a checkpoint without looking at the test set: zero-shot mAUC on validation grippers and objects.
+
+  python -m experiments.validate --model RUN [--model RUN2 ...] [--steps 6000 8000] --out val/ \\
+      [--grippers procedural:30:10] [--objects 6] [--object-skip 10] [--gt-grasps 200] [--pred-grasps 100]
+  python -m experiments.ship --workdir RUN --step <best_step of val/validation.json>
+
+Why: two checkpoints of one run, 2,000 steps apart, scored 0.103 and 0.092 zero-shot mAUC on the
+test set (ninth session), and the training loop's own held-out metrics (training grippers on test
+objects) ranked them the other way round. Choosing between them on the test set would be tuning on
+it; this command measures what the test measures (novel grippers, held-out objects, labelled
+predictions) on a disjoint validation set.
+
+Validation set:
+  grippers  `--grippers` (default procedural:30:10: four parallel, four revolute, two 3-finger,
+            seeds 30-33). Training uses seeds 0.. per family (`experiments.label.make_grippers`; at most
+            25 per family for up to 62 grippers) and the reported test set seeds 25-26
+            (`procedural:25:5`), so these are neither. A validation gripper that is in a model's
+            training data is refused.
+  objects   held-out (test split) objects of `--object-source`, ranks `--object-skip` to
+            `--object-skip + --objects` in index order (default 10-15): held out from training like
+            the test objects, and not among the first 10 that the reported tables use.
+
+Candidates: every checkpoint of each `--model` workdir (or only `--steps`), tagged
+"<workdir name>_step<N>"; each is `experiments.evaluate`'s gxjax method (planner `--planner`, the
+workdir's parameter average when it keeps one) against one ground truth in <out>/ground_truth.
+
+Rule: the best candidate has the highest validation mAUC over all pairs (the "all" column); a tie
+goes to the later step of the later-listed workdir. Its step is `best_step`, its workdir
+`best_model`.
+
+Outputs in <out>: ground_truth/, predictions/<tag>/ and <tag>.json / .md (`evaluate`, no figures),
+  validation.json  {"config", "candidates": [{"tag", "model", "step", "mAUC", "categories":
+                   {family | "all": mAUC}}], "best": tag, "best_model", "best_step"}; NaN as null
+  validation.md    one row per candidate (per-category and overall mAUC), the best one in bold
+A rerun reuses every cache, so adding checkpoints as a run goes on costs only the new ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+from experiments import evaluate as ev
+from experiments.zero_shot import training_gripper_names
+
+# 60 pairs: checkpoints of one run differ by ~0.01 mAUC, and a paired difference over 25 pairs
+# (5 x 5) was judged too noisy to rank them
+VALIDATION_GRIPPERS = "procedural:30:10"
+VALIDATION_OBJECTS = 6
+REPORTED_TEST_OBJECTS = 10  # the test objects of the README's tables (`evaluate --objects 10`)
+
+
+def checkpoint_steps(workdir) -> list[int]:
+    """The steps of `workdir`'s checkpoints, ascending; FileNotFoundError when it has none."""
+    import orbax.checkpoint as ocp
+
+    workdir = Path(workdir).resolve()
+    if not (workdir / "checkpoints").is_dir():
+        raise FileNotFoundError(f"{workdir} has no checkpoints/ folder: not a training workdir")
+    manager = ocp.CheckpointManager(workdir / "checkpoints")
+    try:
+        steps = sorted(int(s) for s in manager.all_steps())
+    finally:
+        manager.close()
+    if not steps:
+        raise FileNotFoundError(f"{workdir} has no checkpoint")
+    return steps
+
+
+def best_candidate(candidates: list[dict]) -> dict:
+    """The candidate with the highest "all" mAUC (NaN counts as lowest); ties go to the later one in
+    the list (listed by workdir, then ascending step)."""
+    def key(i_c):
+        i, c = i_c
+        auc = c["categories"].get("all")
+        return (auc if auc is not None and math.isfinite(auc) else -math.inf, i)
+    return max(enumerate(candidates), key=key)[1]
+
+
+def _cell(x) -> str:
+    return "-" if x is None or not math.isfinite(x) else f"{x:.3f}"
+
+
+def markdown(result: dict) -> str:
+    cfg = result["config"]
+    families = [f for f in ("parallel_2f", "revolute_2f", "revolute_3f")
+                if any(f in c["categories"] for c in result["candidates"])]
+    lines = [
+        "# Validation: checkpoints on grippers and objects outside training and the test set",
+        "",
+        f"{len(cfg['grippers'])} validation grippers ({', '.join(cfg['grippers'])}) x {len(cfg['objects'])} held-out "
+        f"{cfg['object_source']} objects (test-split ranks {cfg['object_skip']}-{cfg['object_skip'] + len(cfg['objects']) - 1}), "
+        f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, seed {cfg['seed']}, "
+        f"backend {cfg['backend']}.",
+        "",
+        "| candidate | " + " | ".join(families) + " | all |",
+        "| --- |" + " ---: |" * (len(families) + 1),
+    ]
+    for c in result["candidates"]:
+        cells = [_cell(c["categories"].get(f)) for f in [*families, "all"]]
+        name = f"**{c['tag']}**" if c["tag"] == result["best"] else c["tag"]
+        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+    lines += ["", f"Best (highest all-pairs mAUC): **{result['best']}** "
+              f"(`python -m experiments.ship --workdir {result['best_model']} --step {result['best_step']}`)", ""]
+    return "\n".join(lines)
+
+
+def parse_args(argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(prog="python -m experiments.validate", description=__doc__.split("\n")[0])
+    p.add_argument("--model", action="append", required=True, help="a training workdir (repeat for several)")
+    p.add_argument("--steps", type=int, nargs="+", default=None, help="only these steps (default: every checkpoint)")
+    p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe")
+    ev.add_test_set_arguments(p)
+    p.set_defaults(grippers=VALIDATION_GRIPPERS, objects=VALIDATION_OBJECTS)
+    p.add_argument("--object-skip", type=int, default=REPORTED_TEST_OBJECTS,
+                   help=f"held-out objects skipped first (default {REPORTED_TEST_OBJECTS}: the reported test objects)")
+    p.add_argument("--out", required=True)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--no-progress", action="store_true")
+    args = p.parse_args(argv)
+    ev.check_test_set_arguments(p, args)
+    if args.object_skip < 0:
+        p.error("--object-skip must be >= 0")
+    return args
+
+
+def main(argv=None) -> dict:
+    args = parse_args(argv)
+    from mjx_label._src.protocol import resolve_backend
+
+    backend = resolve_backend(args.backend)
+    grippers = ev.parse_grippers(args.grippers)
+    objects = ev.test_objects(args.objects, args.object_source, skip=args.object_skip)
+    plan = []  # (workdir, step)
+    for model in args.model:
+        workdir = Path(model).resolve()
+        try:
+            steps = checkpoint_steps(workdir)
+            trained = set(training_gripper_names(workdir))
+        except (ValueError, FileNotFoundError) as e:
+            raise SystemExit(f"validate: {e}") from e
+        seen = sorted(trained & {g.name for g in grippers})
+        if seen:
+            raise SystemExit(f"validate: {workdir} was trained on the validation gripper(s) {', '.join(seen)}; "
+                             "pass --grippers with other seeds")
+        if args.steps is not None:
+            missing = sorted(set(args.steps) - set(steps))
+            if len(missing) == len(set(args.steps)):
+                raise SystemExit(f"validate: {workdir} has none of the checkpoints {args.steps} (it has {steps})")
+            steps = [s for s in steps if s in args.steps]
+        plan += [(workdir, s) for s in steps]
+
+    out = Path(args.out)
+    candidates = []
+    for workdir, step in plan:
+        tag = f"{workdir.name}_step{step}"
+        _, predict, identity = ev.make_method("model", model_dir=workdir, planner=args.planner, step=step)
+        record = ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
+                             backend, args.threads, progress=not args.no_progress,
+                             config={"cli": vars(args), **identity}, identity=identity, plots=False)
+        candidates.append({"tag": tag, "model": str(workdir), "step": step, "mAUC": record["mAUC"],
+                           "categories": {k: v["auc"] for k, v in record["categories"].items()} |
+                                         {"all": record["mAUC"]}})
+    best = best_candidate(candidates)
+    result = {
+        "config": {"cli": vars(args), "backend": backend, "grippers": [g.name for g in grippers],
+                   "objects": [o.name for o in objects], "object_source": args.object_source,
+                   "object_skip": args.object_skip, "gt_grasps": args.gt_grasps, "pred_grasps": args.pred_grasps,
+                   "seed": args.seed},
+        "candidates": candidates,
+        "best": best["tag"],
+        "best_model": best["model"],
+        "best_step": best["step"],
+    }
+    (out / "validation.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
+    (out / "validation.md").write_text(markdown(result))
+    print((out / "validation.md").read_text())
+    return result
+
+
+if __name__ == "__main__":
+    main()

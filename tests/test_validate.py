@@ -1,0 +1,75 @@
+"""experiments.validate: checkpoint choice on validation grippers and objects, end to end at ci scale."""
+
+import json
+import math
+import shutil
+
+import pytest
+
+from experiments import evaluate, validate
+
+# parallel_2f_0028 has GT positives on the first two held-out objects (tests/test_evaluate.py)
+ARGS = ["--grippers", "procedural:28:1", "--objects", "2", "--object-skip", "0", "--gt-grasps", "16",
+        "--pred-grasps", "8", "--backend", "c", "--threads", "2", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def two_checkpoints(ci_model_dir, tmp_path_factory):
+    """A copy of the ci workdir (checkpoint 1) trained on to step 2: checkpoints 1 and 2."""
+    import dataclasses
+
+    import gxjax
+    from gxjax._src.train import TrainConfig
+
+    workdir = shutil.copytree(ci_model_dir, tmp_path_factory.mktemp("val") / "run")
+    record = json.loads((workdir / "config.json").read_text())
+    gxjax.train(dataclasses.replace(TrainConfig.ci(), steps=2), record["data_dirs"], workdir, progress=False)
+    return workdir
+
+
+def test_validate_scores_every_checkpoint_and_picks_the_best(two_checkpoints, tmp_path):
+    out = tmp_path / "val"
+    result = validate.main(["--model", str(two_checkpoints), "--out", str(out), *ARGS])
+    assert [c["step"] for c in result["candidates"]] == [1, 2]
+    assert result["config"]["grippers"] == ["parallel_2f_0028"]
+    aucs = [c["categories"]["all"] for c in result["candidates"]]
+    assert all(0.0 <= a <= 1.0 for a in aucs)
+    best = max(range(2), key=lambda i: (aucs[i], i))
+    assert result["best_step"] == result["candidates"][best]["step"]
+    assert result["best_model"] == str(two_checkpoints.resolve())
+    on_disk = json.loads((out / "validation.json").read_text())
+    assert on_disk["best"] == result["best"] and len(on_disk["candidates"]) == 2
+    assert f"**{result['best']}**" in (out / "validation.md").read_text()
+    # each candidate is the evaluate harness on that checkpoint: its predictions name the step
+    for c in result["candidates"]:
+        assert json.loads((out / f"{c['tag']}.json").read_text())["config"]["step"] == c["step"]
+
+    # a rerun relabels nothing; --steps restricts the candidates
+    again = validate.main(["--model", str(two_checkpoints), "--out", str(out), "--steps", "2", *ARGS])
+    assert [c["step"] for c in again["candidates"]] == [2]
+    assert json.loads((out / f"{again['best']}.json").read_text())["timing"]["predictions_reused"] == 2
+    assert again["candidates"][0]["categories"]["all"] == pytest.approx(aucs[1])
+
+
+def test_validate_refuses_a_training_gripper_and_missing_steps(two_checkpoints, tmp_path):
+    base = ["--model", str(two_checkpoints), "--out", str(tmp_path), *ARGS]
+    with pytest.raises(SystemExit, match="trained on the validation gripper.*parallel_2f_0000"):
+        validate.main([*base, "--grippers", "procedural:0:1"])
+    with pytest.raises(SystemExit, match="has none of the checkpoints"):
+        validate.main([*base, "--steps", "7"])
+    with pytest.raises(SystemExit, match="not a training workdir"):
+        validate.main(["--model", str(tmp_path), "--out", str(tmp_path), *ARGS])
+
+
+def test_validation_objects_follow_the_reported_test_objects():
+    first = evaluate.test_objects(3)
+    assert [o.name for o in evaluate.test_objects(2, skip=1)] == [o.name for o in first[1:]]
+
+
+def test_best_candidate_rule():
+    def c(tag, auc):
+        return {"tag": tag, "categories": {"all": auc}}
+
+    assert validate.best_candidate([c("a", 0.2), c("b", 0.3), c("c", 0.1)])["tag"] == "b"
+    assert validate.best_candidate([c("a", 0.3), c("b", 0.3)])["tag"] == "b"  # a tie: the later one
+    assert validate.best_candidate([c("a", math.nan), c("b", 0.0), c("d", None)])["tag"] == "b"
