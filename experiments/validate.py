@@ -45,8 +45,8 @@ from pathlib import Path
 from experiments import evaluate as ev
 from experiments.zero_shot import training_gripper_names
 
-# 60 pairs: checkpoints of one run differ by ~0.01 mAUC, and a paired difference over 25 pairs
-# (5 x 5) was judged too noisy to rank them
+# 60 pairs: checkpoints of one run differ by ~0.01 mAUC (ninth session), so the set is as large as
+# a CPU can score per checkpoint in a few minutes
 VALIDATION_GRIPPERS = "procedural:30:10"
 VALIDATION_OBJECTS = 6
 REPORTED_TEST_OBJECTS = 10  # the test objects of the README's tables (`evaluate --objects 10`)
