@@ -121,7 +121,7 @@ def find_inputs(data_dirs) -> list[InputShard]:
 
 # ---- the checkpoint ------------------------------------------------------------------------------
 # ModelConfig fields that do not change parameter shapes
-_SHAPELESS = ("diffusion", "hard_fraction")
+_SHAPELESS = ("diffusion", "hard_fraction", "recentre_gripper")
 
 
 def _plain(x):

@@ -62,6 +62,9 @@ class Args:
     keep: int | None = None
     """Checkpoints kept (default: the preset's 3; keep more to choose one by validation afterwards,
     python -m experiments.validate)."""
+    recentre_gripper: bool | None = None
+    """Both networks in the frame centred on the gripper's open box in x, y (default: the preset's,
+    on; runs before the tenth session were trained without: resume those with it False)."""
     ema_decay: float | None = None
     """Decay of the parameter average that evaluation and sampling use (default: the preset's;
     0 keeps none, as runs before the tenth session did: resume those with --ema-decay 0)."""
@@ -80,7 +83,7 @@ class Args:
 
 def config_of(args: Args):
     """The `TrainConfig` of the command line: the preset with --steps, --seed, --encoding,
-    --translation-schedule, --grippers, --ema-decay, --checkpoint-every, --keep."""
+    --translation-schedule, --recentre-gripper, --grippers, --ema-decay, --checkpoint-every, --keep."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(args.preset)
@@ -89,6 +92,8 @@ def config_of(args: Args):
     model = cfg.model
     if args.encoding is not None:
         model = dataclasses.replace(model, gripper_encoding=args.encoding)
+    if args.recentre_gripper is not None:
+        model = dataclasses.replace(model, recentre_gripper=args.recentre_gripper)
     if args.translation_schedule is not None:
         model = dataclasses.replace(
             model, diffusion=dataclasses.replace(model.diffusion, translation_schedule=args.translation_schedule))

@@ -246,6 +246,35 @@ def test_score_invariant_to_translating_cloud_and_grasps(params, fns):
         score(params, CFG, batch["points"], *args, batch["grasps"][:, :, :3])
 
 
+def test_box_frame_makes_an_off_centre_box_the_centred_one(params, fns):
+    """recentre_gripper (on in the presets): a gripper whose open box sits at o = (cx, cy) off its
+    base axis gets the grasps of the same box centred, moved back by -R o, and the same scores."""
+    assert CFG.recentre_gripper
+    off, centred = FRANKA.copy(), FRANKA.copy()
+    off[3:5], off[9:11] = (-0.047, 0.015), (-0.045, 0.015)  # the Fourier hand's box centres
+    centred[3:5], centred[9:11] = 0.0, (0.002, 0.0)
+    batch = make_batch(9)
+    fam, key = batch["family"], jax.random.key(3)
+    d_off, d_centred = np.stack([off, WIDE]), np.stack([centred, WIDE])
+    a = np.asarray(fns["generate"](params, batch["points"], d_off, fam, key, NUM_SAMPLES))
+    b = np.asarray(fns["generate"](params, batch["points"], d_centred, fam, key, NUM_SAMPLES))
+    o = np.float32([-0.047, 0.015, 0.0])
+    np.testing.assert_allclose(a[0, :, :3, :3], b[0, :, :3, :3], atol=1e-6)
+    np.testing.assert_allclose(a[0, :, :3, 3], b[0, :, :3, 3] - b[0, :, :3, :3] @ o, atol=1e-5)
+    np.testing.assert_allclose(a[1], b[1], atol=1e-6)  # WIDE's box is centred: nothing moves
+    # scores: the off-centre gripper's grasp is the centred gripper's grasp moved by +R o
+    grasps = batch["grasps"]
+    moved = grasps.copy()
+    moved[0, :, :3, 3] += grasps[0, :, :3, :3] @ o
+    np.testing.assert_allclose(fns["score"](params, batch["points"], d_off, fam, grasps),
+                               fns["score"](params, batch["points"], d_centred, fam, moved), atol=1e-5)
+    # without the box frame the networks see the offset itself
+    plain = dataclasses.replace(CFG, recentre_gripper=False)
+    c = np.asarray(jit(generate, static_argnames=("cfg", "num_grasps"))(
+        params, plain, batch["points"], d_off, fam, key, NUM_SAMPLES))
+    assert np.abs(c[0, :, :3, 3] - a[0, :, :3, 3]).max() > 1e-3
+
+
 def test_shared_fps_centres_change_nothing(params, fns):
     """`gxjax.sample` runs FPS once for both encoders: the generator's samples are bit for bit its
     own, and so are the discriminator's logits when the two kappas are equal (as trained)."""

@@ -14,6 +14,17 @@ grasp. The output is the concatenation's; the full generator's per-grasp work dr
 head ("cat_attn") adds three length-1 self-attention blocks before the MLP; the paper describes the
 plain concatenation, which is what is built here.
 
+Gripper frame (`ModelConfig.recentre_gripper`): both networks can work in the gripper's frame
+moved along its own x and y to the centre of the fully-open box (the descriptor's entries 3:5),
+with the descriptor's two box centres shifted to match; `generate` maps its grasps back to the
+base frame and `score` maps the given ones in, so the API frames do not change. Every procedural
+training gripper has its open box within 7 mm of the base's z axis, so a hand whose box sits off
+it (the Fourier hand's thumb-against-fingers box: 4.7 cm in x) gets a descriptor no training
+gripper had; moving the frame is exact for the box (it is the same box), and it leaves what the
+networks see of such a hand inside the training range. The presets turn it on; the dataclass
+default is off, so the configs of checkpoints trained before it (in the base frame) load as they
+were trained.
+
 kappa lives in the parameter pytree (`params["kappa_gen"]`, `params["kappa_disc"]`, float32 scalars)
 so checkpoints carry it, and enters every function through `stop_gradient`. Optimise one network's
 subtree (`params["generator"]` or `params["discriminator"]`), never the whole dict: AdamW's decoupled
@@ -53,6 +64,8 @@ class ModelConfig:
       diffusion: DDPM settings; `diffusion.num_steps` is T.
       hard_fraction: the discriminator loss averages the largest `int(hard_fraction * B * G)` per-grasp
         BCE values of the batch.
+      recentre_gripper: both networks work in the frame centred on the open box in x, y (module
+        docstring); no parameter depends on it.
     """
 
     pointnet: PointNetConfig = dataclasses.field(default_factory=PointNetConfig.full)
@@ -65,6 +78,7 @@ class ModelConfig:
     disc_pose_embed_dim: int = 256
     diffusion: DiffusionConfig = dataclasses.field(default_factory=DiffusionConfig)
     hard_fraction: float = 0.75
+    recentre_gripper: bool = False
 
     def __post_init__(self):
         if self.gripper_encoding not in GRIPPER_ENCODINGS:
@@ -81,19 +95,21 @@ class ModelConfig:
     def ci(cls) -> ModelConfig:
         """Tiny (24K generator, 18K discriminator parameters), for CPU tests."""
         return cls(pointnet=PointNetConfig.ci(), disc_pointnet=PointNetConfig.ci(), gripper_width=32,
-                   time_embed_dim=16, time_hidden_dim=32, pose_embed_dim=32, disc_pose_embed_dim=16)
+                   time_embed_dim=16, time_hidden_dim=32, pose_embed_dim=32, disc_pose_embed_dim=16,
+                   recentre_gripper=True)
 
     @classmethod
     def small(cls) -> ModelConfig:
         """Half-width `full` (1.7M generator, 0.74M discriminator parameters), for short GPU runs."""
         return cls(pointnet=PointNetConfig.small(), disc_pointnet=PointNetConfig.small(), gripper_width=256,
-                   time_embed_dim=256, time_hidden_dim=1024, pose_embed_dim=256, disc_pose_embed_dim=128)
+                   time_embed_dim=256, time_hidden_dim=1024, pose_embed_dim=256, disc_pose_embed_dim=128,
+                   recentre_gripper=True)
 
     @classmethod
     def full(cls) -> ModelConfig:
         """The paper's networks (REFERENCE.md "Generator", "Discriminator"), T = 20: 7.9M generator
-        (object encoder 2.36M), 4.0M discriminator parameters."""
-        return cls()
+        (object encoder 2.36M), 4.0M discriminator parameters; in the box frame (a gxjax addition)."""
+        return cls(recentre_gripper=True)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -240,6 +256,24 @@ def _centred(points, kappa):
     return mean, (points - mean[:, None]) * kappa
 
 
+def _box_frame(cfg: ModelConfig, descriptor, grasps=None, back: bool = False):
+    """(descriptor, grasps) in the frame the networks work in (module docstring, "Gripper frame").
+
+    descriptor (B, 12) metres; grasps (B, G, 4, 4) `T_caller_base` (or, with `back`, `T_caller_box`
+    to be mapped back to the base) or None. The box frame is the base frame moved by
+    o = (cx, cy, 0), the open box's centre in x, y: T_caller_box = T_caller_base @ Trans(o), i.e.
+    t + R o. Identity when `cfg.recentre_gripper` is off."""
+    if not cfg.recentre_gripper:
+        return descriptor, grasps
+    o = descriptor[:, 3:5]
+    descriptor = descriptor.at[:, 3:5].add(-o).at[:, 9:11].add(-o)
+    if grasps is not None:
+        offset = jnp.concatenate([o, jnp.zeros_like(o[:, :1])], axis=-1)  # (B, 3)
+        shift = jnp.einsum("bgij,bj->bgi", grasps[..., :3, :3], offset)
+        grasps = grasps.at[..., :3, 3].add(-shift if back else shift)
+    return descriptor, grasps
+
+
 def _translate(poses, offset):
     """poses (B, G, 4, 4), offset (B, 3) -> poses moved by offset in the frame they are expressed in."""
     return poses.at[..., :3, 3].add(offset[:, None, :])
@@ -297,6 +331,7 @@ def generator_loss(params: dict, cfg: ModelConfig, batch: dict, key: jax.Array):
     points, grasps = jnp.asarray(batch["points"]), jnp.asarray(batch["grasps"])
     descriptor, family = jnp.asarray(batch["descriptor"]), jnp.asarray(batch["family"], jnp.int32)
     b, g = _check_inputs(points, descriptor, family, grasps)
+    descriptor, grasps = _box_frame(cfg, descriptor, grasps)
     kappa = _kappa(params, "kappa_gen")
     sched = diffusion.schedules(cfg.diffusion)
     k_t, k_noise = jax.random.split(key)
@@ -329,6 +364,7 @@ def discriminator_loss(params: dict, cfg: ModelConfig, batch: dict):
     b, g = _check_inputs(points, descriptor, family, grasps)
     if labels.shape != (b, g):
         raise ValueError(f"labels must be (B, G) = {(b, g)}, got {labels.shape}")
+    descriptor, grasps = _box_frame(cfg, descriptor, grasps)
     kappa = _kappa(params, "kappa_disc")
     logits = Discriminator(cfg).apply(params["discriminator"], points * kappa, descriptor, family,
                                       se3.pose_to_vector(grasps, kappa))
@@ -372,14 +408,15 @@ def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: ja
         raise ValueError(f"num_grasps must be >= 1, got {num_grasps}")
     kappa = _kappa(params, "kappa_gen")
     mean, cloud = _centred(points, kappa)
+    box_descriptor, _ = _box_frame(cfg, descriptor)
     model = Denoiser(cfg)
-    cond = model.apply(params["generator"], cloud, descriptor, family, centres, method=Denoiser.condition)
+    cond = model.apply(params["generator"], cloud, box_descriptor, family, centres, method=Denoiser.condition)
 
     def denoise(x, t):
         return model.apply(params["generator"], cond, x, t, method=Denoiser.eps)
 
     x0 = diffusion.sample(denoise, diffusion.schedules(cfg.diffusion), key, (b, num_grasps, 6))
-    return _translate(se3.vector_to_pose(x0, kappa), mean)
+    return _box_frame(cfg, descriptor, _translate(se3.vector_to_pose(x0, kappa), mean), back=True)[1]
 
 
 def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps, centres=None):
@@ -399,6 +436,7 @@ def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps, ce
     points, grasps = jnp.asarray(points, jnp.float32), jnp.asarray(grasps, jnp.float32)
     descriptor, family = jnp.asarray(descriptor, jnp.float32), jnp.asarray(family, jnp.int32)
     _check_inputs(points, descriptor, family, grasps)
+    descriptor, grasps = _box_frame(cfg, descriptor, grasps)
     kappa = _kappa(params, "kappa_disc")
     mean, cloud = _centred(points, kappa)
     x = se3.pose_to_vector(_translate(grasps, -mean), kappa)

@@ -324,10 +324,16 @@ def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: fl
     }
 
 
+def _with_later_fields(train_record: dict) -> dict:
+    """A config.json "train" record with the fields added since it was written, at the values that
+    reproduce how such runs trained: no parameter average, networks in the base frame."""
+    model = {"recentre_gripper": False, **train_record["model"]}
+    return {"ema_decay": None, **train_record, "model": model}
+
+
 def _same_run(saved: dict, now: dict) -> bool:
     strip = {**now["train"], "steps": None}
-    # runs recorded before the parameter average existed kept none
-    saved = {**saved, "train": {"ema_decay": None, **saved["train"]}}
+    saved = {**saved, "train": _with_later_fields(saved["train"])}
     # (runs recorded before on-generator folders were recorded are taken at their word)
     same_onpolicy = saved.get("onpolicy_dirs", now["onpolicy_dirs"]) == now["onpolicy_dirs"]
     return {**saved["train"], "steps": None} == strip and saved["data_dirs"] == now["data_dirs"] and same_onpolicy
@@ -423,8 +429,10 @@ def train(
     record = _config_record(cfg, data_dirs, kappa_gen, kappa_disc, source, onpolicy_dirs)
     if saved is not None:
         if not _same_run(saved, record):
-            was, now = {"ema_decay": None, **saved["train"]}, record["train"]
-            differ = sorted(k for k in was.keys() | now.keys() if k != "steps" and was.get(k) != now.get(k))
+            was, now = _with_later_fields(saved["train"]), record["train"]
+            differ = sorted(k for k in was.keys() | now.keys() if k not in ("steps", "model") and was.get(k) != now.get(k))
+            differ += [f"model.{k}" for k in sorted(was["model"].keys() | now["model"].keys())
+                       if was["model"].get(k) != now["model"].get(k)]
             differ += [k for k in ("data_dirs", "onpolicy_dirs") if saved.get(k, record[k]) != record[k]]
             raise ValueError(f"{workdir} holds a run with another config or data (differs in {', '.join(differ)}); "
                              "use a new --workdir")
