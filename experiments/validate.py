@@ -28,9 +28,16 @@ Rule: the best candidate has the highest validation mAUC over all pairs (the "al
 goes to the later step of the later-listed workdir. Its step is `best_step`, its workdir
 `best_model`.
 
+How sure: for every other candidate, the mean over pairs of (its AUC - the best's AUC) with a 90%
+bootstrap interval that resamples validation grippers (all of a gripper's pairs together: the
+tenth session found checkpoint differences to be gripper-specific, two checkpoints ranking one way
+on the test grippers and the other way on these). An interval that contains 0 says the set cannot
+tell the two apart.
+
 Outputs in <out>: ground_truth/, predictions/<tag>/ and <tag>.json / .md (`evaluate`, no figures),
   validation.json  {"config", "candidates": [{"tag", "model", "step", "mAUC", "categories":
-                   {family | "all": mAUC}}], "best": tag, "best_model", "best_step"}; NaN as null
+                   {family | "all": mAUC}, "vs_best": {"mean", "low", "high"} or null for the best}],
+                   "best": tag, "best_model", "best_step"}; NaN as null
   validation.md    one row per candidate (per-category and overall mAUC), the best one in bold
 A rerun reuses every cache, so adding checkpoints as a run goes on costs only the new ones.
 """
@@ -79,6 +86,32 @@ def best_candidate(candidates: list[dict]) -> dict:
     return max(enumerate(candidates), key=key)[1]
 
 
+BOOTSTRAP_SAMPLES = 2000
+
+
+def paired_difference(rows_a: list[dict], rows_b: list[dict], seed: int = 0) -> dict | None:
+    """Mean over the pairs both rate of (a's AUC - b's AUC), and its 90% interval from a bootstrap
+    over grippers: rows are `evaluate`'s "pairs" records ({"gripper", "object", "auc"}); each
+    resample draws grippers with replacement and takes all their pairs. None without a shared pair."""
+    import numpy as np
+
+    b_auc = {(r["gripper"], r["object"]): r["auc"] for r in rows_b}
+    per_gripper: dict[str, list[float]] = {}
+    for r in rows_a:
+        other = b_auc.get((r["gripper"], r["object"]))
+        if r["auc"] is not None and other is not None and math.isfinite(r["auc"]) and math.isfinite(other):
+            per_gripper.setdefault(r["gripper"], []).append(r["auc"] - other)
+    if not per_gripper:
+        return None
+    groups = list(per_gripper.values())
+    sums, counts = np.array([sum(g) for g in groups]), np.array([len(g) for g in groups])
+    rng = np.random.default_rng(seed)
+    draws = rng.integers(0, len(groups), size=(BOOTSTRAP_SAMPLES, len(groups)))
+    means = sums[draws].sum(axis=1) / counts[draws].sum(axis=1)
+    low, high = np.percentile(means, [5, 95])
+    return {"mean": float(sums.sum() / counts.sum()), "low": float(low), "high": float(high)}
+
+
 def _cell(x) -> str:
     return "-" if x is None or not math.isfinite(x) else f"{x:.3f}"
 
@@ -95,13 +128,15 @@ def markdown(result: dict) -> str:
         f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, seed {cfg['seed']}, "
         f"backend {cfg['backend']}.",
         "",
-        "| candidate | " + " | ".join(families) + " | all |",
-        "| --- |" + " ---: |" * (len(families) + 1),
+        "| candidate | " + " | ".join(families) + " | all | minus best (90%, grippers resampled) |",
+        "| --- |" + " ---: |" * (len(families) + 2),
     ]
     for c in result["candidates"]:
         cells = [_cell(c["categories"].get(f)) for f in [*families, "all"]]
         name = f"**{c['tag']}**" if c["tag"] == result["best"] else c["tag"]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        v = c.get("vs_best")
+        vs = "" if v is None else f"{v['mean']:+.3f} [{v['low']:+.3f}, {v['high']:+.3f}]"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {vs} |")
     lines += ["", f"Best (highest all-pairs mAUC): **{result['best']}** "
               f"(`python -m experiments.ship --workdir {result['best_model']} --step {result['best_step']}`)", ""]
     return "\n".join(lines)
@@ -153,7 +188,7 @@ def main(argv=None) -> dict:
         plan += [(workdir, s) for s in steps]
 
     out = Path(args.out)
-    candidates = []
+    candidates, pairs = [], {}
     for workdir, step in plan:
         tag = f"{workdir.name}_step{step}"
         _, predict, identity = ev.make_method("model", model_dir=workdir, planner=args.planner, step=step)
@@ -163,7 +198,10 @@ def main(argv=None) -> dict:
         candidates.append({"tag": tag, "model": str(workdir), "step": step, "mAUC": record["mAUC"],
                            "categories": {k: v["auc"] for k, v in record["categories"].items()} |
                                          {"all": record["mAUC"]}})
+        pairs[tag] = record["pairs"]
     best = best_candidate(candidates)
+    for c in candidates:
+        c["vs_best"] = None if c is best else paired_difference(pairs[c["tag"]], pairs[best["tag"]], args.seed)
     result = {
         "config": {"cli": vars(args), "backend": backend, "grippers": [g.name for g in grippers],
                    "objects": [o.name for o in objects], "object_source": args.object_source,

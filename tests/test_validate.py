@@ -37,6 +37,8 @@ def test_validate_scores_every_checkpoint_and_picks_the_best(two_checkpoints, tm
     best = max(range(2), key=lambda i: (aucs[i], i))
     assert result["best_step"] == result["candidates"][best]["step"]
     assert result["best_model"] == str(two_checkpoints.resolve())
+    other = result["candidates"][1 - best]["vs_best"]  # the other one, against the best
+    assert result["candidates"][best]["vs_best"] is None and other["low"] <= other["mean"] <= other["high"]
     on_disk = json.loads((out / "validation.json").read_text())
     assert on_disk["best"] == result["best"] and len(on_disk["candidates"]) == 2
     assert f"**{result['best']}**" in (out / "validation.md").read_text()
@@ -73,3 +75,19 @@ def test_best_candidate_rule():
     assert validate.best_candidate([c("a", 0.2), c("b", 0.3), c("c", 0.1)])["tag"] == "b"
     assert validate.best_candidate([c("a", 0.3), c("b", 0.3)])["tag"] == "b"  # a tie: the later one
     assert validate.best_candidate([c("a", math.nan), c("b", 0.0), c("d", None)])["tag"] == "b"
+
+
+def test_paired_difference_resamples_grippers():
+    def rows(aucs):
+        return [{"gripper": g, "object": o, "auc": a} for (g, o), a in aucs.items()]
+
+    a = rows({("g0", "o0"): 0.5, ("g0", "o1"): 0.7, ("g1", "o0"): 0.2, ("g1", "o1"): None})
+    b = rows({("g0", "o0"): 0.4, ("g0", "o1"): 0.4, ("g1", "o0"): 0.3})
+    d = validate.paired_difference(a, b)
+    # shared rated pairs: +0.1, +0.3 (g0) and -0.1 (g1); the g1/o1 pair has no AUC
+    assert d["mean"] == pytest.approx(0.1)
+    # resampling whole grippers: all-g0 draws give +0.2, all-g1 draws -0.1, the rest between
+    assert -0.1 - 1e-9 <= d["low"] <= d["mean"] <= d["high"] <= 0.2 + 1e-9 and d["low"] < d["high"]
+    same = validate.paired_difference(a, a)
+    assert same == {"mean": 0.0, "low": 0.0, "high": 0.0}
+    assert validate.paired_difference(a, rows({("g9", "o0"): 0.1})) is None
