@@ -1,6 +1,6 @@
 """Export a training run as the shipped default model (`gxjax.load()` with no path).
 
-  python -m experiments.ship --workdir runs/ship --out gxjax/weights/default [--step N]
+  python -m experiments.ship --workdir runs/ship --out gxjax/weights/default [--step N] [--recentre-gripper]
 
 Writes <out>/model.json + params.msgpack (`gxjax.save_model`: parameters and kappas only, no
 optimizer state) and <out>/MANIFEST.md. model.json's "info" holds the provenance a user needs to
@@ -8,11 +8,19 @@ trust or reproduce the model: the training config and command line, the final me
 metrics.jsonl, and the data manifest of every label folder the run read (grippers by family,
 objects, labelled grasps, positives rate, protocol version, backend, label throughput), taken
 from the folders' summary.json files written by `mjx_label.label_run`.
+
+`--recentre-gripper` exports a run trained in the base frame with the box frame switched on
+(`ModelConfig.recentre_gripper`; no parameter depends on it). That is an approximation: the
+networks learnt in the base frame, where the procedural grippers' open boxes sit within 7 mm of
+the axis, so it changes their grasps by at most that; a hand whose box sits further off (the
+Fourier hand, 4.7 cm) is then seen as the centred box it is. model.json's info and MANIFEST.md say
+so.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 from pathlib import Path
 
@@ -114,9 +122,14 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--out", type=Path, default=Path("gxjax/weights/default"))
     p.add_argument("--step", type=int, default=None, help="checkpoint step (default: the latest)")
     p.add_argument("--note", default="", help="free text for MANIFEST.md (hardware, wall time, command)")
+    p.add_argument("--recentre-gripper", action="store_true",
+                   help="switch the box frame on for a run trained without it (module docstring)")
     args = p.parse_args(argv)
 
     model = gxjax.load(args.workdir, step=args.step)
+    switched = args.recentre_gripper and not model.config.recentre_gripper
+    if switched:
+        model = dataclasses.replace(model, config=dataclasses.replace(model.config, recentre_gripper=True))
     record = json.loads((args.workdir / "config.json").read_text())
     metrics = [json.loads(ln) for ln in (args.workdir / "metrics.jsonl").read_text().splitlines() if ln.strip()]
     last = [m for m in metrics if m["step"] <= model.step]
@@ -131,6 +144,7 @@ def main(argv: list[str] | None = None) -> dict:
         "data": data_manifest(record["data_dirs"]),
         "onpolicy": onpolicy_manifest(record.get("onpolicy_dirs", [])),
         "note": args.note,
+        "recentre_gripper_switched_on_at_export": switched,
     }
     gxjax.save_model(model, args.out, info)
     lines = [
@@ -140,6 +154,8 @@ def main(argv: list[str] | None = None) -> dict:
         (f"- networks: {json.dumps(record['train']['model']['gripper_encoding'])} gripper encoding, "
          f"{model.num_points} cloud points, kappa_gen {record['kappa_gen']:.3f}"),
         f"- note: {args.note}" if args.note else "",
+        ("- box frame (`recentre_gripper`) switched on at export; the run trained in the base frame"
+         if switched else ""),
         "",
         "| label folder | protocol | backend | grippers | objects | grasps | positives |",
         "| --- | --- | --- | ---: | ---: | ---: | ---: |",

@@ -193,6 +193,25 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     assert data["grippers"] == 1 and data["objects"] == 6 and data["protocol"] == mjx_label.PROTOCOL_VERSION and data["backend"] == "c"
     assert 0.0 <= data["positive_rate"] <= 1.0 and data["total_grasps"] > 0
     assert f"| {mjx_label.PROTOCOL_VERSION} | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
+    assert data["grasps_per_second"] > 0  # the labelling figures, from the folder's history
+    assert exported.config.recentre_gripper  # the ci preset trains in the box frame
+
+
+def test_ship_can_switch_the_box_frame_on_for_a_base_frame_run(ci_model_dir, tmp_path):
+    import shutil
+
+    from experiments import ship
+
+    base = shutil.copytree(ci_model_dir, tmp_path / "base")
+    record = json.loads((base / "config.json").read_text())
+    record["train"]["model"]["recentre_gripper"] = False  # as runs before the box frame were recorded
+    (base / "config.json").write_text(json.dumps(record))
+    assert not gxjax.load(base).config.recentre_gripper
+    info = ship.main(["--workdir", str(base), "--out", str(tmp_path / "on"), "--recentre-gripper"])
+    assert info["recentre_gripper_switched_on_at_export"] and gxjax.load(tmp_path / "on").config.recentre_gripper
+    assert "switched on at export" in (tmp_path / "on" / "MANIFEST.md").read_text()
+    plain = ship.main(["--workdir", str(base), "--out", str(tmp_path / "off")])
+    assert not plain["recentre_gripper_switched_on_at_export"] and not gxjax.load(tmp_path / "off").config.recentre_gripper
 
 
 def test_ship_describes_a_label_run_cut_off_before_its_summary(ci_model_dir, tmp_path):
