@@ -242,6 +242,11 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
         g = gxjax.sample(model, cloud, gripper, key, num_grasps=k, topk=k, planner=planner)
         return np.asarray(g.poses, np.float64), np.asarray(g.scores, np.float64), None
     identity = {"model": model.source, "step": model.step, "planner": planner}
+    if model.config.recentre_gripper:
+        # the box frame changes the grasps of one (source, step): an export of a base-frame run with
+        # it switched on (`ship --recentre-gripper`) must not reuse that run's caches; only named when
+        # on, so the caches of earlier (base-frame) models stay valid
+        identity["recentre_gripper"] = True
     return ("obb-ranked" if name == "obb" else f"model-{planner}"), predict, identity
 
 
