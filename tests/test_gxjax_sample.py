@@ -212,11 +212,14 @@ def test_ship_can_switch_the_box_frame_on_for_a_base_frame_run(ci_model_dir, tmp
     assert "switched on at export" in (tmp_path / "on" / "MANIFEST.md").read_text()
     plain = ship.main(["--workdir", str(base), "--out", str(tmp_path / "off")])
     assert not plain["recentre_gripper_switched_on_at_export"] and not gxjax.load(tmp_path / "off").config.recentre_gripper
-    # the two exports share a source and step; the evaluation caches must still tell them apart
+    # re-exported into the same folder with the switch: same source and step, yet the evaluation
+    # caches of the first export must not be reused
     from experiments import evaluate
 
-    on, off = (evaluate.make_method("model", model_dir=tmp_path / x)[2] for x in ("on", "off"))
-    assert (on["model"], on["step"]) == (off["model"], off["step"]) and on != off and on["recentre_gripper"]
+    off_id = evaluate.make_method("model", model_dir=tmp_path / "off")[2]
+    ship.main(["--workdir", str(base), "--out", str(tmp_path / "off"), "--recentre-gripper"])
+    on_id = evaluate.make_method("model", model_dir=tmp_path / "off")[2]
+    assert (on_id["model"], on_id["step"]) == (off_id["model"], off_id["step"]) and on_id != off_id
 
 
 def test_ship_describes_a_label_run_cut_off_before_its_summary(ci_model_dir, tmp_path):
