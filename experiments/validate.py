@@ -123,10 +123,10 @@ def markdown(result: dict) -> str:
     lines = [
         "# Validation: checkpoints on grippers and objects outside training and the test set",
         "",
-        f"{len(cfg['grippers'])} validation grippers ({', '.join(cfg['grippers'])}) x {len(cfg['objects'])} held-out "
-        f"{cfg['object_source']} objects (test-split ranks {cfg['object_skip']}-{cfg['object_skip'] + len(cfg['objects']) - 1}), "
-        f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, seed {cfg['seed']}, "
-        f"backend {cfg['backend']}.",
+        (f"{len(cfg['grippers'])} validation grippers ({', '.join(cfg['grippers'])}) x {len(cfg['objects'])} held-out "
+         f"{cfg['object_source']} objects (test-split ranks {cfg['object_skip']}-{cfg['object_skip'] + len(cfg['objects']) - 1}), "
+         f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, seed {cfg['seed']}, "
+         f"backend {cfg['backend']}."),
         "",
         "| candidate | " + " | ".join(families) + " | all | minus best (90%, grippers resampled) |",
         "| --- |" + " ---: |" * (len(families) + 2),
@@ -137,8 +137,8 @@ def markdown(result: dict) -> str:
         v = c.get("vs_best")
         vs = "" if v is None else f"{v['mean']:+.3f} [{v['low']:+.3f}, {v['high']:+.3f}]"
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {vs} |")
-    lines += ["", f"Best (highest all-pairs mAUC): **{result['best']}** "
-              f"(`python -m experiments.ship --workdir {result['best_model']} --step {result['best_step']}`)", ""]
+    lines += ["", (f"Best (highest all-pairs mAUC): **{result['best']}** "
+                   f"(`python -m experiments.ship --workdir {result['best_model']} --step {result['best_step']}`)"), ""]
     return "\n".join(lines)
 
 
