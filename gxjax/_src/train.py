@@ -38,9 +38,10 @@ average of both networks' parameters, updated after every step; the held-out eva
 Why: the same run two thousand steps apart scored 0.103 and 0.092 zero-shot mAUC on CPU (ninth
 session), a checkpoint-to-checkpoint spread as large as the margins being measured; an average over
 the last ~1/(1 - decay) steps is the usual cure for diffusion models (the raw parameters go on
-training, the average is what is used). The official recipe has none; `full` keeps its defaults
-apart from this. The average warms up as min(decay, (1 + step) / (10 + step)), so a short run's
-average is not dominated by its initialisation.
+training, the average is what is used). The official recipe has none; `full` keeps the official
+defaults apart from this and the box frame (`models.ModelConfig.recentre_gripper`). The average
+warms up as min(decay, (1 + step) / (10 + step)), so a short run's average is not dominated by
+its initialisation.
 
 Data parallelism: a 1-d mesh over all devices with axis "data"; parameters and optimiser state are
 replicated, each batch is sharded along its objects axis (B must divide by the local device count).
