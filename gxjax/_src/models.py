@@ -399,7 +399,8 @@ def generate(params: dict, cfg: ModelConfig, points, descriptor, family, key: ja
 
     Returns:
       (B, G, 4, 4) float32 `T_caller_grasp`, metres. The x0 clamp of the sampler bounds every
-      translation component to within 1 / kappa_gen of the cloud mean.
+      translation component to within 1 / kappa_gen of the cloud mean (in the box frame: the base
+      then lies the box offset |o| further, `_box_frame`).
     """
     points = jnp.asarray(points, jnp.float32)
     descriptor, family = jnp.asarray(descriptor, jnp.float32), jnp.asarray(family, jnp.int32)
