@@ -332,12 +332,17 @@ def _with_later_fields(train_record: dict) -> dict:
     return {"ema_decay": None, **train_record, "model": model}
 
 
-def _same_run(saved: dict, now: dict) -> bool:
-    strip = {**now["train"], "steps": None}
-    saved = {**saved, "train": _with_later_fields(saved["train"])}
+def _run_differences(saved: dict, now: dict) -> list[str]:
+    """What differs between a workdir's recorded run (`saved`, its config.json) and this call's
+    (`now`, `_config_record`): train config fields (model fields as "model.<name>"; the step count
+    may differ), "data_dirs" and "onpolicy_dirs". Empty for the same run."""
+    was, new = _with_later_fields(saved["train"]), now["train"]
+    differ = sorted(k for k in was.keys() | new.keys() if k not in ("steps", "model") and was.get(k) != new.get(k))
+    differ += [f"model.{k}" for k in sorted(was["model"].keys() | new["model"].keys())
+               if was["model"].get(k) != new["model"].get(k)]
     # (runs recorded before on-generator folders were recorded are taken at their word)
-    same_onpolicy = saved.get("onpolicy_dirs", now["onpolicy_dirs"]) == now["onpolicy_dirs"]
-    return {**saved["train"], "steps": None} == strip and saved["data_dirs"] == now["data_dirs"] and same_onpolicy
+    differ += [k for k in ("data_dirs", "onpolicy_dirs") if saved.get(k, now[k]) != now[k]]
+    return differ
 
 
 def _step_config(cfg: TrainConfig) -> TrainConfig:
@@ -429,12 +434,8 @@ def train(
 
     record = _config_record(cfg, data_dirs, kappa_gen, kappa_disc, source, onpolicy_dirs)
     if saved is not None:
-        if not _same_run(saved, record):
-            was, now = _with_later_fields(saved["train"]), record["train"]
-            differ = sorted(k for k in was.keys() | now.keys() if k not in ("steps", "model") and was.get(k) != now.get(k))
-            differ += [f"model.{k}" for k in sorted(was["model"].keys() | now["model"].keys())
-                       if was["model"].get(k) != now["model"].get(k)]
-            differ += [k for k in ("data_dirs", "onpolicy_dirs") if saved.get(k, record[k]) != record[k]]
+        differ = _run_differences(saved, record)
+        if differ:
             raise ValueError(f"{workdir} holds a run with another config or data (differs in {', '.join(differ)}); "
                              "use a new --workdir")
     elif pid == 0:

@@ -461,8 +461,8 @@ def label_run(
         "finished": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
     }
     summary = {
-        "wall_seconds": wall,
-        "compile_seconds": compile_s,
+        "wall_seconds": this_run["wall_seconds"],
+        "compile_seconds": this_run["compile_seconds"],
         "compiles": mjx_backend.compile_count() - compiles_before,
         **timings,
         "labelled_grasps": labelled,
@@ -476,9 +476,9 @@ def label_run(
         "positive_rate": positives / total if total else None,
         "per_family": per_family,
         "shards": {"items": len(mine), **counts},
-        "backend": backend,
-        "device": f"{device.platform}:{getattr(device, 'device_kind', '')}",
-        "host": platform.node(),
+        "backend": this_run["backend"],
+        "device": this_run["device"],
+        "host": this_run["host"],
         "argv": sys.argv,
         "versions": versions(),
         "config": run_config,
