@@ -4,12 +4,19 @@ start and against training from scratch, on one gripper's data only.
   python -m experiments.finetune --gripper revolute_2f_0003 --data data/labels \\
       --pretrained runs/cross --single runs/single --steps 2000 --eval-every 200 --preset small --out ft/
 
+--scratch-steps trains the scratch arm longer than the other two (default: --steps): the target
+compares the pretrained arm against a fifth of the scratch arm's steps, so the pre-trained arms need
+only that many, and a scratch arm as long as the budget allows makes its final error a harder bar.
+--pretrained-step / --single-step pick a source checkpoint (default: its latest), e.g. the one
+`experiments.validate` chose for the shipped model.
+
 --preset (and --encoding, default the preset's) must give the sources' network shapes; a mismatch
 is an error naming the source and the arm's workdir.
 
-Arms (same preset, steps, seed and batches: they differ only in their starting parameters):
-  pretrained  from the latest checkpoint of --pretrained (a model trained on many grippers)
-  single      from the latest checkpoint of --single (a model trained on one other gripper)
+Arms (same preset, seed and batches: they differ only in their starting parameters and, with
+--scratch-steps, in length):
+  pretrained  from a checkpoint of --pretrained (a model trained on many grippers)
+  single      from a checkpoint of --single (a model trained on one other gripper)
   scratch     random initialisation
 Every arm trains only on the pairs of --gripper (`DataConfig.grippers`), each from its own workdir
 <out>/arms/<arm> (`gxjax.train(..., init_from=...)`, which keeps the source's kappas), so a rerun
@@ -116,11 +123,23 @@ def _fmt(x, spec=".4f") -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, spec)
 
 
+def _start(arm: dict) -> str:
+    if arm["source"] is None:
+        return "random"
+    step = arm.get("source_step")
+    return arm["source"] if step is None else f"{arm['source']} @ {step}"
+
+
+def _lengths(config: dict) -> str:
+    steps, scratch = config["steps"], config.get("scratch_steps", config["steps"])
+    return f"{steps} steps" if scratch == steps else f"{steps} steps, scratch {scratch}"
+
+
 def report(record: dict) -> str:
     t = record["target"]
     lines = [
         (
-            f"# Fine-tuning to {record['config']['gripper']} ({record['config']['steps']} steps, "
+            f"# Fine-tuning to {record['config']['gripper']} ({_lengths(record['config'])}, "
             f"preset {record['config']['preset']}, seed {record['config']['seed']})"
         ),
         "",
@@ -138,7 +157,7 @@ def report(record: dict) -> str:
     for arm, a in record["arms"].items():
         f = a["final"]
         lines.append(
-            f"| {arm} | {a['source'] or 'random'} | {_fmt(f['translation_error'])} | "
+            f"| {arm} | {_start(a)} | {_fmt(f['translation_error'])} | "
             f"{_fmt(f['rotation_error'], '.3f')} | {_fmt(f['recall_1cm'], '.3f')} | "
             f"{_fmt(a['first_step_to_scratch_final'], 'd')} |"
         )
@@ -195,25 +214,35 @@ def run(
     seed: int = 0,
     progress: bool = False,
     encoding: str | None = None,
+    scratch_steps: int | None = None,
+    source_steps: dict | None = None,
 ) -> dict:
-    """Train (or resume) the three arms and write the outputs (module docstring); returns the record."""
+    """Train (or resume) the three arms and write the outputs (module docstring); returns the record.
+    `scratch_steps`: the scratch arm's length (default `steps`); `source_steps`: {"pretrained"
+    and/or "single": checkpoint step of that source} (default: each source's latest)."""
     from experiments.evaluate import json_safe  # NaN -> null, as the evaluation records
     from gxjax._src.train import train
 
-    if steps < 1 or eval_every < 1:
-        raise ValueError(f"--steps and --eval-every must be >= 1, got {steps} and {eval_every}")
+    scratch_steps = steps if scratch_steps is None else scratch_steps
+    if min(steps, scratch_steps, eval_every) < 1:
+        raise ValueError(f"--steps, --scratch-steps and --eval-every must be >= 1, got {steps}, {scratch_steps} "
+                         f"and {eval_every}")
     out = Path(out)
-    cfg = arm_config(preset, gripper, steps, eval_every, seed, encoding)
+    source_steps = dict(source_steps or {})
     sources = {"pretrained": Path(pretrained).resolve(), "single": Path(single).resolve(), "scratch": None}
     arms, curves = {}, {}
     for arm in ARMS:
         workdir = out / "arms" / arm
-        summary = train(cfg, data, workdir, init_from=sources[arm], progress=progress)
+        cfg = arm_config(preset, gripper, scratch_steps if arm == "scratch" else steps, eval_every, seed, encoding)
+        summary = train(cfg, data, workdir, init_from=sources[arm], init_from_step=source_steps.get(arm),
+                        progress=progress)
         curves[arm] = read_curve(workdir)
         if not curves[arm]["step"]:
             raise ValueError(f"{gripper} has no held-out pair with positives in {data}: nothing to evaluate")
         arms[arm] = {
             "source": None if sources[arm] is None else str(sources[arm]),
+            "source_step": (summary.get("init_from") or {}).get("step"),
+            "steps": cfg.steps,
             "workdir": str(workdir),
             "curve": curves[arm],
             "final": {k: v[-1] for k, v in curves[arm].items()},
@@ -231,6 +260,7 @@ def run(
             "gripper": gripper,
             "data": [str(Path(d).resolve()) for d in data],
             "steps": steps,
+            "scratch_steps": scratch_steps,
             "eval_every": eval_every,
             "preset": preset,
             "seed": seed,
@@ -252,7 +282,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--data", nargs="+", required=True, help="labeller output folder(s)")
     p.add_argument("--pretrained", required=True, help="training workdir of the cross-embodiment model")
     p.add_argument("--single", required=True, help="training workdir of a single-gripper model")
-    p.add_argument("--steps", type=int, required=True)
+    p.add_argument("--steps", type=int, required=True, help="steps of the pretrained and single arms")
+    p.add_argument("--scratch-steps", type=int, default=None, help="steps of the scratch arm (default --steps)")
+    p.add_argument("--pretrained-step", type=int, default=None, help="--pretrained's checkpoint (default latest)")
+    p.add_argument("--single-step", type=int, default=None, help="--single's checkpoint (default latest)")
     p.add_argument("--eval-every", type=int, required=True)
     p.add_argument("--preset", choices=("ci", "small", "full"), default="ci")
     p.add_argument("--seed", type=int, default=0)
@@ -278,6 +311,8 @@ def main(argv=None) -> dict:
         a.seed,
         progress=not a.no_progress,
         encoding=a.encoding,
+        scratch_steps=a.scratch_steps,
+        source_steps={"pretrained": a.pretrained_step, "single": a.single_step},
     )
     print(Path(a.out, "finetune.md").read_text())
     return record

@@ -24,9 +24,18 @@ and mean(wide) < 0.5; a wide cube that gets no grasp at all (n = 0) while the fi
 also passes (nothing proposed is the right answer). The check passes when every gripper passes.
 It is meaningful only for a trained model: a barely trained one scores both cubes about alike.
 
+--simulate (C backend, `--threads`): the cubes become objects (`mjx_label.Object.from_mesh`, the
+default density, so the wide cube weighs what a solid of that size would) and every proposed grasp
+is labelled by the labeller's protocol. That tests the premise: a hand whose fingertips pinch a
+cube's edge or corner can hold a cube wider than its opening, and then high scores on the wide cube
+are the discriminator being right. Per cube, "sim": {"success_rate" (share of the proposed grasps
+held), "precision_above_0.5" (share held among those scored above 0.5; NaN when none is), "mass"
+(kg)}. The rule does not read them: it is the issue's check on the scores; the simulated rates say
+whether a failed check is a wrong score.
+
 Outputs in OUT: nongraspable.json {"config", "rule", "grippers": {name: {"family", "max_opening",
-"fit_side", "wide_side" (m), "fit": stats, "wide": stats, "pass"}}, "pass"} (NaN as null) and
-nongraspable.md (one row per gripper and cube).
+"fit_side", "wide_side" (m), "fit": stats, "wide": stats, "pass"[, "sim": {"fit", "wide"}]}}, "pass"}
+(NaN as null) and nongraspable.md (one row per gripper and cube).
 """
 
 from __future__ import annotations
@@ -83,6 +92,39 @@ def verdict(fit: dict, wide: dict) -> bool:
     return bool(wide["mean"] < fit["mean"] and wide["mean"] < THRESHOLD)
 
 
+def cube_object(side: float, name: str):
+    """The `mjx_label.Object` of an axis-aligned cube of `side` m centred at the origin (the frame of
+    `cube_cloud`), made through the mesh import a user's object takes; default density."""
+    import tempfile
+
+    import trimesh
+
+    import mjx_label
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / f"{name}.obj"
+        trimesh.creation.box(extents=(side, side, side)).export(path)
+        return mjx_label.Object.from_mesh(path, name=name)
+
+
+def simulated_stats(gripper, side: float, poses, scores, threads: int | None = None) -> dict:
+    """{"success_rate", "precision_above_0.5", "mass"} of (K, 4, 4) grasp `poses` (cube frame) with
+    (K,) `scores` on a cube of `side` m, labelled by the C backend (module docstring, --simulate)."""
+    import mjx_label
+
+    obj = cube_object(side, f"cube_{side * 1000:.1f}mm")
+    poses, scores = np.asarray(poses, np.float64), np.asarray(scores, np.float64)
+    if len(poses) == 0:
+        return {"success_rate": math.nan, "precision_above_0.5": math.nan, "mass": float(obj.mass)}
+    held = np.asarray(mjx_label.label_grasps(gripper, obj, poses, backend="c", threads=threads).success, bool)
+    above = scores > THRESHOLD
+    return {
+        "success_rate": float(held.mean()),
+        "precision_above_0.5": float(held[above].mean()) if above.any() else math.nan,
+        "mass": float(obj.mass),
+    }
+
+
 def check_gripper(
     model,
     gripper,
@@ -93,8 +135,11 @@ def check_gripper(
     planner: str = "moe",
     wide_factor: float = 1.5,
     fit_fraction: float = 0.5,
+    simulate: bool = False,
+    threads: int | None = None,
 ) -> dict:
-    """The per-gripper record of nongraspable.json (both cubes sampled with independent keys)."""
+    """The per-gripper record of nongraspable.json (both cubes sampled with independent keys; with
+    `simulate` the proposals are also labelled on the cubes, module docstring)."""
     import jax
 
     import gxjax
@@ -118,6 +163,8 @@ def check_gripper(
             planner=planner,
         )
         row[which] = score_stats(np.asarray(g.scores))
+        if simulate:
+            row.setdefault("sim", {})[which] = simulated_stats(gripper, side, g.poses, g.scores, threads)
     row["pass"] = verdict(row["fit"], row["wide"])
     return row
 
@@ -132,16 +179,24 @@ def markdown(record: dict) -> str:
         "",
         record["rule"],
         "",
-        "| gripper | family | cube | side (m) | n | mean | max | share > 0.5 | pass |",
-        "|---|---|---|---:|---:|---:|---:|---:|---|",
+    ]
+    simulated = any("sim" in r for r in record["grippers"].values())
+    extra = " simulated success | held among > 0.5 | mass (kg) |" if simulated else ""
+    lines += [
+        "| gripper | family | cube | side (m) | n | mean | max | share > 0.5 | pass |" + extra,
+        "|---|---|---|---:|---:|---:|---:|---:|---|" + ("---:|---:|---:|" if simulated else ""),
     ]
     for name, r in record["grippers"].items():
         for which in ("fit", "wide"):
             s = r[which]
-            lines.append(
+            row = (
                 f"| {name} | {r['family']} | {which} | {r[which + '_side']:.4f} | {s['n']} | {_cell(s['mean'])} "
                 f"| {_cell(s['max'])} | {_cell(s['share_above_0.5'])} | {'yes' if r['pass'] else 'no'} |"
             )
+            if simulated:
+                m = r["sim"][which]
+                row += f" {_cell(m['success_rate'])} | {_cell(m['precision_above_0.5'])} | {m['mass']:.3f} |"
+            lines.append(row)
     return "\n".join(lines) + "\n"
 
 
@@ -162,6 +217,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--fit-fraction", type=float, default=0.5, help="fitting side / open box x extent (in (0, 1))"
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--simulate", action="store_true", help="also label the proposals on the cubes (C backend)")
+    p.add_argument("--threads", type=int, default=None, help="--simulate's rollout threads (default all cores)")
     args = p.parse_args(argv)
     if args.grasps < 1 or args.points < 1:
         p.error("--grasps and --points must be >= 1")
@@ -206,6 +263,8 @@ def main(argv=None) -> dict:
             args.planner,
             args.wide_factor,
             args.fit_fraction,
+            args.simulate,
+            args.threads,
         )
         for i, g in enumerate(grippers)
     }

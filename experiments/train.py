@@ -51,6 +51,8 @@ class Args:
     init_from: Path | None = None
     """Start from another training workdir's latest checkpoint (its parameters and kappas, a fresh
     optimiser; the widths and --encoding must match)."""
+    init_from_step: int | None = None
+    """The --init-from checkpoint step to start from (default: its latest)."""
     grippers: tuple[str, ...] | None = None
     """Train (and evaluate) only on the pairs of these gripper names (default: every gripper)."""
     encoding: Encoding | None = None
@@ -121,7 +123,8 @@ def main(argv: list[str] | None = None) -> dict:
 
     cfg = config_of(args)
     summary = train(cfg, args.data, args.workdir, onpolicy_dirs=args.onpolicy, stop_at=args.stop_at,
-                    progress=not args.no_progress, init_from=args.init_from, data_workers=args.data_workers)
+                    progress=not args.no_progress, init_from=args.init_from, init_from_step=args.init_from_step,
+                    data_workers=args.data_workers)
     summary["preset"] = args.preset
     if jax.process_index() == 0:
         (args.workdir / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")

@@ -42,8 +42,8 @@ def setup(tmp_path_factory):
     labels = tiny_labels(tmp_path_factory)
     root = tmp_path_factory.mktemp("finetune")
     arm = finetune.arm_config("ci", GRIPPER, steps=2, eval_every=1, seed=SEED)
-    train(
-        dataclasses.replace(arm, data=dataclasses.replace(arm.data, grippers=None)),
+    train(  # a checkpoint at every step: test_source_step_and_longer_scratch starts from step 1
+        dataclasses.replace(arm, data=dataclasses.replace(arm.data, grippers=None), checkpoint_every=1),
         labels,
         root / "cross",
         progress=False,
@@ -164,3 +164,29 @@ def test_rerun_resumes_without_reading_the_source(setup):
         )
         lines = (root / "out" / "arms" / arm / "metrics.jsonl").read_text().splitlines()
         assert [json.loads(x)["step"] for x in lines if "eval_translation_error" in x] == [0, 1, 2, 3]
+
+
+def test_source_step_and_longer_scratch(setup):
+    """--pretrained-step starts that arm from the chosen checkpoint (recorded), --scratch-steps trains
+    only the scratch arm longer and the target is measured against its steps; a rerun asking for
+    another source step is refused rather than silently resuming the first."""
+    root, args, _ = setup
+    out = root / "out_chosen"
+    chosen = [*args[: args.index("--out")], "--out", str(out), "--no-progress",
+              "--pretrained-step", "1", "--scratch-steps", "3"]
+    record = finetune.main(chosen)
+    arms = record["arms"]
+    assert arms["pretrained"]["source_step"] == 1 and arms["single"]["source_step"] == 2  # latest
+    saved = json.loads((out / "arms" / "pretrained" / "config.json").read_text())
+    assert saved["init_from"]["step"] == 1
+    assert arms["scratch"]["curve"]["step"] == [0, 1, 2, 3] and arms["pretrained"]["curve"]["step"] == [0, 1, 2]
+    assert record["target"]["scratch_steps"] == 3 and record["config"]["scratch_steps"] == 3
+    md = (out / "finetune.md").read_text()
+    assert "2 steps, scratch 3" in md and "@ 1" in md
+    from gxjax._src.train import train
+
+    with pytest.raises(ValueError, match="needs init_from"):
+        train(finetune.arm_config("ci", GRIPPER, 2, 1, SEED), record["config"]["data"], root / "no_source",
+              init_from_step=1, progress=False)
+    with pytest.raises(ValueError, match="step 1"):
+        finetune.main([*chosen[: chosen.index("--pretrained-step") + 1], "2", *chosen[chosen.index("--pretrained-step") + 2 :]])

@@ -64,6 +64,9 @@ def test_command_reports_in_range_and_follows_the_rule(ci_model_dir, tmp_path):
             "8",
             "--points",
             "512",
+            "--simulate",
+            "--threads",
+            "1",
         ]
     )
     saved = json.loads((tmp_path / "nongraspable.json").read_text())
@@ -78,5 +81,29 @@ def test_command_reports_in_range_and_follows_the_rule(ci_model_dir, tmp_path):
         assert 0.0 <= s["mean"] <= s["max"] <= 1.0 and 0.0 <= s["share_above_0.5"] <= 1.0
     expected = r["wide"]["mean"] < r["fit"]["mean"] and r["wide"]["mean"] < 0.5
     assert r["pass"] == expected and saved["pass"] == expected
+    for which in ("fit", "wide"):
+        m = r["sim"][which]
+        assert m["mass"] == pytest.approx(150.0 * r[which + "_side"] ** 3, rel=1e-3)  # default density, solid
+        assert 0.0 <= m["success_rate"] <= 1.0
+        p = m["precision_above_0.5"]
+        assert p is None if r[which]["share_above_0.5"] == 0 else 0.0 <= p <= 1.0
     md = (tmp_path / "nongraspable.md").read_text()
     assert "parallel_2f_0028" in md and md.count("| wide |") == 1 and md.count("| fit |") == 1
+    assert "simulated success" in md
+
+
+def test_simulation_holds_the_fitting_cube_not_the_wide_one():
+    """The premise on a parallel gripper: grasps the labeller holds on the fitting cube fail on the
+    wide cube (no parallel jaw spans a cube wider than its stroke, in any direction)."""
+    import mjx_label
+
+    g = procgrip.generate("parallel_2f", 28)
+    fit_side, wide_side = 0.5 * float(np.asarray(g.open_box[0])[0]), 1.5 * ng.max_opening(g)
+    cands = mjx_label.sample_candidates(g, ng.cube_object(fit_side, "fit"), 24, 0)
+    scores = np.linspace(0.0, 1.0, len(cands.poses))
+    fit = ng.simulated_stats(g, fit_side, cands.poses, scores, threads=1)
+    assert fit["success_rate"] > 0.2
+    wide = ng.simulated_stats(g, wide_side, cands.poses, scores, threads=1)
+    assert wide["success_rate"] == 0.0 and wide["precision_above_0.5"] == 0.0
+    assert wide["mass"] == pytest.approx(150.0 * wide_side**3, rel=1e-3)
+    assert math.isnan(ng.simulated_stats(g, fit_side, np.zeros((0, 4, 4)), [], threads=1)["success_rate"])

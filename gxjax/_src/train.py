@@ -22,7 +22,8 @@ restarted with the same command continues exactly as an uninterrupted run (teste
 parameters). Metrics lines after the restored step, left by the killed run, are dropped.
 
 Fine-tuning (`train(..., init_from=SOURCE)`): step 0 starts from the generator and discriminator
-parameters of SOURCE's latest checkpoint (another training workdir) instead of random ones, with a
+parameters of SOURCE's latest checkpoint (or `init_from_step`'s: the one validation chose; another
+training workdir) instead of random ones, with a
 fresh optimiser state. The run keeps SOURCE's kappas, not those of its own data: the networks learnt
 their weights on points and translations scaled by SOURCE's kappa, and another scale would shift
 every input they see (a fine-tune on a smaller gripper's data would otherwise start far from where
@@ -367,6 +368,7 @@ def train(
     stop_at: int | None = None,
     progress: bool = True,
     init_from=None,
+    init_from_step: int | None = None,
     data_workers: int = 0,
 ) -> dict:
     """Train (or resume) in `workdir` until `cfg.steps` (or `stop_at`, e.g. a job's time slice).
@@ -375,8 +377,9 @@ def train(
     batches as without them, `data.prefetched_batches`); 0 builds them in this process between
     steps, which bounds a GPU run at the host's batch rate (BUILD_NOTES.md).
 
-    `init_from`: another training workdir whose latest checkpoint starts this run (module docstring,
-    "Fine-tuning"); recorded in config.json, so a rerun may pass it again or leave it out.
+    `init_from`: another training workdir whose latest checkpoint (or `init_from_step`'s) starts this
+    run (module docstring, "Fine-tuning"); recorded in config.json, so a rerun may pass it again or
+    leave it out.
     With `cfg.eval_every` > 0 a fresh run also evaluates at step 0 (the starting point of a curve).
 
     Returns a summary: steps done in this call, final step, compile and run seconds, steps/s, the
@@ -407,10 +410,14 @@ def train(
     config_path = workdir / "config.json"
     saved = json.loads(config_path.read_text()) if config_path.exists() else None
     saved_source = (saved or {}).get("init_from")
-    if init_from is not None and saved is not None and Path(init_from).resolve() != Path(
-            (saved_source or {}).get("workdir", "")):
-        raise ValueError(f"{workdir} was started from {saved_source['workdir'] if saved_source else 'scratch'}, "
-                         f"not from init_from {Path(init_from).resolve()}; use a new --workdir")
+    if init_from is None and init_from_step is not None:
+        raise ValueError(f"init_from_step {init_from_step} needs init_from (the workdir it is a step of)")
+    if init_from is not None and saved is not None and (
+            Path(init_from).resolve() != Path((saved_source or {}).get("workdir", ""))
+            or init_from_step not in (None, (saved_source or {}).get("step"))):
+        was = f"{saved_source['workdir']} step {saved_source['step']}" if saved_source else "scratch"
+        asked = f"{Path(init_from).resolve()}" + ("" if init_from_step is None else f" step {init_from_step}")
+        raise ValueError(f"{workdir} was started from {was}, not from init_from {asked}; use a new --workdir")
     manager = ocp.CheckpointManager(
         workdir / "checkpoints",
         options=ocp.CheckpointManagerOptions(max_to_keep=cfg.max_to_keep, create=True),
@@ -423,7 +430,8 @@ def train(
         state = init_state(cfg, kappa_gen, kappa_disc)
     elif init_from is not None or saved_source is not None:
         # before the first checkpoint a rerun starts again from the source step it recorded
-        where, at = (init_from, None) if saved_source is None else (saved_source["workdir"], saved_source["step"])
+        where, at = ((init_from, init_from_step) if saved_source is None
+                     else (saved_source["workdir"], saved_source["step"]))
         try:
             state, source = init_state_from(cfg, where, at)
         except ValueError as e:
