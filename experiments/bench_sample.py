@@ -1,6 +1,10 @@
 """Latency of `gxjax.sample` (whole call: input checks, outlier filter, resampling, experts,
 discriminator ranking, top-k), for 200 and 2000 grasps, MoE on and off, compile time apart.
 
+Rows "diffusion" and "moe" take a raw descriptor (no object filter: what the official release
+does); row "moe+object" takes a procedural parallel gripper with the object filter on (its grid
+is built before the timed calls: once per gripper in a process).
+
   python -m experiments.bench_sample --workdir runs/small --out out/bench_sample
   python -m experiments.bench_sample --preset full --out out/bench_sample   # untrained weights
 
@@ -30,6 +34,7 @@ import jax
 import numpy as np
 
 import gxjax
+import procgrip
 from gxjax._src import encoders, experts, models
 from gxjax._src import sample as sample_mod
 from gxjax._src.sample import Model
@@ -48,16 +53,17 @@ def box_cloud(n: int = 3000, seed: int = 0) -> np.ndarray:
     return p
 
 
-def stages(model, cloud, n: int, planner: str, repeats: int) -> dict:
+def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
     """Median seconds of `gxjax.sample`'s three stages (module docstring), called as `sample` calls them."""
     times = {"host_prepare": [], "core": [], "result_filter": []}
     for r in range(repeats):
         t0 = time.perf_counter()
-        one = sample_mod._prepare(model, cloud, DESCRIPTOR, jax.random.key(r + 1))
+        one = sample_mod._prepare(model, cloud, gripper, jax.random.key(r + 1))
         t1 = time.perf_counter()
         out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
                                jax.numpy.asarray(one.descriptor), jax.numpy.int32(one.family), one.key,
-                               num_grasps=n, topk=n, planner=planner, gravity=(0.0, 0.0, -1.0))
+                               one.occupancy or sample_mod._empty_occupancy(), num_grasps=n, topk=n, planner=planner,
+                               gravity=(0.0, 0.0, -1.0), object_filter=one.occupancy is not None)
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)
@@ -77,8 +83,9 @@ def _median_call(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def core_parts(model, cloud, n: int, repeats: int) -> dict:
-    """Median seconds of the core's parts, each jitted alone on the same inputs (module docstring)."""
+def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
+    """Median seconds of the core's parts, each jitted alone on the same inputs (module docstring);
+    with `gripper` (a procgrip.Gripper) also the object filter on the moe candidate count."""
     cfg, params = model.config, model.params
     one = sample_mod._prepare(model, cloud, DESCRIPTOR, jax.random.key(0))
     pts = jax.numpy.asarray(one.cloud)[None]
@@ -101,6 +108,10 @@ def core_parts(model, cloud, n: int, repeats: int) -> dict:
         "discriminator_candidates": n + n_box,
         "generator_condition": _median_call(lambda r: enc(float(r)), repeats),
     }
+    if gripper is not None:
+        grid, lower, voxel = sample_mod._occupancy(gripper, sample_mod.OBJECT_MARGIN)
+        free = jax.jit(lambda k: experts.object_collision_free(cand[0], pts[0] + 0.0 * k, grid, lower, voxel))
+        parts["object_filter"] = _median_call(lambda r: free(float(r)), repeats)
     # the encoder's first FPS level alone, by loop unroll: a GPU pays per loop iteration
     for unroll in FPS_UNROLLS:
         fps = jax.jit(lambda k, u=unroll: encoders.farthest_point_sample(pts + 0.0 * k, cfg.pointnet.num_centroids[0],
@@ -124,25 +135,31 @@ def main(argv: list[str] | None = None) -> int:
         model = Model(params=models.init_params(cfg.model, jax.random.key(0), 4.0, 4.0), config=cfg.model,
                       num_points=cfg.data.num_points, source=f"random {args.preset}")
     cloud = box_cloud()
+    hand = procgrip.generate("parallel_2f", 0)
+    t0 = time.perf_counter()
+    sample_mod._occupancy(hand, sample_mod.OBJECT_MARGIN)
+    grid_seconds = time.perf_counter() - t0
     rows = []
     for n in args.grasps:
-        for planner in ("diffusion", "moe"):
+        for name, planner, gripper in (("diffusion", "diffusion", DESCRIPTOR), ("moe", "moe", DESCRIPTOR),
+                                       ("moe+object", "moe", hand)):
             t0 = time.perf_counter()
-            jax.block_until_ready(gxjax.sample(model, cloud, DESCRIPTOR, 0, num_grasps=n, topk=n, planner=planner).poses)
+            jax.block_until_ready(gxjax.sample(model, cloud, gripper, 0, num_grasps=n, topk=n, planner=planner).poses)
             first = time.perf_counter() - t0
             times = []
             for r in range(args.repeats):
                 t0 = time.perf_counter()
-                jax.block_until_ready(gxjax.sample(model, cloud, DESCRIPTOR, r + 1, num_grasps=n, topk=n,
+                jax.block_until_ready(gxjax.sample(model, cloud, gripper, r + 1, num_grasps=n, topk=n,
                                                    planner=planner).poses)
                 times.append(time.perf_counter() - t0)
             median = float(np.median(times))
-            rows.append({"grasps": n, "planner": planner, "first_call_seconds": first, "median_seconds": median,
+            rows.append({"grasps": n, "planner": name, "first_call_seconds": first, "median_seconds": median,
                          "grasps_per_second": n / median, "device": str(jax.devices()[0].device_kind),
                          "model": model.source, "points": model.num_points,
-                         "stages_seconds": stages(model, cloud, n, planner, args.repeats)})
-            if planner == "moe":
-                rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats)
+                         "stages_seconds": stages(model, cloud, gripper, n, planner, args.repeats)})
+            if name == "moe+object":
+                rows[-1]["object_grid_seconds"] = grid_seconds
+                rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats, hand)
             print(json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_sample.json").write_text(json.dumps({"host": platform.node(), "results": rows}, indent=1) + "\n")

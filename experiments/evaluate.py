@@ -19,8 +19,9 @@ into <out>/ground_truth; its successful grasps are the positives. label_run resu
 another method evaluated into the same <out>) reuses the shards and only labels what is missing.
 
 Methods (predictions per pair, on the object's 2048 surface samples in the object frame):
-  DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=K, topk=K, planner=--planner)`:
-             the discriminator's scores rank the grasps.
+  DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=K, topk=K, planner=--planner,
+             object_margin=--object-margin)`: the discriminator's scores rank the grasps; the object
+             filter is on unless `--no-object-filter` (then the plain mixture of experts).
   obb        the bounding-box expert alone (`experts.obb_candidates`, top face, 36 yaws x 5 depths,
              valid candidates only, so at most 180 grasps). With `--ranker DIR` the model's
              discriminator ranks them (`gxjax.sample(..., planner="obb")`); without a model there is
@@ -83,6 +84,7 @@ import mjx_label
 import procgrip
 from experiments.gripper_coverage import family_counts
 from gxjax._src import metrics
+from gxjax._src.sample import OBJECT_MARGIN
 
 OBB_YAWS = 36
 TOP_GALLERY = 5
@@ -204,11 +206,13 @@ def obb_fixed_scores(yaws: int, depths: int) -> np.ndarray:
     return 1.0 - position / (yaws * depths)
 
 
-def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe", step: int | None = None):
+def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe", step: int | None = None,
+                object_margin: float | None = None):
     """(tag, predict, identity) for `--model`: predict(gripper, obj, cloud, k, key) -> (poses, scores,
     collides); identity (a JSON dict: the model's workdir, step and planner) goes into the cache
     metadata, so a retrained model never reuses an older model's predictions. `step`: the model
-    workdir's checkpoint (default: its latest)."""
+    workdir's checkpoint (default: its latest). `object_margin`: the model methods' object filter
+    (m, `gxjax.sample`'s object_margin; None: off), named in the identity when on."""
     if name == "antipodal":
         def predict(gripper, obj, cloud, k, key):
             cands = mjx_label.sample_candidates(gripper, obj, k, key)
@@ -238,10 +242,14 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
     model = gxjax.load(ranker_dir, None) if name == "obb" else gxjax.load(model_dir, step)
     planner = "obb" if name == "obb" else planner
 
+    filtering = {"object_collision": False} if object_margin is None else {"object_margin": float(object_margin)}
+
     def predict(gripper, obj, cloud, k, key):
-        g = gxjax.sample(model, cloud, gripper, key, num_grasps=k, topk=k, planner=planner)
+        g = gxjax.sample(model, cloud, gripper, key, num_grasps=k, topk=k, planner=planner, **filtering)
         return np.asarray(g.poses, np.float64), np.asarray(g.scores, np.float64), None
     identity = {"model": model.source, "step": model.step, "planner": planner}
+    if object_margin is not None:  # only named when on: caches from before the filter stay valid
+        identity["object_margin"] = float(object_margin)
     if model.config.recentre_gripper:
         # the box frame changes the grasps of one (source, step): an export of a base-frame run with
         # it switched on (`ship --recentre-gripper`) must not reuse that run's caches; only named when
@@ -473,6 +481,20 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
 # CLI
 
 
+def add_object_filter_arguments(p: argparse.ArgumentParser) -> None:
+    """--object-margin / --no-object-filter: the model methods' object filter (`gxjax.sample`)."""
+    p.add_argument("--object-margin", type=float, default=OBJECT_MARGIN,
+                   help=f"the object filter's tolerated penetration, m (default {OBJECT_MARGIN})")
+    p.add_argument("--no-object-filter", action="store_true", help="the plain mixture of experts (no object filter)")
+
+
+def object_margin_of(p: argparse.ArgumentParser, args: argparse.Namespace) -> float | None:
+    """The `make_method` object_margin the arguments ask for (None: off); refuses a negative margin."""
+    if not args.object_margin >= 0:
+        p.error("--object-margin must be >= 0 m")
+    return None if args.no_object_filter else args.object_margin
+
+
 def add_test_set_arguments(p: argparse.ArgumentParser, grippers_flag: str = "--grippers") -> None:
     """The test-set and labelling flags of every command built on this harness (evaluate,
     zero_shot, ablate): test grippers, held-out objects, GT / prediction counts, backend, threads."""
@@ -499,6 +521,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--model", required=True, help="a training workdir, or the baseline obb or antipodal")
     p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe", help="with a model (default moe)")
     p.add_argument("--ranker", default=None, help="with --model obb: a workdir whose discriminator ranks the boxes")
+    add_object_filter_arguments(p)
     add_test_set_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
@@ -508,6 +531,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     check_test_set_arguments(p, args)
     if args.ranker is not None and args.model != "obb":
         p.error("--ranker goes with --model obb")
+    args.object_margin = object_margin_of(p, args)
     return args
 
 
@@ -519,7 +543,8 @@ def main(argv=None) -> dict:
     grippers = parse_grippers(args.grippers)
     objects = test_objects(args.objects, args.object_source)
     name = args.model if args.model in ("obb", "antipodal") else "model"
-    tag, predict, identity = make_method(name, model_dir=args.model, ranker_dir=args.ranker, planner=args.planner)
+    tag, predict, identity = make_method(name, model_dir=args.model, ranker_dir=args.ranker, planner=args.planner,
+                                         object_margin=args.object_margin)
     tag = args.tag or tag
     record = evaluate(args.out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                       backend, args.threads, progress=not args.no_progress, config={"cli": vars(args), **identity},

@@ -137,6 +137,7 @@ def check_gripper(
     fit_fraction: float = 0.5,
     simulate: bool = False,
     threads: int | None = None,
+    object_margin: float | None = None,
 ) -> dict:
     """The per-gripper record of nongraspable.json (both cubes sampled with independent keys; with
     `simulate` the proposals are also labelled on the cubes, module docstring)."""
@@ -161,6 +162,7 @@ def check_gripper(
             num_grasps=grasps,
             topk=grasps,
             planner=planner,
+            **({"object_collision": False} if object_margin is None else {"object_margin": object_margin}),
         )
         row[which] = score_stats(np.asarray(g.scores))
         if simulate:
@@ -217,6 +219,9 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--fit-fraction", type=float, default=0.5, help="fitting side / open box x extent (in (0, 1))"
     )
     p.add_argument("--seed", type=int, default=0)
+    from experiments.evaluate import add_object_filter_arguments, object_margin_of
+
+    add_object_filter_arguments(p)
     p.add_argument("--simulate", action="store_true", help="also label the proposals on the cubes (C backend)")
     p.add_argument("--threads", type=int, default=None, help="--simulate's rollout threads (default all cores)")
     args = p.parse_args(argv)
@@ -239,6 +244,7 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error(f"unknown real grippers {unknown}; choose from {procgrip.real_gripper_names()}")
     if not families and not args.real:
         p.error("no gripper: give --families or --real")
+    args.object_margin = object_margin_of(p, args)
     return args
 
 
@@ -265,6 +271,7 @@ def main(argv=None) -> dict:
             args.fit_fraction,
             args.simulate,
             args.threads,
+            args.object_margin,
         )
         for i, g in enumerate(grippers)
     }

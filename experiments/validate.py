@@ -20,9 +20,11 @@ Validation set:
             `--object-skip + --objects` in index order (default 10-15): held out from training like
             the test objects, and not among the first 10 that the reported tables use.
 
-Candidates: every checkpoint of each `--model` workdir (or only `--steps`), tagged
-"<workdir name>_step<N>"; each is `experiments.evaluate`'s gxjax method (planner `--planner`, the
-workdir's parameter average when it keeps one) against one ground truth in <out>/ground_truth.
+Candidates: every checkpoint of each `--model` workdir (or only `--steps`) with each object filter
+margin of `--object-margin` (m, default 0.001; `--no-object-filter` adds the plain mixture of
+experts, or alone is the only one), tagged "<workdir name>_step<N>[_object<margin>mm]"; each is
+`experiments.evaluate`'s gxjax method (planner `--planner`, the workdir's parameter average when it
+keeps one) against one ground truth in <out>/ground_truth.
 
 Rule: the best candidate has the highest validation mAUC over all pairs (the "all" column); a tie
 goes to the later step of the later-listed workdir. Its step is `best_step`, its workdir
@@ -35,9 +37,9 @@ on the test grippers and the other way on these). An interval that contains 0 sa
 tell the two apart.
 
 Outputs in <out>: ground_truth/, predictions/<tag>/ and <tag>.json / .md (`evaluate`, no figures),
-  validation.json  {"config", "candidates": [{"tag", "model", "step", "mAUC", "categories":
+  validation.json  {"config", "candidates": [{"tag", "model", "step", "object_margin", "mAUC", "categories":
                    {family | "all": mAUC}, "vs_best": {"mean", "low", "high"} or null for the best}],
-                   "best": tag, "best_model", "best_step"}; NaN as null
+                   "best": tag, "best_model", "best_step", "best_object_margin"}; NaN as null
   validation.md    one row per candidate (per-category and overall mAUC), the best one in bold
 A rerun reuses every cache, so adding checkpoints as a run goes on costs only the new ones.
 """
@@ -142,11 +144,22 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
+def candidate_tag(workdir: Path, step: int, object_margin: float | None) -> str:
+    """"<workdir name>_step<N>", plus "_object<margin in mm>mm" with the object filter on (the
+    filter's margin is a sampling choice validated like a checkpoint: each gets its own caches)."""
+    tag = f"{Path(workdir).name}_step{step}"
+    return tag if object_margin is None else f"{tag}_object{1000 * object_margin:g}mm"
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.validate", description=__doc__.split("\n")[0])
     p.add_argument("--model", action="append", required=True, help="a training workdir (repeat for several)")
     p.add_argument("--steps", type=int, nargs="+", default=None, help="only these steps (default: every checkpoint)")
     p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe")
+    p.add_argument("--object-margin", type=float, nargs="+", default=None,
+                   help=f"object filter margins (m) to validate, each a candidate (default {ev.OBJECT_MARGIN})")
+    p.add_argument("--no-object-filter", action="store_true",
+                   help="also (or, without --object-margin, only) the plain mixture of experts")
     ev.add_test_set_arguments(p)
     p.set_defaults(grippers=VALIDATION_GRIPPERS, objects=VALIDATION_OBJECTS)
     p.add_argument("--object-skip", type=int, default=REPORTED_TEST_OBJECTS,
@@ -158,6 +171,12 @@ def parse_args(argv=None) -> argparse.Namespace:
     ev.check_test_set_arguments(p, args)
     if args.object_skip < 0:
         p.error("--object-skip must be >= 0")
+    margins = args.object_margin
+    if margins is None:
+        margins = [] if args.no_object_filter else [ev.OBJECT_MARGIN]
+    if any(not m >= 0 for m in margins):
+        p.error("--object-margin values must be >= 0 m")
+    args.object_margin = list(dict.fromkeys(margins)) + ([None] if args.no_object_filter else [])
     return args
 
 
@@ -168,7 +187,7 @@ def main(argv=None) -> dict:
     backend = resolve_backend(args.backend)
     grippers = ev.parse_grippers(args.grippers)
     objects = ev.test_objects(args.objects, args.object_source, skip=args.object_skip)
-    plan = []  # (workdir, step)
+    plan = []  # (workdir, step, object margin or None)
     for model in args.model:
         workdir = Path(model).resolve()
         try:
@@ -185,17 +204,19 @@ def main(argv=None) -> dict:
             if len(missing) == len(set(args.steps)):
                 raise SystemExit(f"validate: {workdir} has none of the checkpoints {args.steps} (it has {steps})")
             steps = [s for s in steps if s in args.steps]
-        plan += [(workdir, s) for s in steps]
+        plan += [(workdir, s, m) for s in steps for m in args.object_margin]
 
     out = Path(args.out)
     candidates, pairs = [], {}
-    for workdir, step in plan:
-        tag = f"{workdir.name}_step{step}"
-        _, predict, identity = ev.make_method("model", model_dir=workdir, planner=args.planner, step=step)
+    for workdir, step, margin in plan:
+        tag = candidate_tag(workdir, step, margin)
+        _, predict, identity = ev.make_method("model", model_dir=workdir, planner=args.planner, step=step,
+                                              object_margin=margin)
         record = ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                              backend, args.threads, progress=not args.no_progress,
                              config={"cli": vars(args), **identity}, identity=identity, plots=False)
-        candidates.append({"tag": tag, "model": str(workdir), "step": step, "mAUC": record["mAUC"],
+        candidates.append({"tag": tag, "model": str(workdir), "step": step, "object_margin": margin,
+                           "mAUC": record["mAUC"],
                            "categories": {k: v["auc"] for k, v in record["categories"].items()} |
                                          {"all": record["mAUC"]}})
         pairs[tag] = record["pairs"]
@@ -211,6 +232,7 @@ def main(argv=None) -> dict:
         "best": best["tag"],
         "best_model": best["model"],
         "best_step": best["step"],
+        "best_object_margin": best["object_margin"],
     }
     (out / "validation.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     (out / "validation.md").write_text(markdown(result))

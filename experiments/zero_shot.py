@@ -9,6 +9,9 @@ prediction caches (<out>/predictions/<tag>/); a rerun relabels nothing.
 
 Methods (tags):
   gxjax      the cross-embodiment model `--model`, planner moe, conditioned on the test gripper.
+             gxjax, dtr and rtg sample through `gxjax.sample` with the object filter of
+             `--object-margin` (test gripper's geometry vs the object's cloud) unless
+             `--no-object-filter`; obb and antipodal are the experts alone.
   dtr        "direct transfer": `--dtr`, the same architecture trained on one gripper only, used as is:
              it is conditioned on its own training gripper's descriptor (what it knows), never on
              the test gripper's, and its grasps are labelled with the test gripper. Planner
@@ -73,6 +76,9 @@ _PROCEDURAL_NAME = re.compile(r"^(?P<family>[a-z0-9_]+)_(?P<seed>\d{4,})$")
 def rtg_delta(test_gripper, train_gripper) -> float:
     """delta = depth_test - depth_train (m): how far RTG backs a grasp off along -Z (module docstring)."""
     return float(test_gripper.depth) - float(train_gripper.depth)
+
+
+ALL_CANDIDATES = 1 << 20  # a top-k that keeps every candidate (gxjax.sample clips it to the count)
 
 
 def rtg_shift(poses, delta: float) -> np.ndarray:
@@ -144,25 +150,42 @@ def dtr_gripper(workdir, name: str | None = None):
 # Methods
 
 
-def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe") -> dict:
+def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe",
+                 object_margin: float | None = None) -> dict:
     """{tag: (predict, identity)} of the five methods (module docstring); predict(gripper, obj, cloud,
-    k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants."""
-    _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe")
+    k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants.
+    `object_margin`: the object filter of the three model methods (None: off)."""
+    _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe", object_margin=object_margin)
     _, dtr_base, dtr_base_id = ev.make_method("model", model_dir=dtr_dir, planner=dtr_planner)
     _, obb_predict, obb_id = ev.make_method("obb")
     _, anti_predict, anti_id = ev.make_method("antipodal")
 
+    dtr_model = None
+    if object_margin is not None:
+        import gxjax
+
+        dtr_model = gxjax.load(dtr_dir)
+        dtr_base_id = {**dtr_base_id, "object_margin": float(object_margin)}
+
+    def dtr_grasps(gripper, obj, cloud, k, key, delta: float):
+        # used as is: the test gripper is hidden from the model; only the labeller, and the object
+        # filter, see it: the filter must test the hand that will grasp, so it runs here on the
+        # (retargeted) proposals with the test gripper, where gxjax.sample would test DTR's own hand
+        if dtr_model is None:
+            poses, scores, _ = dtr_base(train_gripper, obj, cloud, k, key)
+            return rtg_shift(np.asarray(poses, np.float64).reshape(-1, 4, 4), delta), scores, None
+        g = gxjax.sample(dtr_model, cloud, train_gripper, key, num_grasps=k, topk=ALL_CANDIDATES,
+                         planner=dtr_planner, object_collision=False)
+        poses = rtg_shift(np.asarray(g.poses, np.float64).reshape(-1, 4, 4), delta)
+        free = np.asarray(gxjax.object_collision_free(poses, cloud, gripper, object_margin))
+        keep = np.flatnonzero(free)[:k]  # best first, as gxjax.sample's top-k after its filter
+        return poses[keep], np.asarray(g.scores, np.float64)[keep], None
+
     def dtr_predict(gripper, obj, cloud, k, key):
-        # used as is: the test gripper is hidden from it, only the labeller sees it
-        return dtr_base(train_gripper, obj, cloud, k, key)
+        return dtr_grasps(gripper, obj, cloud, k, key, 0.0)
 
     def rtg_predict(gripper, obj, cloud, k, key):
-        poses, scores, _ = dtr_predict(gripper, obj, cloud, k, key)
-        return (
-            rtg_shift(np.asarray(poses, np.float64).reshape(-1, 4, 4), rtg_delta(gripper, train_gripper)),
-            scores,
-            None,
-        )
+        return dtr_grasps(gripper, obj, cloud, k, key, rtg_delta(gripper, train_gripper))
 
     trained_on = {"dtr_gripper": train_gripper.name, "dtr_gripper_depth": float(train_gripper.depth)}
     return {
@@ -308,6 +331,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--dtr", required=True, help="a workdir of the same architecture trained on one gripper")
     p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
     p.add_argument("--dtr-planner", choices=("moe", "diffusion"), default="moe")
+    ev.add_object_filter_arguments(p)
     ev.add_test_set_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
@@ -317,6 +341,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     ev.check_test_set_arguments(p, args)
+    args.object_margin = ev.object_margin_of(p, args)
     return args
 
 
@@ -334,7 +359,7 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     records = {}
     for tag, (predict, identity) in make_methods(
-        args.model, args.dtr, train_gripper, args.dtr_planner
+        args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin
     ).items():
         records[tag] = ev.evaluate(
             out,

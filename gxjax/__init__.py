@@ -16,7 +16,10 @@ Public surface (metres, radians; grasps are 4x4 `T_frame_grasp`, the gripper bas
   load, sample, sample_batch, Grasps, Model, save_model
                        grasps for a cloud and a gripper (Gripper or 12-d descriptor): diffusion
                        and bounding-box experts ranked by the discriminator, top-k, opening;
-                       `load()` is the shipped default model, `save_model` exports one
+                       `load()` is the shipped default model, `save_model` exports one; the
+                       object filter drops grasps whose open hand penetrates the cloud
+  object_collision_free
+                       that filter alone, for grasps from any source
   pose_to_vector, vector_to_pose
                        the 6-d diffusion vector [t * kappa, so(3) log / pi]
 """
@@ -30,7 +33,7 @@ from gxjax._src.models import (
     init_params,
     score,
 )
-from gxjax._src.sample import Grasps, Model, load, sample, sample_batch, save_model
+from gxjax._src.sample import Grasps, Model, load, object_collision_free, sample, sample_batch, save_model
 from gxjax._src.se3 import pose_to_vector, vector_to_pose
 from gxjax._src.train import TrainConfig, TrainState, load_state, train
 
@@ -48,6 +51,7 @@ __all__ = [
     "init_params",
     "load",
     "load_state",
+    "object_collision_free",
     "pose_to_vector",
     "sample",
     "sample_batch",

@@ -130,16 +130,18 @@ def test_scene_filter_drops_grasps_inside_clutter(model):
 
     gripper = procgrip.generate("parallel_2f", 1)
     cloud = _box_cloud()
-    free = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion")
+    free = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", object_collision=False)
     assert free.opening.shape == (8, len(gripper.joints))
     far = np.random.default_rng(0).uniform(-0.05, 0.05, (500, 3)) + [5.0, 5.0, 5.0]
-    kept = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=far)
+    kept = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=far,
+                        object_collision=False)
     assert len(kept) == 8
     # a dense shell of clutter all around the object: no gripper fits
     g = np.linspace(-0.4, 0.4, 25)
     grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     shell = grid[np.abs(grid).max(axis=1) > 0.06]
-    boxed = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=shell)
+    boxed = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=shell,
+                         object_collision=False)
     assert len(boxed) == 0
     with pytest.raises(ValueError, match="gripper_points"):
         gxjax.sample(model, cloud, DESCRIPTOR, 3, scene_points=far)
@@ -173,11 +175,11 @@ def test_batched_scene_filter_matches_single_calls(model):
     far = np.random.default_rng(0).uniform(-0.05, 0.05, (500, 3)) + [5.0, 5.0, 5.0]
     key = jax.random.key(4)
     batch = gxjax.sample_batch(model, clouds, gripper, key, num_grasps=8, topk=8, planner="diffusion",
-                               scene_points=[shell, far])
+                               scene_points=[shell, far], object_collision=False)
     assert len(batch[0]) == 0 and len(batch[1]) == 8
     for i, scene in enumerate((shell, far)):
         one = gxjax.sample(model, clouds[i], gripper, jax.random.fold_in(key, i), num_grasps=8, topk=8,
-                           planner="diffusion", scene_points=scene)
+                           planner="diffusion", scene_points=scene, object_collision=False)
         np.testing.assert_allclose(np.asarray(batch[i].poses), np.asarray(one.poses), atol=1e-4)
     with pytest.raises(ValueError, match="scene_points: 3 arrays for 2 pairs"):
         gxjax.sample_batch(model, clouds, gripper, key, scene_points=[far] * 3)

@@ -52,6 +52,17 @@ def test_validate_scores_every_checkpoint_and_picks_the_best(two_checkpoints, tm
     assert json.loads((out / f"{again['best']}.json").read_text())["timing"]["predictions_reused"] == 2
     assert again["candidates"][0]["categories"]["all"] == pytest.approx(aucs[1])
 
+    # the object filter's margin is validated like a checkpoint: one candidate per margin, and the
+    # plain mixture of experts with --no-object-filter; each has its own caches
+    margins = validate.main(["--model", str(two_checkpoints), "--out", str(out), "--steps", "2",
+                             "--object-margin", "0.001", "--no-object-filter", *ARGS])
+    tags = [c["tag"] for c in margins["candidates"]]
+    assert tags == [f"{two_checkpoints.name}_step2_object1mm", f"{two_checkpoints.name}_step2"]
+    assert [c["object_margin"] for c in margins["candidates"]] == [0.001, None]
+    assert margins["best_object_margin"] in (0.001, None)
+    plain = json.loads((out / f"{tags[1]}.json").read_text())
+    assert "object_margin" not in plain["config"] and plain["timing"]["predictions_reused"] == 0
+
 
 def test_validate_refuses_a_training_gripper_and_missing_steps(two_checkpoints, tmp_path):
     base = ["--model", str(two_checkpoints), "--out", str(tmp_path), *ARGS]

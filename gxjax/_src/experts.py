@@ -1,4 +1,5 @@
-"""The oriented-bounding-box grasp expert and the scene collision filter (REFERENCE.md, "Inference").
+"""The oriented-bounding-box grasp expert, the scene collision filter (REFERENCE.md, "Inference")
+and the object filter (ours: `object_collision_free`).
 
 Conventions (shared/DESIGN.md, "Frames and units"): metres; a grasp is the 4x4 pose `T_frame_grasp`
 of the gripper base frame (+Z approaches, +X closes) in the frame of the point cloud. The gripper
@@ -256,6 +257,45 @@ def scene_collision_free(
 
     d2 = lax.map(min_sq_dist, padded.reshape(-1, chunk, 4, 4)).reshape(-1)[:K]
     return d2 >= jnp.asarray(threshold, jnp.float32) ** 2
+
+
+def object_collision_free(
+    grasps: jax.Array,
+    points: jax.Array,
+    grid: jax.Array,
+    lower: jax.Array,
+    voxel: jax.Array,
+    min_points: int = 1,
+) -> jax.Array:
+    """Grasps whose open gripper leaves the object's own cloud outside its collision geometry.
+
+    The labeller fails a grasp whose open hand already penetrates the object (`Labels.
+    initial_collision`), and the generator proposes many: 63-80% of the shipped model's top-100 on
+    the held-out parallel grippers (BUILD_NOTES.md, eleventh session). The discriminator, seeing
+    only a cloud and a 12-number box, lets most through; this test is exact up to the grid.
+
+    Args:
+      grasps: (K, 4, 4) `T_frame_grasp`, metres.
+      points: (P, 3) the object's cloud in the grasps' frame, metres.
+      grid: (S, S, S) bool occupancy of the open gripper in its base frame (`Gripper.occupancy`:
+        a voxel is set when its centre lies more than the grid's margin inside the hand).
+      lower: (3,) the grid's lower corner, metres; voxel: (3,) voxel size per axis, metres.
+      min_points: a grasp collides when at least this many points fall in occupied voxels.
+
+    Returns:
+      (K,) bool, True when fewer than `min_points` cloud points lie inside the open gripper.
+
+    One gather per (grasp, point): K * P lookups, no distance matrix (2000 grasps x 2048 points is
+    4 M lookups), and the grid's shape is the same for every gripper, so one compile serves all.
+    """
+    grasps = jnp.asarray(grasps, jnp.float32)
+    size = jnp.asarray(grid.shape, jnp.int32)
+    local = jnp.einsum("kji,kpj->kpi", grasps[:, :3, :3], points[None] - grasps[:, None, :3, 3])  # R^T (p - t)
+    idx = jnp.floor((local - lower) / voxel).astype(jnp.int32)
+    within = jnp.all((idx >= 0) & (idx < size), axis=-1)
+    idx = jnp.clip(idx, 0, size - 1)
+    inside = grid[idx[..., 0], idx[..., 1], idx[..., 2]] & within
+    return jnp.sum(inside, axis=-1) < min_points
 
 
 def remove_target(scene: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray:

@@ -13,6 +13,15 @@ The pipeline (REFERENCE.md "Inference"), host side then one jitted call:
 Scores are discriminator probabilities (sigmoid of the logit). `threshold` drops grasps below it
 after the top-k (so `poses` may hold fewer than `topk` rows).
 
+Object filter (`object_collision`, ours, on by default for a `procgrip.Gripper`): before the top-k,
+a candidate whose open gripper holds a cloud point more than `object_margin` (1 mm) inside its
+collision geometry is dropped (`experts.object_collision_free` on the gripper's `OCCUPANCY_SIZE`^3
+occupancy grid, built once per gripper and margin and kept for the process). The simulator fails
+such grasps before closing (initial collision), and they were 63-80% of the top-100 for held-out
+parallel grippers. With a partial cloud only the seen points can collide. A raw descriptor has no
+geometry: the filter is off for it (`object_collision=True` then raises). `object_collision=False`
+gives the plain mixture of experts of the official release.
+
 Scene filter (`scene_points`): the scene cloud minus the points within `TARGET_RADIUS` of the
 target cloud (the target is what the fingers must touch), subsampled or padded (by repetition, which
 changes no distance) to `SCENE_POINTS`, against `GRIPPER_POINTS` points on the gripper's collision
@@ -52,6 +61,8 @@ FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
 SCENE_POINTS = 8192  # the official cap on the scene cloud
 GRIPPER_POINTS = 2000  # points on the gripper for the scene filter (official)
 TARGET_RADIUS = 0.005  # m: scene points this close to the target cloud belong to the target
+OBJECT_MARGIN = 0.001  # m: the object filter's tolerated penetration (cloud noise, labeller contact margin)
+OCCUPANCY_SIZE = 128  # voxels per axis of the object filter's gripper grid (~1 mm for a 13 cm hand)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -219,9 +230,11 @@ def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndar
     return p[idx].astype(np.float32)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core(params, cfg, points, descriptor, family, key, *, num_grasps, topk, planner, gravity):
-    """points (P, 3), descriptor (12,), family () -> (poses (K, 4, 4), logits (K,), expert (K,))."""
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "object_filter"))
+def _core(params, cfg, points, descriptor, family, key, occupancy, *, num_grasps, topk, planner, gravity,
+          object_filter):
+    """points (P, 3), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,), voxel (3,))
+    -> (poses (K, 4, 4), logits (K,), expert (K,)); `object_filter` drops candidates inside the grid."""
     pts, desc, fam = points[None], descriptor[None], family[None]
     candidates, valid, source = [], [], []
     # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
@@ -238,7 +251,10 @@ def _core(params, cfg, points, descriptor, family, key, *, num_grasps, topk, pla
         source.append(jnp.ones(box.shape[0], jnp.int32))
     poses = jnp.concatenate(candidates)
     logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
-    logits = jnp.where(jnp.concatenate(valid), logits, -jnp.inf)
+    keep = jnp.concatenate(valid)
+    if object_filter:
+        keep &= experts.object_collision_free(poses, points, *occupancy)
+    logits = jnp.where(keep, logits, -jnp.inf)
     k = min(topk, poses.shape[0])
     top, order = jax.lax.top_k(logits, k)
     return poses[order], top, jnp.concatenate(source)[order]
@@ -257,6 +273,8 @@ def sample(
     scene_points=None,
     gripper_points=None,
     collision_threshold: float = 0.02,
+    object_collision: bool | None = None,
+    object_margin: float = OBJECT_MARGIN,
 ) -> Grasps:
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
@@ -265,13 +283,16 @@ def sample(
     gravity: (3,) the world's down direction for the box expert (z-up by default);
     scene_points: (S, 3) scene cloud in the same frame (module docstring) to drop colliding grasps;
     gripper_points: (M, 3) points on the open gripper in its base frame (default: the Gripper's own).
+    object_collision: drop grasps whose open gripper penetrates the cloud by more than `object_margin`
+    m (module docstring); None: on for a Gripper, off for a raw descriptor.
     Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
     """
     _check_call(planner, num_grasps, topk)
-    one = _prepare(model, points, gripper, _as_key(key))
+    one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     poses, logits, expert = _core(
         model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
-        one.key, num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+        one.key, one.occupancy or _empty_occupancy(), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
+        gravity=tuple(float(g) for g in gravity), object_filter=one.occupancy is not None,
     )
     collision_free = None
     if scene_points is not None:
@@ -300,13 +321,58 @@ class _Prepared(NamedTuple):
     descriptor: np.ndarray  # (12,)
     family: int
     opening: np.ndarray  # (J,) or (1,)
+    occupancy: tuple | None  # the object filter's (grid, lower, voxel) on the device, or None: no filter
 
 
-def _prepare(model: Model, points, gripper, key: jax.Array) -> _Prepared:
+def _prepare(model: Model, points, gripper, key: jax.Array, object_collision: bool | None = None,
+             object_margin: float = OBJECT_MARGIN) -> _Prepared:
     seed = np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()
     cloud = prepare_points(points, model.num_points, np.random.default_rng([int(w) for w in seed]))
     descriptor, family, opening = _descriptor_of(gripper)
-    return _Prepared(key, seed, cloud, descriptor, family, opening)
+    has_geometry = hasattr(gripper, "occupancy")
+    if object_collision and not has_geometry:
+        raise ValueError("object_collision needs the gripper's geometry: pass a procgrip.Gripper, not a raw descriptor")
+    if object_collision is None:
+        object_collision = has_geometry
+    occupancy = _occupancy(gripper, float(object_margin)) if object_collision else None
+    return _Prepared(key, seed, cloud, descriptor, family, opening, occupancy)
+
+
+@functools.lru_cache(maxsize=16)
+def _occupancy(gripper, margin: float) -> tuple:
+    """(grid, lower, voxel) of `gripper.occupancy` at s = 0 on the device, kept per (gripper, margin):
+    building it takes 0.1-3 s on the CPU (mesh hulls), a sample call should not pay that twice."""
+    if not (np.isfinite(margin) and margin >= 0):
+        raise ValueError(f"object_margin must be >= 0 m, got {margin}")
+    occ = gripper.occupancy(0.0, OCCUPANCY_SIZE, margin)
+    return tuple(jax.device_put((occ.grid, np.asarray(occ.lower, np.float32), np.asarray(occ.voxel, np.float32))))
+
+
+def object_collision_free(poses, points, gripper, margin: float = OBJECT_MARGIN) -> np.ndarray:
+    """(K,) bool: grasps `poses` (K, 4, 4) T_frame_grasp (m) whose open `gripper` (a procgrip.Gripper)
+    holds no point of `points` (N, 3) (m, same frame) more than `margin` m inside its collision
+    geometry: `sample`'s object filter, for grasps from anywhere (another planner, a retargeted
+    baseline). The cloud is used as given (no outlier removal or resampling)."""
+    if not hasattr(gripper, "occupancy"):
+        raise ValueError("object_collision_free needs the gripper's geometry: pass a procgrip.Gripper")
+    poses = np.asarray(poses, np.float32).reshape(-1, 4, 4)
+    cloud = np.asarray(points, np.float32)
+    if cloud.ndim != 2 or cloud.shape[1] != 3 or not np.all(np.isfinite(cloud)):
+        raise ValueError(f"points must be a finite (N, 3) array, got shape {cloud.shape}")
+    if len(poses) == 0:
+        return np.zeros(0, bool)
+    return np.asarray(_object_free(jnp.asarray(poses), jnp.asarray(cloud), *_occupancy(gripper, float(margin))))
+
+
+_object_free = jax.jit(experts.object_collision_free)
+
+
+@functools.lru_cache(maxsize=1)
+def _empty_occupancy() -> tuple:
+    """An occupancy nothing is inside: the placeholder when the filter is off (and for batch pairs
+    without geometry), so the jitted call keeps one signature."""
+    grid = np.zeros((OCCUPANCY_SIZE,) * 3, bool)
+    return tuple(jax.device_put((grid, np.zeros(3, np.float32), np.ones(3, np.float32))))
 
 
 def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> Grasps:
@@ -327,12 +393,16 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
     return Grasps(*jax.device_put((poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))))
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core_batch(params, cfg, points, descriptor, family, keys, *, num_grasps, topk, planner, gravity):
-    def one(p, d, f, k):
-        return _core(params, cfg, p, d, f, k, num_grasps=num_grasps, topk=topk, planner=planner, gravity=gravity)
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "object_filter"))
+def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, *, num_grasps, topk, planner, gravity,
+                object_filter):
+    def one(p, d, f, k, o):
+        return _core(params, cfg, p, d, f, k, o, num_grasps=num_grasps, topk=topk, planner=planner, gravity=gravity,
+                     object_filter=object_filter)
 
-    return jax.vmap(one)(points, descriptor, family, keys)
+    # without the filter one placeholder grid serves every pair (not B copies of 2 MB)
+    return jax.vmap(one, in_axes=(0, 0, 0, 0, 0 if object_filter else None))(points, descriptor, family, keys,
+                                                                            occupancy)
 
 
 def sample_batch(
@@ -348,6 +418,8 @@ def sample_batch(
     scene_points=None,
     gripper_points=None,
     collision_threshold: float = 0.02,
+    object_collision: bool | None = None,
+    object_margin: float = OBJECT_MARGIN,
 ) -> list[Grasps]:
     """`sample` for B (cloud, gripper) pairs in one jitted, vmapped call.
 
@@ -356,7 +428,8 @@ def sample_batch(
     gets exactly what `sample(..., key=fold_in(key, i))` gives, the scene filter included.
     scene_points: one scene cloud (S, 3) for every pair (several objects in one scene: each pair's
     own cloud is removed from it as its target), or a sequence of B clouds, or None;
-    gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own).
+    gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own);
+    object_collision, object_margin: as in `sample`, per pair (None: on for the pairs with a Gripper).
     Returns B `Grasps`.
     """
     _check_call(planner, num_grasps, topk)
@@ -369,14 +442,19 @@ def sample_batch(
     scenes = _per_pair(scene_points, b, "scene_points")
     grip_points = _per_pair(gripper_points, b, "gripper_points")
     key = _as_key(key)
-    prepared = [_prepare(model, c, g, jax.random.fold_in(key, i)) for i, (c, g) in enumerate(zip(clouds, grips))]
+    prepared = [_prepare(model, c, g, jax.random.fold_in(key, i), object_collision, object_margin)
+                for i, (c, g) in enumerate(zip(clouds, grips))]
+    filtered = any(p.occupancy is not None for p in prepared)
+    occupancy = [p.occupancy or _empty_occupancy() for p in prepared]
     poses, logits, expert = _core_batch(
         model.params, model.config,
         jnp.asarray(np.stack([p.cloud for p in prepared])),
         jnp.asarray(np.stack([p.descriptor for p in prepared])),
         jnp.asarray([p.family for p in prepared], jnp.int32),
         jnp.stack([p.key for p in prepared]),
+        tuple(jnp.stack(parts) for parts in zip(*occupancy)) if filtered else _empty_occupancy(),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+        object_filter=filtered,
     )
     out = []
     for i, p in enumerate(prepared):

@@ -345,3 +345,63 @@ def self_penetrations(model: mujoco.MjModel, data: mujoco.MjData, depth: float =
         if contact.dist < -depth:
             pairs.append((probe.geom(contact.geom1).name, probe.geom(contact.geom2).name, float(contact.dist)))
     return pairs
+
+
+OCCUPANCY_MERGE = 2e-4  # m: Qhull's centrum pre-merge for the occupancy hulls (module docstring)
+
+
+def _hull_planes(points: np.ndarray) -> np.ndarray:
+    """(F, 4) distinct outward facet planes [n, d] of the convex hull of `points` (n . x + d <= 0
+    inside), largest facet first: the large ones cut away most of the hull's bounding box.
+    Facets within `OCCUPANCY_MERGE` of coplanar are merged first (Qhull's C-n): a scanned mesh's
+    hull of ~2000 facets keeps ~400, and the grid moves by a fraction of a voxel."""
+    for options in (f"Qt C-{OCCUPANCY_MERGE}", "Qt"):  # merging fails on hulls of a few points
+        try:
+            hull = ConvexHull(points, qhull_options=options)
+            break
+        except QhullError:
+            hull = None
+    if hull is None:  # a flat or degenerate geom encloses no volume
+        return np.zeros((0, 4))
+    tri = hull.points[hull.simplices]
+    area = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=-1)
+    planes = hull.equations[np.argsort(-area, kind="stable")]
+    _, first = np.unique(np.round(planes, 9), axis=0, return_index=True)  # triangles of one merged facet
+    return planes[np.sort(first)]
+
+
+def occupancy_grid(gripper, s: float, size: int, margin: float):
+    """`Gripper.occupancy`: an (size, size, size) bool grid over the bounding box of the collision
+    geoms at closing state `s`, a voxel set when its centre is inside some geom's convex hull by at
+    least `margin` m. Each hull only visits the voxels of its own bounding box, and its facets go
+    in growing chunks, largest first, each on the voxels still inside: a mesh hull of thousands of
+    facets stays cheap."""
+    from procgrip._src.gripper import Occupancy
+
+    if size < 2 or not (np.isfinite(margin) and margin >= 0):
+        raise GripperError(f"occupancy: size must be >= 2 and margin >= 0 m, got size={size}, margin={margin}")
+    model = gripper.model()
+    data = forward(model, gripper.joint_qpos_indices(model), gripper.q(s))
+    hulls = [geom_points(model, data, int(g)) for g in collision_geoms(model)]
+    if not hulls:
+        raise GripperError(f"gripper {gripper.name!r} has no collision geom")
+    every = np.concatenate(hulls)
+    lower, upper = every.min(0), every.max(0)
+    voxel = np.maximum(upper - lower, 1e-6) / size
+    grid = np.zeros((size, size, size), bool)
+    for pts in hulls:
+        planes = _hull_planes(pts)
+        if len(planes) == 0:
+            continue
+        lo = np.clip(np.floor((pts.min(0) - lower) / voxel).astype(int), 0, size)
+        hi = np.clip(np.ceil((pts.max(0) - lower) / voxel).astype(int), 0, size)
+        index = np.stack(np.meshgrid(*[np.arange(lo[a], hi[a]) for a in range(3)], indexing="ij"), -1).reshape(-1, 3)
+        centres = lower + (index + 0.5) * voxel
+        start, chunk = 0, 4
+        while start < len(planes) and len(index):
+            eq = planes[start : start + chunk]
+            inside = (centres @ eq[:, :3].T + eq[:, 3]).max(-1) <= -margin
+            index, centres = index[inside], centres[inside]
+            start, chunk = start + chunk, 2 * chunk
+        grid[index[:, 0], index[:, 1], index[:, 2]] = True
+    return Occupancy(grid, lower, voxel, float(margin))

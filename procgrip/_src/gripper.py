@@ -13,7 +13,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Any, Mapping
+from typing import Any, Mapping, NamedTuple
 
 import mujoco
 import numpy as np
@@ -22,6 +22,17 @@ from procgrip._src.errors import GripperError
 
 FAMILIES_ALL = ("parallel_2f", "revolute_2f", "revolute_3f", "other")
 FORMAT_VERSION = 1
+
+
+class Occupancy(NamedTuple):
+    """A gripper's occupancy grid in its base frame: `grid` (S, S, S) bool, voxel (i, j, k) spans
+    lower + [i, i + 1) * voxel per axis; `lower` (3,) and `voxel` (3,) in m; `margin` m: a voxel is
+    occupied when its centre lies at least that deep inside a collision geom (its convex hull)."""
+
+    grid: np.ndarray
+    lower: np.ndarray
+    voxel: np.ndarray
+    margin: float
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -131,6 +142,15 @@ class Gripper:
         mesh = trimesh.util.concatenate(hulls)
         points, _ = trimesh.sample.sample_surface(mesh, int(n), seed=int(seed))
         return np.asarray(points, dtype=np.float64)
+
+    def occupancy(self, s: float = 0.0, size: int = 128, margin: float = 0.001) -> Occupancy:
+        """The voxel grid of the collision geometry (each geom's convex hull) at closing state s,
+        eroded by `margin` m: what `gxjax.sample`'s object filter looks points up in (a point in an
+        occupied voxel lies more than `margin` inside the hand). `size` voxels per axis over the
+        gripper's bounding box at s (anisotropic voxels: a fixed shape for every gripper)."""
+        from procgrip._src.geometry import occupancy_grid
+
+        return occupancy_grid(self, s, size, margin)
 
     # ---- persistence --------------------------------------------------------------------------
     def metadata(self) -> dict[str, Any]:
