@@ -207,12 +207,14 @@ def obb_fixed_scores(yaws: int, depths: int) -> np.ndarray:
 
 
 def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe", step: int | None = None,
-                object_margin: float | None = None):
+                object_margin: float | None = None, samples: int | None = None):
     """(tag, predict, identity) for `--model`: predict(gripper, obj, cloud, k, key) -> (poses, scores,
     collides); identity (a JSON dict: the model's workdir, step and planner) goes into the cache
     metadata, so a retrained model never reuses an older model's predictions. `step`: the model
     workdir's checkpoint (default: its latest). `object_margin`: the model methods' object filter
-    (m, `gxjax.sample`'s object_margin; None: off), named in the identity when on."""
+    (m, `gxjax.sample`'s object_margin; None: off), named in the identity when on. `samples`: the
+    model methods' diffusion samples per pair, of which the top k are kept (None: k, the plain
+    protocol); named in the identity when given."""
     if name == "antipodal":
         def predict(gripper, obj, cloud, k, key):
             cands = mjx_label.sample_candidates(gripper, obj, k, key)
@@ -245,11 +247,15 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
     filtering = {"object_collision": False} if object_margin is None else {"object_margin": float(object_margin)}
 
     def predict(gripper, obj, cloud, k, key):
-        g = gxjax.sample(model, cloud, gripper, key, num_grasps=k, topk=k, planner=planner, **filtering)
+        g = gxjax.sample(model, cloud, gripper, key, num_grasps=k if samples is None else samples, topk=k,
+                         planner=planner, **filtering)
         return np.asarray(g.poses, np.float64), np.asarray(g.scores, np.float64), None
     identity = {"model": model.source, "step": model.step, "planner": planner}
-    if object_margin is not None:  # only named when on: caches from before the filter stay valid
+    # each only named when used: caches from before these options stay valid
+    if object_margin is not None:
         identity["object_margin"] = float(object_margin)
+    if samples is not None:
+        identity["samples"] = int(samples)
     if model.config.recentre_gripper:
         # the box frame changes the grasps of one (source, step): an export of a base-frame run with
         # it switched on (`ship --recentre-gripper`) must not reuse that run's caches; only named when
@@ -488,6 +494,17 @@ def add_object_filter_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-object-filter", action="store_true", help="the plain mixture of experts (no object filter)")
 
 
+def add_pred_samples_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--pred-samples", type=int, default=None,
+                   help="diffusion samples per pair, of which the top --pred-grasps are kept (default: "
+                        "--pred-grasps; the paper samples 2000): room for the object filter to refill the top-k")
+
+
+def check_pred_samples(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    if args.pred_samples is not None and args.pred_samples < args.pred_grasps:
+        p.error(f"--pred-samples ({args.pred_samples}) must be >= --pred-grasps ({args.pred_grasps})")
+
+
 def object_margin_of(p: argparse.ArgumentParser, args: argparse.Namespace) -> float | None:
     """The `make_method` object_margin the arguments ask for (None: off); refuses a negative margin."""
     if not args.object_margin >= 0:
@@ -522,6 +539,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe", help="with a model (default moe)")
     p.add_argument("--ranker", default=None, help="with --model obb: a workdir whose discriminator ranks the boxes")
     add_object_filter_arguments(p)
+    add_pred_samples_argument(p)
     add_test_set_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
@@ -532,6 +550,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.ranker is not None and args.model != "obb":
         p.error("--ranker goes with --model obb")
     args.object_margin = object_margin_of(p, args)
+    check_pred_samples(p, args)
     return args
 
 
@@ -544,7 +563,7 @@ def main(argv=None) -> dict:
     objects = test_objects(args.objects, args.object_source)
     name = args.model if args.model in ("obb", "antipodal") else "model"
     tag, predict, identity = make_method(name, model_dir=args.model, ranker_dir=args.ranker, planner=args.planner,
-                                         object_margin=args.object_margin)
+                                         object_margin=args.object_margin, samples=args.pred_samples)
     tag = args.tag or tag
     record = evaluate(args.out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                       backend, args.threads, progress=not args.no_progress, config={"cli": vars(args), **identity},

@@ -144,11 +144,13 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def candidate_tag(workdir: Path, step: int, object_margin: float | None) -> str:
-    """"<workdir name>_step<N>", plus "_object<margin in mm>mm" with the object filter on (the
-    filter's margin is a sampling choice validated like a checkpoint: each gets its own caches)."""
+def candidate_tag(workdir: Path, step: int, object_margin: float | None, samples: int | None = None) -> str:
+    """"<workdir name>_step<N>", plus "_object<margin in mm>mm" with the object filter on and
+    "_samples<N>" with --pred-samples (sampling choices are validated like checkpoints: each gets
+    its own caches)."""
     tag = f"{Path(workdir).name}_step{step}"
-    return tag if object_margin is None else f"{tag}_object{1000 * object_margin:g}mm"
+    tag += "" if object_margin is None else f"_object{1000 * object_margin:g}mm"
+    return tag + ("" if samples is None else f"_samples{samples}")
 
 
 def parse_args(argv=None) -> argparse.Namespace:
@@ -160,6 +162,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help=f"object filter margins (m) to validate, each a candidate (default {ev.OBJECT_MARGIN})")
     p.add_argument("--no-object-filter", action="store_true",
                    help="also (or, without --object-margin, only) the plain mixture of experts")
+    ev.add_pred_samples_argument(p)
     ev.add_test_set_arguments(p)
     p.set_defaults(grippers=VALIDATION_GRIPPERS, objects=VALIDATION_OBJECTS)
     p.add_argument("--object-skip", type=int, default=REPORTED_TEST_OBJECTS,
@@ -177,6 +180,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     if any(not m >= 0 for m in margins):
         p.error("--object-margin values must be >= 0 m")
     args.object_margin = list(dict.fromkeys(margins)) + ([None] if args.no_object_filter else [])
+    ev.check_pred_samples(p, args)
     return args
 
 
@@ -209,9 +213,9 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     candidates, pairs = [], {}
     for workdir, step, margin in plan:
-        tag = candidate_tag(workdir, step, margin)
+        tag = candidate_tag(workdir, step, margin, args.pred_samples)
         _, predict, identity = ev.make_method("model", model_dir=workdir, planner=args.planner, step=step,
-                                              object_margin=margin)
+                                              object_margin=margin, samples=args.pred_samples)
         record = ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                              backend, args.threads, progress=not args.no_progress,
                              config={"cli": vars(args), **identity}, identity=identity, plots=False)

@@ -151,12 +151,14 @@ def dtr_gripper(workdir, name: str | None = None):
 
 
 def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe",
-                 object_margin: float | None = None) -> dict:
+                 object_margin: float | None = None, samples: int | None = None) -> dict:
     """{tag: (predict, identity)} of the five methods (module docstring); predict(gripper, obj, cloud,
     k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants.
-    `object_margin`: the object filter of the three model methods (None: off)."""
-    _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe", object_margin=object_margin)
-    _, dtr_base, dtr_base_id = ev.make_method("model", model_dir=dtr_dir, planner=dtr_planner)
+    `object_margin`: the object filter of the three model methods (None: off); `samples`: their
+    diffusion samples per pair (None: as many as they keep)."""
+    _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe", object_margin=object_margin,
+                                          samples=samples)
+    _, dtr_base, dtr_base_id = ev.make_method("model", model_dir=dtr_dir, planner=dtr_planner, samples=samples)
     _, obb_predict, obb_id = ev.make_method("obb")
     _, anti_predict, anti_id = ev.make_method("antipodal")
 
@@ -174,7 +176,8 @@ def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe",
         if dtr_model is None:
             poses, scores, _ = dtr_base(train_gripper, obj, cloud, k, key)
             return rtg_shift(np.asarray(poses, np.float64).reshape(-1, 4, 4), delta), scores, None
-        g = gxjax.sample(dtr_model, cloud, train_gripper, key, num_grasps=k, topk=ALL_CANDIDATES,
+        g = gxjax.sample(dtr_model, cloud, train_gripper, key, num_grasps=k if samples is None else samples,
+                         topk=ALL_CANDIDATES,
                          planner=dtr_planner, object_collision=False)
         poses = rtg_shift(np.asarray(g.poses, np.float64).reshape(-1, 4, 4), delta)
         free = np.asarray(gxjax.object_collision_free(poses, cloud, gripper, object_margin))
@@ -332,6 +335,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
     p.add_argument("--dtr-planner", choices=("moe", "diffusion"), default="moe")
     ev.add_object_filter_arguments(p)
+    ev.add_pred_samples_argument(p)
     ev.add_test_set_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
@@ -342,6 +346,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     ev.check_test_set_arguments(p, args)
     args.object_margin = ev.object_margin_of(p, args)
+    ev.check_pred_samples(p, args)
     return args
 
 
@@ -359,7 +364,7 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     records = {}
     for tag, (predict, identity) in make_methods(
-        args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin
+        args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin, args.pred_samples
     ).items():
         records[tag] = ev.evaluate(
             out,
