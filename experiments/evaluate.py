@@ -1,7 +1,7 @@
 """Evaluate a grasp method on held-out grippers and objects, every prediction labelled in simulation.
 
   python -m experiments.evaluate --model DIR|obb|antipodal --grippers procedural:25:5 --objects 10 \\
-      --gt-grasps 200 --pred-grasps 100 --out eval/ [--backend c|mjx|auto] [--seed 0]
+      --gt-grasps 200 --pred-grasps 100 [--pred-samples 400] --out eval/ [--backend c|mjx|auto] [--seed 0]
 
 Test set (REFERENCE.md "Evaluation"):
   grippers  `--grippers procedural:OFFSET:N`: N procedural grippers in the training mix (40% parallel_2f,
@@ -19,9 +19,11 @@ into <out>/ground_truth; its successful grasps are the positives. label_run resu
 another method evaluated into the same <out>) reuses the shards and only labels what is missing.
 
 Methods (predictions per pair, on the object's 2048 surface samples in the object frame):
-  DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=K, topk=K, planner=--planner,
-             object_margin=--object-margin)`: the discriminator's scores rank the grasps; the object
-             filter is on unless `--no-object-filter` (then the plain mixture of experts).
+  DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=S, topk=K, planner=--planner,
+             object_margin=--object-margin)` with K = --pred-grasps and S = --pred-samples (default
+             K): the discriminator's scores rank the grasps; the object filter is on unless
+             `--no-object-filter` (then the plain mixture of experts). The filter needs S > K to
+             refill the top-K (eleventh session: at S = K it keeps ~60% and mAUC falls).
   obb        the bounding-box expert alone (`experts.obb_candidates`, top face, 36 yaws x 5 depths,
              valid candidates only, so at most 180 grasps). With `--ranker DIR` the model's
              discriminator ranks them (`gxjax.sample(..., planner="obb")`); without a model there is

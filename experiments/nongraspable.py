@@ -15,7 +15,9 @@ stroke). Every cross-section of a cube is at least its side wide, so a cube of s
 spare. Each cloud is `--points` samples, uniform over the cube's surface, centred at the origin
 (object frame = cloud frame, z up), deterministic in `--seed`.
 
-Scores: `gxjax.sample(model, cloud, gripper, key, num_grasps=--grasps, topk=--grasps, planner=--planner)`;
+Scores: `gxjax.sample(model, cloud, gripper, key, num_grasps=--grasps, topk=--grasps, planner=--planner)`
+(object filter at `--object-margin`, or off with `--no-object-filter`: with it a wide cube keeps only
+the proposals whose open hand clears the cube);
 each grasp's score is the discriminator's success probability in [0, 1]. Per cube: n (grasps
 returned), mean, max and share above 0.5 of the scores (NaN / null when n = 0).
 

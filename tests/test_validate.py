@@ -54,14 +54,18 @@ def test_validate_scores_every_checkpoint_and_picks_the_best(two_checkpoints, tm
 
     # the object filter's margin is validated like a checkpoint: one candidate per margin, and the
     # plain mixture of experts with --no-object-filter; each has its own caches
+    # (--pred-samples: the discriminator keeps --pred-grasps of that many diffusion samples)
     margins = validate.main(["--model", str(two_checkpoints), "--out", str(out), "--steps", "2",
-                             "--object-margin", "0.001", "--no-object-filter", *ARGS])
+                             "--object-margin", "0.001", "--no-object-filter", "--pred-samples", "16", *ARGS])
     tags = [c["tag"] for c in margins["candidates"]]
-    assert tags == [f"{two_checkpoints.name}_step2_object1mm", f"{two_checkpoints.name}_step2"]
+    assert tags == [f"{two_checkpoints.name}_step2_object1mm_samples16", f"{two_checkpoints.name}_step2_samples16"]
     assert [c["object_margin"] for c in margins["candidates"]] == [0.001, None]
     assert margins["best_object_margin"] in (0.001, None)
     plain = json.loads((out / f"{tags[1]}.json").read_text())
-    assert "object_margin" not in plain["config"] and plain["timing"]["predictions_reused"] == 0
+    assert "object_margin" not in plain["config"] and plain["config"]["samples"] == 16
+    assert plain["timing"]["predictions_reused"] == 0
+    with pytest.raises(SystemExit):
+        validate.parse_args(["--model", "m", "--out", "o", "--pred-samples", "4", *ARGS])  # fewer than kept
 
 
 def test_validate_refuses_a_training_gripper_and_missing_steps(two_checkpoints, tmp_path):

@@ -359,9 +359,14 @@ def object_collision_free(poses, points, gripper, margin: float = OBJECT_MARGIN)
     cloud = np.asarray(points, np.float32)
     if cloud.ndim != 2 or cloud.shape[1] != 3 or not np.all(np.isfinite(cloud)):
         raise ValueError(f"points must be a finite (N, 3) array, got shape {cloud.shape}")
-    if len(poses) == 0:
+    k = len(poses)
+    if k == 0:
         return np.zeros(0, bool)
-    return np.asarray(_object_free(jnp.asarray(poses), jnp.asarray(cloud), *_occupancy(gripper, float(margin))))
+    # padded to a multiple of 256 grasps: callers pass a different count each time (whatever a planner
+    # kept), and every new shape would compile again
+    padded = np.concatenate([poses, np.broadcast_to(np.eye(4, dtype=np.float32), ((-k) % 256, 4, 4))])
+    free = _object_free(jnp.asarray(padded), jnp.asarray(cloud), *_occupancy(gripper, float(margin)))
+    return np.asarray(free)[:k]
 
 
 _object_free = jax.jit(experts.object_collision_free)
