@@ -21,7 +21,7 @@ another method evaluated into the same <out>) reuses the shards and only labels 
 Methods (predictions per pair, on the object's 2048 surface samples in the object frame):
   DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=S, topk=K, planner=--planner,
              object_margin=--object-margin)` with K = --pred-grasps and S = --pred-samples (default
-             K): the discriminator's scores rank the grasps; the object filter is on unless
+             4 K): the discriminator's scores rank the grasps; the object filter is on unless
              `--no-object-filter` (then the plain mixture of experts). The filter needs S > K to
              refill the top-K (eleventh session: at S = K it keeps ~60% and mAUC falls).
   obb        the bounding-box expert alone (`experts.obb_candidates`, top face, 36 yaws x 5 depths,
@@ -89,6 +89,9 @@ from gxjax._src import metrics
 from gxjax._src.sample import OBJECT_MARGIN
 
 OBB_YAWS = 36
+# diffusion samples per kept prediction by default: with the object filter on, 4x validated at
+# +0.021 mAUC over the same samples without it, and sampling as many as are kept leaves ~60% (BUILD_NOTES.md)
+SAMPLES_PER_KEPT = 4
 TOP_GALLERY = 5
 COVERAGE_RADIUS = 0.02  # m, REFERENCE.md
 RECALL_RADIUS = 0.01  # m, REFERENCE.md
@@ -264,6 +267,18 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
         # on, so the caches of earlier (base-frame) models stay valid
         identity["recentre_gripper"] = True
     return ("obb-ranked" if name == "obb" else f"model-{planner}"), predict, identity
+
+
+def sampling_note(identity: dict) -> str:
+    """How a model method sampled, for a table's header ("" for the baselines without a model):
+    e.g. "; the top of 400 diffusion samples, object filter 1 mm"."""
+    if "model" not in identity:
+        return ""
+    samples = identity.get("samples")
+    parts = [] if samples is None else [f"the top of {samples} diffusion samples"]
+    margin = identity.get("object_margin")
+    parts.append("no object filter" if margin is None else f"object filter {1000 * margin:g} mm")
+    return "; " + ", ".join(parts)
 
 
 def oracle_predictions(gt_positives) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -475,7 +490,8 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     (out / f"{tag}.json").write_text(json.dumps(json_safe(record), indent=1) + "\n")
     (out / f"{tag}.md").write_text(
         f"# {tag}: mAUC {mauc:.3f}\n\n{len(grippers)} grippers x {len(objects)} held-out objects, "
-        f"{gt_grasps} GT candidates and {pred_grasps} predictions per pair, seed {seed}, backend {backend}.\n\n"
+        f"{gt_grasps} GT candidates and {pred_grasps} predictions per pair{sampling_note(identity or {})}, "
+        f"seed {seed}, backend {backend}.\n\n"
         f"## Per gripper\n\n{gripper_md}\n## Per category\n\n{category_md}")
     if plots:
         for family, cs in curves.items():
@@ -498,12 +514,16 @@ def add_object_filter_arguments(p: argparse.ArgumentParser) -> None:
 
 def add_pred_samples_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pred-samples", type=int, default=None,
-                   help="diffusion samples per pair, of which the top --pred-grasps are kept (default: "
-                        "--pred-grasps; the paper samples 2000): room for the object filter to refill the top-k")
+                   help=f"diffusion samples per pair, of which the top --pred-grasps are kept (default: "
+                        f"{SAMPLES_PER_KEPT} x --pred-grasps; the paper samples 2000): room for the object "
+                        "filter to refill the top-k")
 
 
 def check_pred_samples(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
-    if args.pred_samples is not None and args.pred_samples < args.pred_grasps:
+    """Resolves the --pred-samples default and refuses fewer samples than grasps kept."""
+    if args.pred_samples is None:
+        args.pred_samples = SAMPLES_PER_KEPT * args.pred_grasps
+    if args.pred_samples < args.pred_grasps:
         p.error(f"--pred-samples ({args.pred_samples}) must be >= --pred-grasps ({args.pred_grasps})")
 
 

@@ -399,10 +399,12 @@ def main(argv=None) -> dict:
         "timing": {tag: r["timing"] for tag, r in records.items()},
     }
     (out / "zero_shot.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
+    sampling = ev.sampling_note({"model": None, "samples": args.pred_samples, "object_margin": args.object_margin})
     header = (
         f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
         f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, seed {args.seed}, "
-        f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m)."
+        f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m); "
+        f"gxjax, dtr and rtg: {sampling[2:]}."
     )
     (out / "zero_shot.md").write_text(markdown(result, header))
     plot_bars(out / "zero_shot.png", result["methods"])
