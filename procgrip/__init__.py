@@ -2,6 +2,7 @@
 
 Public surface:
   Gripper, load               the gripper description and its folder format
+  Occupancy                   `Gripper.occupancy()`: the open hand's voxel grid (gxjax's object filter)
   generate, family_names      procedural grippers: `generate("revolute_2f", seed=3)`
   real_gripper_names, real_gripper, import_urdf, import_mjcf
                               the shipped real grippers and the importers behind them
@@ -16,7 +17,7 @@ Public surface:
 from procgrip._src.build import GRIPPER_CONAFFINITY, GRIPPER_CONTYPE
 from procgrip._src.decompose import convex_parts, stl_bytes
 from procgrip._src.errors import GripperError
-from procgrip._src.gripper import Gripper, load
+from procgrip._src.gripper import Gripper, Occupancy, load
 from procgrip._src.real import RealGripperConfig, import_mjcf, import_urdf, real_gripper, real_gripper_names
 from procgrip._src.registry import family_names, generate
 
@@ -25,6 +26,7 @@ __all__ = [
     "GRIPPER_CONTYPE",
     "Gripper",
     "GripperError",
+    "Occupancy",
     "RealGripperConfig",
     "convex_parts",
     "family_names",

@@ -347,7 +347,7 @@ def self_penetrations(model: mujoco.MjModel, data: mujoco.MjData, depth: float =
     return pairs
 
 
-OCCUPANCY_MERGE = 2e-4  # m: Qhull's centrum pre-merge for the occupancy hulls (module docstring)
+OCCUPANCY_MERGE = 2e-4  # m: Qhull's centrum pre-merge for the occupancy hulls (`_hull_planes`)
 
 
 def _hull_planes(points: np.ndarray) -> np.ndarray:
