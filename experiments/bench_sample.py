@@ -63,7 +63,7 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
         out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
                                jax.numpy.asarray(one.descriptor), jax.numpy.int32(one.family), one.key,
                                one.occupancy or sample_mod._empty_occupancy(), num_grasps=n, topk=n, planner=planner,
-                               gravity=(0.0, 0.0, -1.0), object_filter=one.occupancy is not None)
+                               gravity=(0.0, 0.0, -1.0))
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)

@@ -96,8 +96,9 @@ def test_sample_drops_grasps_inside_the_object(ci_model_dir):
     face = rng.integers(0, 3, 600)
     cloud[np.arange(600), face] = np.sign(cloud[np.arange(600), face]) * np.array([0.03, 0.02, 0.04])[face]
     key = jax.random.key(0)
-    plain = gxjax.sample(model, cloud, g, key, num_grasps=64, topk=64, object_collision=False)
-    kept = gxjax.sample(model, cloud, g, key, num_grasps=64, topk=64)
+    # (16, 8): the shapes of test_gxjax_sample's calls, so the persistent XLA cache serves both
+    plain = gxjax.sample(model, cloud, g, key, num_grasps=16, topk=8, planner="diffusion", object_collision=False)
+    kept = gxjax.sample(model, cloud, g, key, num_grasps=16, topk=8, planner="diffusion")
     prepared = sample_mod._prepare(model, cloud, g, key).cloud  # the cloud the filter saw
     assert not gxjax.object_collision_free(plain.poses, prepared, g).all()  # the barely trained model collides
     assert len(kept) > 0 and gxjax.object_collision_free(kept.poses, prepared, g).all()
@@ -106,8 +107,8 @@ def test_sample_drops_grasps_inside_the_object(ci_model_dir):
     n = min(len(plain_free), len(kept))
     np.testing.assert_allclose(np.asarray(kept.poses)[:n], plain_free[:n], atol=1e-5)
     descriptor = np.asarray(g.descriptor, np.float32)
-    assert len(gxjax.sample(model, cloud, descriptor, key, num_grasps=8, topk=8)) == 8  # no geometry: off
+    assert len(gxjax.sample(model, cloud, descriptor, key, num_grasps=16, topk=8)) == 8  # no geometry: off
     with pytest.raises(ValueError, match="geometry"):
-        gxjax.sample(model, cloud, descriptor, key, num_grasps=8, topk=8, object_collision=True)
+        gxjax.sample(model, cloud, descriptor, key, num_grasps=16, topk=8, object_collision=True)
     with pytest.raises(ValueError, match="object_margin"):
-        gxjax.sample(model, cloud, g, key, num_grasps=8, topk=8, object_margin=-1.0)
+        gxjax.sample(model, cloud, g, key, num_grasps=16, topk=8, object_margin=-1.0)

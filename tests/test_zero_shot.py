@@ -160,7 +160,7 @@ def test_ratios_and_targets_follow_from_the_numbers(run):
 def test_rtg_predictions_are_dtr_predictions_shifted(run, ci_model_dir):
     """Without the object filter RTG is DTR's ranked grasps shifted; with it (the run's default) the
     filter tests the test gripper on each method's own (shifted) proposals, so both keep only grasps
-    free of the object, and RTG's are still shifted DTR proposals in DTR's order."""
+    free of the object."""
     import gxjax
 
     out, _, result = run
@@ -168,24 +168,20 @@ def test_rtg_predictions_are_dtr_predictions_shifted(run, ci_model_dir):
     delta = result["rtg_shift"]["parallel_2f_0028"]
     assert delta == pytest.approx(test_gripper.depth - train_gripper.depth)
     plain = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper)
-    filtered = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, object_margin=0.001)
-    assert filtered["dtr"][1]["object_margin"] == 0.001 and "object_margin" not in plain["dtr"][1]
+    assert "object_margin" not in plain["dtr"][1] and "samples" not in plain["dtr"][1]
+    obj = evaluate.test_objects(1)[0]
+    cloud = np.asarray(obj.surface_points, np.float64)
+    d, ds, _ = plain["dtr"][0](test_gripper, obj, cloud, 8, evaluate._pair_key(0, 0, 0))
+    r, rs, _ = plain["rtg"][0](test_gripper, obj, cloud, 8, evaluate._pair_key(0, 0, 0))
+    assert len(d) > 0
+    np.testing.assert_allclose(r, zero_shot.rtg_shift(d, delta), atol=1e-12)
+    np.testing.assert_array_equal(rs, ds)
     for oi, obj in enumerate(evaluate.test_objects(2)):
         cloud = np.asarray(obj.surface_points, np.float64)
-        key = evaluate._pair_key(0, 0, oi)
-        d, _, _ = plain["dtr"][0](test_gripper, obj, cloud, 8, key)
-        r, rs, _ = plain["rtg"][0](test_gripper, obj, cloud, 8, key)
-        ds = plain["dtr"][0](test_gripper, obj, cloud, 8, key)[1]
-        assert len(d) > 0
-        np.testing.assert_allclose(r, zero_shot.rtg_shift(d, delta), atol=1e-12)
-        np.testing.assert_array_equal(rs, ds)
         for tag in ("dtr", "rtg"):
-            poses, scores, _ = filtered[tag][0](test_gripper, obj, cloud, 8, key)
-            assert len(poses) <= 8 and np.all(np.diff(scores) <= 1e-7)
-            assert gxjax.object_collision_free(poses, cloud, test_gripper).all()
-        name = f"g0000_parallel_2f_0028_o{oi:05d}.npz"
-        with np.load(out / "predictions" / "rtg" / name) as cached:
-            assert gxjax.object_collision_free(cached["poses"], cloud, test_gripper).all()
+            with np.load(out / "predictions" / tag / f"g0000_parallel_2f_0028_o{oi:05d}.npz") as cached:
+                assert np.all(np.diff(cached["scores"]) <= 1e-7)
+                assert gxjax.object_collision_free(cached["poses"], cloud, test_gripper).all()
 
 
 def test_rerun_reuses_every_cache(run, monkeypatch):

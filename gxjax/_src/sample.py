@@ -230,11 +230,12 @@ def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndar
     return p[idx].astype(np.float32)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "object_filter"))
-def _core(params, cfg, points, descriptor, family, key, occupancy, *, num_grasps, topk, planner, gravity,
-          object_filter):
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
+def _core(params, cfg, points, descriptor, family, key, occupancy, *, num_grasps, topk, planner, gravity):
     """points (P, 3), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,), voxel (3,))
-    -> (poses (K, 4, 4), logits (K,), expert (K,)); `object_filter` drops candidates inside the grid."""
+    -> (poses (K, 4, 4), logits (K,), expert (K,)); candidates inside the grid are dropped. The
+    filter is data, not a static switch (off = the empty grid): one compile serves both, and the
+    lookups cost far less than the networks."""
     pts, desc, fam = points[None], descriptor[None], family[None]
     candidates, valid, source = [], [], []
     # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
@@ -251,9 +252,7 @@ def _core(params, cfg, points, descriptor, family, key, occupancy, *, num_grasps
         source.append(jnp.ones(box.shape[0], jnp.int32))
     poses = jnp.concatenate(candidates)
     logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
-    keep = jnp.concatenate(valid)
-    if object_filter:
-        keep &= experts.object_collision_free(poses, points, *occupancy)
+    keep = jnp.concatenate(valid) & experts.object_collision_free(poses, points, *occupancy)
     logits = jnp.where(keep, logits, -jnp.inf)
     k = min(topk, poses.shape[0])
     top, order = jax.lax.top_k(logits, k)
@@ -292,7 +291,7 @@ def sample(
     poses, logits, expert = _core(
         model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
         one.key, one.occupancy or _empty_occupancy(), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
-        gravity=tuple(float(g) for g in gravity), object_filter=one.occupancy is not None,
+        gravity=tuple(float(g) for g in gravity),
     )
     collision_free = None
     if scene_points is not None:
@@ -374,8 +373,7 @@ _object_free = jax.jit(experts.object_collision_free)
 
 @functools.lru_cache(maxsize=1)
 def _empty_occupancy() -> tuple:
-    """An occupancy nothing is inside: the placeholder when the filter is off (and for batch pairs
-    without geometry), so the jitted call keeps one signature."""
+    """An occupancy nothing is inside: the filter switched off (and batch pairs without geometry)."""
     grid = np.zeros((OCCUPANCY_SIZE,) * 3, bool)
     return tuple(jax.device_put((grid, np.zeros(3, np.float32), np.ones(3, np.float32))))
 
@@ -398,16 +396,12 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
     return Grasps(*jax.device_put((poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))))
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "object_filter"))
-def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, *, num_grasps, topk, planner, gravity,
-                object_filter):
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
+def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, *, num_grasps, topk, planner, gravity):
     def one(p, d, f, k, o):
-        return _core(params, cfg, p, d, f, k, o, num_grasps=num_grasps, topk=topk, planner=planner, gravity=gravity,
-                     object_filter=object_filter)
+        return _core(params, cfg, p, d, f, k, o, num_grasps=num_grasps, topk=topk, planner=planner, gravity=gravity)
 
-    # without the filter one placeholder grid serves every pair (not B copies of 2 MB)
-    return jax.vmap(one, in_axes=(0, 0, 0, 0, 0 if object_filter else None))(points, descriptor, family, keys,
-                                                                            occupancy)
+    return jax.vmap(one)(points, descriptor, family, keys, occupancy)
 
 
 def sample_batch(
@@ -449,7 +443,6 @@ def sample_batch(
     key = _as_key(key)
     prepared = [_prepare(model, c, g, jax.random.fold_in(key, i), object_collision, object_margin)
                 for i, (c, g) in enumerate(zip(clouds, grips))]
-    filtered = any(p.occupancy is not None for p in prepared)
     occupancy = [p.occupancy or _empty_occupancy() for p in prepared]
     poses, logits, expert = _core_batch(
         model.params, model.config,
@@ -457,9 +450,8 @@ def sample_batch(
         jnp.asarray(np.stack([p.descriptor for p in prepared])),
         jnp.asarray([p.family for p in prepared], jnp.int32),
         jnp.stack([p.key for p in prepared]),
-        tuple(jnp.stack(parts) for parts in zip(*occupancy)) if filtered else _empty_occupancy(),
+        tuple(jnp.stack(parts) for parts in zip(*occupancy)),  # B grids of 2 MB: one per pair, on the device
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
-        object_filter=filtered,
     )
     out = []
     for i, p in enumerate(prepared):
