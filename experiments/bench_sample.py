@@ -109,7 +109,7 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
         "generator_condition": _median_call(lambda r: enc(float(r)), repeats),
     }
     if gripper is not None:
-        grid, lower, voxel = sample_mod._occupancy(gripper, sample_mod.OBJECT_MARGIN)
+        grid, lower, voxel, _ = sample_mod._occupancy(gripper, sample_mod.OBJECT_MARGIN)
         free = jax.jit(lambda k: experts.object_collision_free(cand[0], pts[0] + 0.0 * k, grid, lower, voxel))
         parts["object_filter"] = _median_call(lambda r: free(float(r)), repeats)
     # the encoder's first FPS level alone, by loop unroll: a GPU pays per loop iteration
