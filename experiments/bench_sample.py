@@ -62,7 +62,7 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
         t1 = time.perf_counter()
         out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
                                jax.numpy.asarray(one.descriptor), jax.numpy.int32(one.family), one.key,
-                               one.occupancy or sample_mod._empty_occupancy(), num_grasps=n, topk=n, planner=planner,
+                               one.occupancy, num_grasps=n, topk=n, planner=planner,
                                gravity=(0.0, 0.0, -1.0))
         jax.block_until_ready(out)
         t2 = time.perf_counter()

@@ -249,11 +249,9 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
     model = gxjax.load(ranker_dir, None) if name == "obb" else gxjax.load(model_dir, step)
     planner = "obb" if name == "obb" else planner
 
-    filtering = {"object_collision": False} if object_margin is None else {"object_margin": float(object_margin)}
-
     def predict(gripper, obj, cloud, k, key):
         g = gxjax.sample(model, cloud, gripper, key, num_grasps=k if samples is None else samples, topk=k,
-                         planner=planner, **filtering)
+                         planner=planner, **object_filter_kwargs(object_margin))
         return np.asarray(g.poses, np.float64), np.asarray(g.scores, np.float64), None
     identity = {"model": model.source, "step": model.step, "planner": planner}
     # each only named when used: caches from before these options stay valid
@@ -267,6 +265,11 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
         # on, so the caches of earlier (base-frame) models stay valid
         identity["recentre_gripper"] = True
     return ("obb-ranked" if name == "obb" else f"model-{planner}"), predict, identity
+
+
+def object_filter_kwargs(object_margin: float | None) -> dict:
+    """`gxjax.sample` keywords for an object filter margin (m), or the filter off for None."""
+    return {"object_collision": False} if object_margin is None else {"object_margin": float(object_margin)}
 
 
 def sampling_note(identity: dict) -> str:

@@ -146,6 +146,7 @@ def check_gripper(
     import jax
 
     import gxjax
+    from experiments.evaluate import object_filter_kwargs
 
     opening = max_opening(gripper)
     sides = {"fit": fit_fraction * float(np.asarray(gripper.open_box[0])[0]), "wide": wide_factor * opening}
@@ -164,7 +165,7 @@ def check_gripper(
             num_grasps=grasps,
             topk=grasps,
             planner=planner,
-            **({"object_collision": False} if object_margin is None else {"object_margin": object_margin}),
+            **object_filter_kwargs(object_margin),
         )
         row[which] = score_stats(np.asarray(g.scores))
         if simulate:

@@ -293,7 +293,7 @@ def sample(
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     poses, logits, expert = _core(
         model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
-        one.key, one.occupancy or _empty_occupancy(), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
+        one.key, one.occupancy, num_grasps=int(num_grasps), topk=int(topk), planner=planner,
         gravity=tuple(float(g) for g in gravity),
     )
     collision_free = None
@@ -323,7 +323,7 @@ class _Prepared(NamedTuple):
     descriptor: np.ndarray  # (12,)
     family: int
     opening: np.ndarray  # (J,) or (1,)
-    occupancy: tuple | None  # the object filter's (grid, lower, voxel, on=True) on the device, or None: no filter
+    occupancy: tuple  # the object filter's (grid, lower, voxel, on) on the device; off: `_empty_occupancy()`
 
 
 def _prepare(model: Model, points, gripper, key: jax.Array, object_collision: bool | None = None,
@@ -336,7 +336,7 @@ def _prepare(model: Model, points, gripper, key: jax.Array, object_collision: bo
         raise ValueError("object_collision needs the gripper's geometry: pass a procgrip.Gripper, not a raw descriptor")
     if object_collision is None:
         object_collision = has_geometry
-    occupancy = _occupancy(gripper, float(object_margin)) if object_collision else None
+    occupancy = _occupancy(gripper, float(object_margin)) if object_collision else _empty_occupancy()
     return _Prepared(key, seed, cloud, descriptor, family, opening, occupancy)
 
 
@@ -447,14 +447,13 @@ def sample_batch(
     key = _as_key(key)
     prepared = [_prepare(model, c, g, jax.random.fold_in(key, i), object_collision, object_margin)
                 for i, (c, g) in enumerate(zip(clouds, grips))]
-    occupancy = [p.occupancy or _empty_occupancy() for p in prepared]
     poses, logits, expert = _core_batch(
         model.params, model.config,
         jnp.asarray(np.stack([p.cloud for p in prepared])),
         jnp.asarray(np.stack([p.descriptor for p in prepared])),
         jnp.asarray([p.family for p in prepared], jnp.int32),
         jnp.stack([p.key for p in prepared]),
-        tuple(jnp.stack(parts) for parts in zip(*occupancy)),  # B grids of 2 MB: one per pair, on the device
+        tuple(jnp.stack(parts) for parts in zip(*(p.occupancy for p in prepared))),  # B grids of 2 MB, on the device
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
     )
     out = []
