@@ -17,9 +17,10 @@ host preparation (checks, outlier filter, resampling: numpy/scipy), the jitted c
 discriminator, top-k; to `block_until_ready`) and the host-side result filter, so a latency above
 target says which stage to work on. The core is split further (`core_parts_seconds`): the
 generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
-moe candidate count, and the generator's conditioning alone (its PointNet++ pass and gripper MLP,
-computed once per call before the reverse chain), and the encoder's first farthest-point-sampling
-level alone at a few loop unrolls.
+moe candidate count, the generator's conditioning alone (its PointNet++ pass and gripper MLP,
+computed once per call before the reverse chain), the spread-out top-k alone on the real moe
+candidates (`gxjax.sample`'s default `min_separation`), and the encoder's first
+farthest-point-sampling level alone at a few loop unrolls.
 """
 
 from __future__ import annotations
@@ -62,7 +63,8 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
         t1 = time.perf_counter()
         out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
                                jax.numpy.asarray(one.descriptor), jax.numpy.int32(one.family), one.key,
-                               one.occupancy, num_grasps=n, topk=n, planner=planner,
+                               one.occupancy, jax.numpy.float32(sample_mod.MIN_SEPARATION), num_grasps=n,
+                               topk=n, planner=planner,
                                gravity=(0.0, 0.0, -1.0))
         jax.block_until_ready(out)
         t2 = time.perf_counter()
@@ -108,6 +110,14 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
         "discriminator_candidates": n + n_box,
         "generator_condition": _median_call(lambda r: enc(float(r)), repeats),
     }
+    # the spread-out top-n over the real moe candidates (generated and box poses, their scores): its
+    # rounds depend on how the candidates crowd, so tiled copies would not do
+    box_poses, box_ok = box(0.0)
+    union = jax.numpy.concatenate([poses[0], box_poses])
+    logits = models.score(params, cfg, pts, desc, fam, union[None])[0]
+    logits = jax.numpy.where(jax.numpy.concatenate([jax.numpy.ones(n, bool), box_ok]), logits, -jax.numpy.inf)
+    spread = jax.jit(lambda k: experts.spread_top_k(union[:, :3, 3] + 0.0 * k, logits, n, sample_mod.MIN_SEPARATION))
+    parts["spread_top_k"] = _median_call(lambda r: spread(float(r)), repeats)
     if gripper is not None:
         grid, lower, voxel, _ = sample_mod._occupancy(gripper, sample_mod.OBJECT_MARGIN)
         free = jax.jit(lambda k: experts.object_collision_free(cand[0], pts[0] + 0.0 * k, grid, lower, voxel))

@@ -20,10 +20,12 @@ another method evaluated into the same <out>) reuses the shards and only labels 
 
 Methods (predictions per pair, on the object's 2048 surface samples in the object frame):
   DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=S, topk=K, planner=--planner,
-             object_margin=--object-margin)` with K = --pred-grasps and S = --pred-samples (default
-             4 K): the discriminator's scores rank the grasps; the object filter is on unless
-             `--no-object-filter` (then the plain mixture of experts). The filter needs S > K to
-             refill the top-K (eleventh session: at S = K it keeps ~60% and mAUC falls).
+             object_margin=--object-margin, min_separation=--min-separation)` with K = --pred-grasps
+             and S = --pred-samples (default 4 K): the discriminator's scores rank the grasps; the
+             object filter is on unless `--no-object-filter` (then the plain mixture of experts).
+             The filter needs S > K to refill the top-K (eleventh session: at S = K it keeps ~60%
+             and mAUC falls). The kept grasps are spread out (`gxjax.sample`'s default 2 cm between
+             base origins; `--min-separation 0`: the plain top-K by score).
   obb        the bounding-box expert alone (`experts.obb_candidates`, top face, 36 yaws x 5 depths,
              valid candidates only, so at most 180 grasps). With `--ranker DIR` the model's
              discriminator ranks them (`gxjax.sample(..., planner="obb")`); without a model there is
@@ -86,7 +88,7 @@ import mjx_label
 import procgrip
 from experiments.gripper_coverage import family_counts
 from gxjax._src import metrics
-from gxjax._src.sample import OBJECT_MARGIN
+from gxjax._src.sample import MIN_SEPARATION, OBJECT_MARGIN
 
 OBB_YAWS = 36
 # diffusion samples per kept prediction by default: with the object filter on, 4x validated at
@@ -212,14 +214,15 @@ def obb_fixed_scores(yaws: int, depths: int) -> np.ndarray:
 
 
 def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe", step: int | None = None,
-                object_margin: float | None = None, samples: int | None = None):
+                object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0):
     """(tag, predict, identity) for `--model`: predict(gripper, obj, cloud, k, key) -> (poses, scores,
     collides); identity (a JSON dict: the model's workdir, step and planner) goes into the cache
     metadata, so a retrained model never reuses an older model's predictions. `step`: the model
     workdir's checkpoint (default: its latest). `object_margin`: the model methods' object filter
     (m, `gxjax.sample`'s object_margin; None: off), named in the identity when on. `samples`: the
     model methods' diffusion samples per pair, of which the top k are kept (None: k, the plain
-    protocol); named in the identity when given."""
+    protocol); named in the identity when given. `min_separation`: `gxjax.sample`'s (m; 0, the
+    default here, is the plain top-k of the earlier tables), named in the identity when > 0."""
     if name == "antipodal":
         def predict(gripper, obj, cloud, k, key):
             cands = mjx_label.sample_candidates(gripper, obj, k, key)
@@ -251,20 +254,29 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
 
     def predict(gripper, obj, cloud, k, key):
         g = gxjax.sample(model, cloud, gripper, key, num_grasps=k if samples is None else samples, topk=k,
-                         planner=planner, **object_filter_kwargs(object_margin))
+                         planner=planner, min_separation=min_separation, **object_filter_kwargs(object_margin))
         return np.asarray(g.poses, np.float64), np.asarray(g.scores, np.float64), None
+    return ("obb-ranked" if name == "obb" else f"model-{planner}"), predict, model_identity(
+        model, planner, object_margin, samples, min_separation)
+
+
+def model_identity(model, planner: str, object_margin: float | None = None, samples: int | None = None,
+                   min_separation: float = 0.0) -> dict:
+    """The cache identity of a model method (`make_method`): the model's workdir, step and planner,
+    and each sampling option only when used, so that caches from before an option existed stay valid."""
     identity = {"model": model.source, "step": model.step, "planner": planner}
-    # each only named when used: caches from before these options stay valid
     if object_margin is not None:
         identity["object_margin"] = float(object_margin)
     if samples is not None:
         identity["samples"] = int(samples)
+    if min_separation > 0:
+        identity["min_separation"] = float(min_separation)
     if model.config.recentre_gripper:
         # the box frame changes the grasps of one (source, step): an export of a base-frame run with
         # it switched on (`ship --recentre-gripper`) must not reuse that run's caches; only named when
         # on, so the caches of earlier (base-frame) models stay valid
         identity["recentre_gripper"] = True
-    return ("obb-ranked" if name == "obb" else f"model-{planner}"), predict, identity
+    return identity
 
 
 def object_filter_kwargs(object_margin: float | None) -> dict:
@@ -281,6 +293,9 @@ def sampling_note(identity: dict) -> str:
     parts = [] if samples is None else [f"the top of {samples} diffusion samples"]
     margin = identity.get("object_margin")
     parts.append("no object filter" if margin is None else f"object filter {1000 * margin:g} mm")
+    separation = identity.get("min_separation")
+    if separation is not None:
+        parts.append(f"kept grasps {1000 * separation:g} mm apart")
     return "; " + ", ".join(parts)
 
 
@@ -515,6 +530,17 @@ def add_object_filter_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-object-filter", action="store_true", help="the plain mixture of experts (no object filter)")
 
 
+def add_min_separation_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--min-separation", type=float, default=MIN_SEPARATION,
+                   help=f"m between the kept grasps' base origins where the candidates allow (gxjax.sample's "
+                        f"default {MIN_SEPARATION}); 0: the plain top-k by score")
+
+
+def check_min_separation(p: argparse.ArgumentParser, value: float) -> None:
+    if not (math.isfinite(value) and value >= 0):
+        p.error(f"--min-separation must be a finite distance >= 0 m, got {value}")
+
+
 def add_pred_samples_argument(p: argparse.ArgumentParser) -> None:
     p.add_argument("--pred-samples", type=int, default=None,
                    help=f"diffusion samples per pair, of which the top --pred-grasps are kept (default: "
@@ -564,6 +590,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe", help="with a model (default moe)")
     p.add_argument("--ranker", default=None, help="with --model obb: a workdir whose discriminator ranks the boxes")
     add_object_filter_arguments(p)
+    add_min_separation_argument(p)
     add_pred_samples_argument(p)
     add_test_set_arguments(p)
     p.add_argument("--out", required=True)
@@ -575,6 +602,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     if args.ranker is not None and args.model != "obb":
         p.error("--ranker goes with --model obb")
     args.object_margin = object_margin_of(p, args)
+    check_min_separation(p, args.min_separation)
     check_pred_samples(p, args)
     return args
 
@@ -588,7 +616,8 @@ def main(argv=None) -> dict:
     objects = test_objects(args.objects, args.object_source)
     name = args.model if args.model in ("obb", "antipodal") else "model"
     tag, predict, identity = make_method(name, model_dir=args.model, ranker_dir=args.ranker, planner=args.planner,
-                                         object_margin=args.object_margin, samples=args.pred_samples)
+                                         object_margin=args.object_margin, samples=args.pred_samples,
+                                         min_separation=args.min_separation)
     tag = args.tag or tag
     record = evaluate(args.out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                       backend, args.threads, progress=not args.no_progress, config={"cli": vars(args), **identity},

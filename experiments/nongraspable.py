@@ -17,7 +17,8 @@ spare. Each cloud is `--points` samples, uniform over the cube's surface, centre
 
 Scores: `gxjax.sample(model, cloud, gripper, key, num_grasps=--grasps, topk=--grasps, planner=--planner)`
 (object filter at `--object-margin`, or off with `--no-object-filter`: with it a wide cube keeps only
-the proposals whose open hand clears the cube);
+the proposals whose open hand clears the cube; kept grasps spread `--min-separation` apart, as
+`gxjax.sample` does by default);
 each grasp's score is the discriminator's success probability in [0, 1]. Per cube: n (grasps
 returned), mean, max and share above 0.5 of the scores (NaN / null when n = 0).
 
@@ -140,6 +141,7 @@ def check_gripper(
     simulate: bool = False,
     threads: int | None = None,
     object_margin: float | None = None,
+    min_separation: float = 0.0,
 ) -> dict:
     """The per-gripper record of nongraspable.json (both cubes sampled with independent keys; with
     `simulate` the proposals are also labelled on the cubes, module docstring)."""
@@ -165,6 +167,7 @@ def check_gripper(
             num_grasps=grasps,
             topk=grasps,
             planner=planner,
+            min_separation=min_separation,
             **object_filter_kwargs(object_margin),
         )
         row[which] = score_stats(np.asarray(g.scores))
@@ -222,9 +225,15 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--fit-fraction", type=float, default=0.5, help="fitting side / open box x extent (in (0, 1))"
     )
     p.add_argument("--seed", type=int, default=0)
-    from experiments.evaluate import add_object_filter_arguments, object_margin_of
+    from experiments.evaluate import (
+        add_min_separation_argument,
+        add_object_filter_arguments,
+        check_min_separation,
+        object_margin_of,
+    )
 
     add_object_filter_arguments(p)
+    add_min_separation_argument(p)
     p.add_argument("--simulate", action="store_true", help="also label the proposals on the cubes (C backend)")
     p.add_argument("--threads", type=int, default=None, help="--simulate's rollout threads (default all cores)")
     args = p.parse_args(argv)
@@ -248,6 +257,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     if not families and not args.real:
         p.error("no gripper: give --families or --real")
     args.object_margin = object_margin_of(p, args)
+    check_min_separation(p, args.min_separation)
     return args
 
 
@@ -275,6 +285,7 @@ def main(argv=None) -> dict:
             args.simulate,
             args.threads,
             args.object_margin,
+            args.min_separation,
         )
         for i, g in enumerate(grippers)
     }

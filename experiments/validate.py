@@ -22,7 +22,9 @@ Validation set:
 
 Candidates: every checkpoint of each `--model` workdir (or only `--steps`) with each object filter
 margin of `--object-margin` (m, default 0.001; `--no-object-filter` adds the plain mixture of
-experts, or alone is the only one), tagged "<workdir name>_step<N>[_object<margin>mm]"; each is
+experts, or alone is the only one) and each spread of `--min-separation` (m, default
+`gxjax.sample`'s 0.02; 0 is the plain top-k), tagged
+"<workdir name>_step<N>[_object<margin>mm][_sep<separation>mm][_samples<S>]"; each is
 `experiments.evaluate`'s gxjax method (planner `--planner`, the workdir's parameter average when it
 keeps one) against one ground truth in <out>/ground_truth.
 
@@ -37,9 +39,10 @@ on the test grippers and the other way on these). An interval that contains 0 sa
 tell the two apart.
 
 Outputs in <out>: ground_truth/, predictions/<tag>/ and <tag>.json / .md (`evaluate`, no figures),
-  validation.json  {"config", "candidates": [{"tag", "model", "step", "object_margin", "mAUC", "categories":
-                   {family | "all": mAUC}, "vs_best": {"mean", "low", "high"} or null for the best}],
-                   "best": tag, "best_model", "best_step", "best_object_margin"}; NaN as null
+  validation.json  {"config", "candidates": [{"tag", "model", "step", "object_margin", "min_separation",
+                   "mAUC", "categories": {family | "all": mAUC}, "vs_best": {"mean", "low", "high"} or
+                   null for the best}], "best": tag, "best_model", "best_step", "best_object_margin",
+                   "best_min_separation"}; NaN as null
   validation.md    one row per candidate (per-category and overall mAUC), the best one in bold
 A rerun reuses every cache, so adding checkpoints as a run goes on costs only the new ones.
 """
@@ -144,12 +147,14 @@ def markdown(result: dict) -> str:
     return "\n".join(lines)
 
 
-def candidate_tag(workdir: Path, step: int, object_margin: float | None, samples: int | None = None) -> str:
-    """"<workdir name>_step<N>", plus "_object<margin in mm>mm" with the object filter on and
-    "_samples<N>" with --pred-samples (sampling choices are validated like checkpoints: each gets
-    its own caches)."""
+def candidate_tag(workdir: Path, step: int, object_margin: float | None, samples: int | None = None,
+                  min_separation: float = 0.0) -> str:
+    """"<workdir name>_step<N>", plus "_object<margin in mm>mm" with the object filter on,
+    "_sep<separation in mm>mm" with a spread top-k and "_samples<N>" with --pred-samples (sampling
+    choices are validated like checkpoints: each gets its own caches)."""
     tag = f"{Path(workdir).name}_step{step}"
     tag += "" if object_margin is None else f"_object{1000 * object_margin:g}mm"
+    tag += f"_sep{1000 * min_separation:g}mm" if min_separation > 0 else ""
     return tag + ("" if samples is None else f"_samples{samples}")
 
 
@@ -162,6 +167,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help=f"object filter margins (m) to validate, each a candidate (default {ev.OBJECT_MARGIN})")
     p.add_argument("--no-object-filter", action="store_true",
                    help="also (or, without --object-margin, only) the plain mixture of experts")
+    p.add_argument("--min-separation", type=float, nargs="+", default=[ev.MIN_SEPARATION],
+                   help=f"spreads of the kept grasps (m) to validate, each a candidate (default {ev.MIN_SEPARATION}; "
+                        "0: the plain top-k)")
     ev.add_pred_samples_argument(p)
     ev.add_test_set_arguments(p)
     p.set_defaults(grippers=VALIDATION_GRIPPERS, objects=VALIDATION_OBJECTS)
@@ -180,6 +188,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     if any(not m >= 0 for m in margins):
         p.error("--object-margin values must be >= 0 m")
     args.object_margin = list(dict.fromkeys(margins)) + ([None] if args.no_object_filter else [])
+    for separation in args.min_separation:
+        ev.check_min_separation(p, separation)
+    args.min_separation = list(dict.fromkeys(args.min_separation))
     ev.check_pred_samples(p, args)
     return args
 
@@ -191,7 +202,7 @@ def main(argv=None) -> dict:
     backend = resolve_backend(args.backend)
     grippers = ev.parse_grippers(args.grippers)
     objects = ev.test_objects(args.objects, args.object_source, skip=args.object_skip)
-    plan = []  # (workdir, step, object margin or None)
+    plan = []  # (workdir, step, object margin or None, min separation)
     for model in args.model:
         workdir = Path(model).resolve()
         try:
@@ -208,19 +219,20 @@ def main(argv=None) -> dict:
             if len(missing) == len(set(args.steps)):
                 raise SystemExit(f"validate: {workdir} has none of the checkpoints {args.steps} (it has {steps})")
             steps = [s for s in steps if s in args.steps]
-        plan += [(workdir, s, m) for s in steps for m in args.object_margin]
+        plan += [(workdir, s, m, d) for s in steps for m in args.object_margin for d in args.min_separation]
 
     out = Path(args.out)
     candidates, pairs = [], {}
-    for workdir, step, margin in plan:
-        tag = candidate_tag(workdir, step, margin, args.pred_samples)
+    for workdir, step, margin, separation in plan:
+        tag = candidate_tag(workdir, step, margin, args.pred_samples, separation)
         _, predict, identity = ev.make_method("model", model_dir=workdir, planner=args.planner, step=step,
-                                              object_margin=margin, samples=args.pred_samples)
+                                              object_margin=margin, samples=args.pred_samples,
+                                              min_separation=separation)
         record = ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                              backend, args.threads, progress=not args.no_progress,
                              config={"cli": vars(args), **identity}, identity=identity, plots=False)
         candidates.append({"tag": tag, "model": str(workdir), "step": step, "object_margin": margin,
-                           "mAUC": record["mAUC"],
+                           "min_separation": separation, "mAUC": record["mAUC"],
                            "categories": {k: v["auc"] for k, v in record["categories"].items()} |
                                          {"all": record["mAUC"]}})
         pairs[tag] = record["pairs"]
@@ -237,6 +249,7 @@ def main(argv=None) -> dict:
         "best_model": best["model"],
         "best_step": best["step"],
         "best_object_margin": best["object_margin"],
+        "best_min_separation": best["min_separation"],
     }
     (out / "validation.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     (out / "validation.md").write_text(markdown(result))

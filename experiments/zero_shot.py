@@ -11,7 +11,8 @@ Methods (tags):
   gxjax      the cross-embodiment model `--model`, planner moe, conditioned on the test gripper.
              gxjax, dtr and rtg sample through `gxjax.sample` with the object filter of
              `--object-margin` (test gripper's geometry vs the object's cloud) unless
-             `--no-object-filter`; obb and antipodal are the experts alone.
+             `--no-object-filter`, and keep a top-k spread `--min-separation` apart (the test
+             gripper's base origins; 0: the plain top-k); obb and antipodal are the experts alone.
   dtr        "direct transfer": `--dtr`, the same architecture trained on one gripper only, used as is:
              it is conditioned on its own training gripper's descriptor (what it knows), never on
              the test gripper's, and its grasps are labelled with the test gripper. Planner
@@ -151,38 +152,39 @@ def dtr_gripper(workdir, name: str | None = None):
 
 
 def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe",
-                 object_margin: float | None = None, samples: int | None = None) -> dict:
+                 object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0) -> dict:
     """{tag: (predict, identity)} of the five methods (module docstring); predict(gripper, obj, cloud,
     k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants.
     `object_margin`: the object filter of the three model methods (None: off); `samples`: their
-    diffusion samples per pair (None: as many as they keep)."""
+    diffusion samples per pair (None: as many as they keep); `min_separation`: their spread-out
+    top-k (m; 0: the plain top-k)."""
+    import gxjax
+
     _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe", object_margin=object_margin,
-                                          samples=samples)
-    _, dtr_base, dtr_base_id = ev.make_method("model", model_dir=dtr_dir, planner=dtr_planner, samples=samples)
+                                          samples=samples, min_separation=min_separation)
     _, obb_predict, obb_id = ev.make_method("obb")
     _, anti_predict, anti_id = ev.make_method("antipodal")
-
-    dtr_model = None
-    if object_margin is not None:
-        import gxjax
-
-        dtr_model = gxjax.load(dtr_dir)
-        dtr_base_id = {**dtr_base_id, "object_margin": float(object_margin)}
+    dtr_model = gxjax.load(dtr_dir)
+    dtr_id = ev.model_identity(dtr_model, dtr_planner, object_margin, samples, min_separation)
 
     def dtr_grasps(gripper, obj, cloud, k, key, delta: float):
-        # used as is: the test gripper is hidden from the model; only the labeller, and the object
-        # filter, see it: the filter must test the hand that will grasp, so it runs here on the
-        # (retargeted) proposals with the test gripper, where gxjax.sample would test DTR's own hand
-        if dtr_model is None:
-            poses, scores, _ = dtr_base(train_gripper, obj, cloud, k, key)
-            return rtg_shift(np.asarray(poses, np.float64).reshape(-1, 4, 4), delta), scores, None
-        g = gxjax.sample(dtr_model, cloud, train_gripper, key, num_grasps=k if samples is None else samples,
-                         topk=ALL_CANDIDATES,
-                         planner=dtr_planner, object_collision=False)
+        # used as is: the test gripper is hidden from the model; only the labeller, the object filter
+        # and the spread see it: the filter must test the hand that will grasp and the spread must
+        # space the bases it will move to, so both run here on the (retargeted) proposals, where
+        # gxjax.sample would use DTR's own hand
+        n = k if samples is None else samples
+        plain = object_margin is None and min_separation == 0
+        g = gxjax.sample(dtr_model, cloud, train_gripper, key, num_grasps=n, topk=k if plain else ALL_CANDIDATES,
+                         planner=dtr_planner, object_collision=False, min_separation=0.0)
         poses = rtg_shift(np.asarray(g.poses, np.float64).reshape(-1, 4, 4), delta)
-        free = np.asarray(gxjax.object_collision_free(poses, cloud, gripper, object_margin))
-        keep = np.flatnonzero(free)[:k]  # best first, as gxjax.sample's top-k after its filter
-        return poses[keep], np.asarray(g.scores, np.float64)[keep], None
+        scores = np.asarray(g.scores, np.float64)
+        if plain:
+            return poses, scores, None
+        keep = np.arange(len(poses))
+        if object_margin is not None:
+            keep = np.flatnonzero(gxjax.object_collision_free(poses, cloud, gripper, object_margin))
+        keep = keep[gxjax.spread_top_k(poses[keep], scores[keep], k, min_separation)] if len(keep) else keep
+        return poses[keep], scores[keep], None
 
     def dtr_predict(gripper, obj, cloud, k, key):
         return dtr_grasps(gripper, obj, cloud, k, key, 0.0)
@@ -193,8 +195,8 @@ def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe",
     trained_on = {"dtr_gripper": train_gripper.name, "dtr_gripper_depth": float(train_gripper.depth)}
     return {
         "gxjax": (gx_predict, gx_id),
-        "dtr": (dtr_predict, {**dtr_base_id, **trained_on}),
-        "rtg": (rtg_predict, {**dtr_base_id, **trained_on, "rtg": "approach shift by depth difference"}),
+        "dtr": (dtr_predict, {**dtr_id, **trained_on}),
+        "rtg": (rtg_predict, {**dtr_id, **trained_on, "rtg": "approach shift by depth difference"}),
         "obb": (obb_predict, obb_id),
         "antipodal": (anti_predict, anti_id),
     }
@@ -335,6 +337,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
     p.add_argument("--dtr-planner", choices=("moe", "diffusion"), default="moe")
     ev.add_object_filter_arguments(p)
+    ev.add_min_separation_argument(p)
     ev.add_pred_samples_argument(p)
     ev.add_test_set_arguments(p)
     p.add_argument("--out", required=True)
@@ -346,6 +349,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     args = p.parse_args(argv)
     ev.check_test_set_arguments(p, args)
     args.object_margin = ev.object_margin_of(p, args)
+    ev.check_min_separation(p, args.min_separation)
     ev.check_pred_samples(p, args)
     return args
 
@@ -364,7 +368,8 @@ def main(argv=None) -> dict:
     out = Path(args.out)
     records = {}
     for tag, (predict, identity) in make_methods(
-        args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin, args.pred_samples
+        args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin, args.pred_samples,
+        args.min_separation,
     ).items():
         records[tag] = ev.evaluate(
             out,

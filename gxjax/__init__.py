@@ -18,8 +18,9 @@ Public surface (metres, radians; grasps are 4x4 `T_frame_grasp`, the gripper bas
                        and bounding-box experts ranked by the discriminator, top-k, opening;
                        `load()` is the shipped default model, `save_model` exports one; the
                        object filter drops grasps whose open hand penetrates the cloud
-  object_collision_free
-                       that filter alone, for grasps from any source
+  object_collision_free, spread_top_k
+                       that filter, and the spread-out top-k (kept grasps at least
+                       `min_separation` apart), alone, for grasps from any source
   pose_to_vector, vector_to_pose
                        the 6-d diffusion vector [t * kappa, so(3) log / pi]
 """
@@ -33,7 +34,16 @@ from gxjax._src.models import (
     init_params,
     score,
 )
-from gxjax._src.sample import Grasps, Model, load, object_collision_free, sample, sample_batch, save_model
+from gxjax._src.sample import (
+    Grasps,
+    Model,
+    load,
+    object_collision_free,
+    sample,
+    sample_batch,
+    save_model,
+    spread_top_k,
+)
 from gxjax._src.se3 import pose_to_vector, vector_to_pose
 from gxjax._src.train import TrainConfig, TrainState, load_state, train
 
@@ -57,6 +67,7 @@ __all__ = [
     "sample_batch",
     "save_model",
     "score",
+    "spread_top_k",
     "train",
     "vector_to_pose",
 ]

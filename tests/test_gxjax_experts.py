@@ -260,3 +260,48 @@ def test_jit_does_not_retrace():
     jax.block_until_ready((out1, out2))
     assert len(traces) == 1
     assert not np.array_equal(np.asarray(out1[0]), np.asarray(out2[0]))  # the new data was used
+
+
+def greedy_spread(positions, scores, k, separation):
+    """Reference: greedy NMS in score order, then the best suppressed ones fill the free slots."""
+    order = [i for i in np.argsort(-scores, kind="stable") if np.isfinite(scores[i])]
+    kept, skipped = [], []
+    for i in order:
+        near = [np.linalg.norm(positions[j] - positions[i]) < separation for j in kept]
+        (skipped if any(near) else kept).append(i)
+    return sorted((kept + skipped)[:k], key=lambda i: -scores[i])
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_spread_top_k_is_greedy_suppression_with_refill(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(20, 300))
+    k = int(rng.integers(1, n))
+    positions = rng.uniform(-0.1, 0.1, (n, 3)).astype(np.float32)
+    positions[: n // 4] = positions[0] + rng.normal(0, 0.003, (n // 4, 3))  # a crowded mode
+    scores = rng.normal(size=n).astype(np.float32)
+    scores[rng.random(n) < 0.2] = -np.inf  # dropped by a filter
+    for separation in (0.01, 0.04):
+        got = np.asarray(experts.spread_top_k(jnp.asarray(positions), jnp.asarray(scores), k, separation))
+        want = greedy_spread(positions, scores, k, separation)
+        assert list(got[: len(want)]) == want and len(set(got.tolist())) == k  # no candidate twice
+        assert np.all(np.isneginf(scores[got[len(want):]]))  # only when fewer than k are finite
+    plain = experts.spread_top_k(jnp.asarray(positions), jnp.asarray(scores), k, 0.0)
+    np.testing.assert_array_equal(np.asarray(plain), np.asarray(jax.lax.top_k(jnp.asarray(scores), k)[1]))
+
+
+def test_spread_top_k_public_pads_and_refuses_bad_input():
+    import gxjax
+
+    rng = np.random.default_rng(7)
+    n = 37  # not a multiple of the padding
+    poses = np.tile(np.eye(4), (n, 1, 1))
+    poses[:, :3, 3] = rng.uniform(-0.05, 0.05, (n, 3))
+    scores = rng.random(n)
+    scores[3] = np.nan  # never taken
+    idx = gxjax.spread_top_k(poses, scores, 10, 0.03)
+    assert list(idx) == greedy_spread(poses[:, :3, 3], np.where(np.isnan(scores), -np.inf, scores), 10, 0.03)
+    assert len(gxjax.spread_top_k(poses, scores, 100, 0.03)) == n - 1  # every finite one, none twice
+    for bad in (dict(k=0), dict(min_separation=-0.01), dict(min_separation=float("nan"))):
+        with pytest.raises(ValueError):
+            gxjax.spread_top_k(poses, scores, **{"k": 5, **bad})

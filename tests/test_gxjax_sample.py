@@ -103,6 +103,25 @@ def test_planners_and_threshold(model):
     assert len(none) == 0
 
 
+def test_spread_keeps_the_greedy_spread_of_all_candidates(model):
+    """The kept grasps are the greedy spread (score order, nothing nearer than min_separation to a
+    better kept one, refilled by the best skipped) of every candidate the experts proposed; 0 is
+    the plain top-k, and the separation is data: no compile per value."""
+    cloud, key = _box_cloud(), jax.random.key(2)
+    every = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=4, topk=400, min_separation=0.0)
+    plain = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=4, topk=8, min_separation=0.0)
+    np.testing.assert_allclose(np.asarray(plain.poses), np.asarray(every.poses)[:8], atol=1e-6)
+    before = sample_mod._core._cache_size()
+    spread = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=4, topk=8, min_separation=0.03)
+    assert sample_mod._core._cache_size() == before
+    want = gxjax.spread_top_k(every.poses, every.scores, 8, 0.03)
+    np.testing.assert_allclose(np.asarray(spread.poses), np.asarray(every.poses)[want], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(spread.poses[0]), np.asarray(plain.poses[0]), atol=1e-6)  # best kept
+    assert not np.allclose(np.asarray(spread.poses), np.asarray(plain.poses))  # the box expert's yaws crowd
+    with pytest.raises(ValueError, match="min_separation"):
+        gxjax.sample(model, cloud, DESCRIPTOR, key, min_separation=-0.01)
+
+
 def test_bad_input_is_refused(model):
     with pytest.raises(ValueError, match="empty"):
         gxjax.sample(model, np.zeros((0, 3)), DESCRIPTOR, 0)

@@ -58,12 +58,20 @@ def test_validate_scores_every_checkpoint_and_picks_the_best(two_checkpoints, tm
     margins = validate.main(["--model", str(two_checkpoints), "--out", str(out), "--steps", "2",
                              "--object-margin", "0.001", "--no-object-filter", "--pred-samples", "16", *ARGS])
     tags = [c["tag"] for c in margins["candidates"]]
-    assert tags == [f"{two_checkpoints.name}_step2_object1mm_samples16", f"{two_checkpoints.name}_step2_samples16"]
+    name = two_checkpoints.name
+    assert tags == [f"{name}_step2_object1mm_sep20mm_samples16", f"{name}_step2_sep20mm_samples16"]
     assert [c["object_margin"] for c in margins["candidates"]] == [0.001, None]
-    assert margins["best_object_margin"] in (0.001, None)
+    assert margins["best_object_margin"] in (0.001, None) and margins["best_min_separation"] == 0.02
     plain = json.loads((out / f"{tags[1]}.json").read_text())
     assert "object_margin" not in plain["config"] and plain["config"]["samples"] == 16
-    assert plain["timing"]["predictions_reused"] == 0
+    assert plain["config"]["min_separation"] == 0.02 and plain["timing"]["predictions_reused"] == 0
+    # so is the spread of the kept grasps (0: the plain top-k, whose identity names no spread)
+    spreads = validate.main(["--model", str(two_checkpoints), "--out", str(out), "--steps", "2", "--no-object-filter",
+                             "--min-separation", "0", "0.02", "--pred-samples", "16", *ARGS])
+    assert [c["tag"] for c in spreads["candidates"]] == [f"{name}_step2_samples16", tags[1]]
+    assert [c["min_separation"] for c in spreads["candidates"]] == [0.0, 0.02]
+    assert "min_separation" not in json.loads((out / f"{name}_step2_samples16.json").read_text())["config"]
+    assert json.loads((out / f"{tags[1]}.json").read_text())["timing"]["predictions_reused"] == 2
     with pytest.raises(SystemExit):
         validate.parse_args(["--model", "m", "--out", "o", "--pred-samples", "4", *ARGS])  # fewer than kept
 

@@ -176,6 +176,16 @@ def test_rtg_predictions_are_dtr_predictions_shifted(run, ci_model_dir):
     assert len(d) > 0
     np.testing.assert_allclose(r, zero_shot.rtg_shift(d, delta), atol=1e-12)
     np.testing.assert_array_equal(rs, ds)
+    # the spread runs on the test gripper's bases: RTG spreads its own shifted grasps
+    every = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, samples=16)
+    spread = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, samples=16, min_separation=0.05)
+    assert spread["rtg"][1]["min_separation"] == 0.05 and "min_separation" not in every["rtg"][1]
+    for tag in ("dtr", "rtg"):
+        p, ps, _ = every[tag][0](test_gripper, obj, cloud, zero_shot.ALL_CANDIDATES, evaluate._pair_key(0, 0, 0))
+        q, qs, _ = spread[tag][0](test_gripper, obj, cloud, 8, evaluate._pair_key(0, 0, 0))
+        want = gxjax.spread_top_k(p, ps, 8, 0.05)
+        np.testing.assert_allclose(q, p[want], atol=1e-12)
+        np.testing.assert_array_equal(qs, ps[want])
     for oi, obj in enumerate(evaluate.test_objects(2)):
         cloud = np.asarray(obj.surface_points, np.float64)
         for tag in ("dtr", "rtg"):

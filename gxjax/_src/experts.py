@@ -1,5 +1,5 @@
-"""The oriented-bounding-box grasp expert, the scene collision filter (REFERENCE.md, "Inference")
-and the object filter (ours: `object_collision_free`).
+"""The oriented-bounding-box grasp expert, the scene collision filter (REFERENCE.md, "Inference"),
+the object filter (ours: `object_collision_free`) and the spread-out top-k (ours: `spread_top_k`).
 
 Conventions (shared/DESIGN.md, "Frames and units"): metres; a grasp is the 4x4 pose `T_frame_grasp`
 of the gripper base frame (+Z approaches, +X closes) in the frame of the point cloud. The gripper
@@ -39,6 +39,7 @@ COARSE_ANGLES = 90  # grid over [0, pi/2) for the footprint rectangle's orientat
 FINE_ANGLES = 41  # refinement grid within +-1 coarse step of the coarse optimum
 PERCENTILES = (2.0, 98.0)  # extents are percentile ranges (REFERENCE.md: 2nd-98th)
 DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
+SPREAD_POOL = 4096  # candidates `spread_top_k` always considers (a (4096, 4096) mask at most, for k <= 512)
 
 
 def up_frame(gravity) -> jax.Array:
@@ -296,6 +297,59 @@ def object_collision_free(
     idx = jnp.clip(idx, 0, size - 1)
     inside = grid[idx[..., 0], idx[..., 1], idx[..., 2]] & within
     return jnp.sum(inside, axis=-1) < min_points
+
+
+def spread_top_k(positions: jax.Array, logits: jax.Array, k: int, min_separation: jax.Array) -> jax.Array:
+    """Indices of k high-scoring candidates at least `min_separation` apart, best first.
+
+    The generator's samples crowd around a few modes: the plain top-100 for a held-out gripper often
+    repeats a handful of grasps, which covers little of the object (a motion planner then has few
+    real alternatives, and the coverage half of mAUC stays low). This is greedy non-maximum
+    suppression in score order: a candidate is kept when no kept candidate that scores higher lies
+    nearer than `min_separation`. When fewer than k are kept, the free slots go to the best
+    suppressed candidates, so the count stays k (as long as k candidates have a finite logit). The
+    best candidate is always kept; `min_separation` <= 0 gives exactly `lax.top_k`'s set.
+
+    Greedy NMS is sequential in its plain form (k steps of argmax-and-suppress, each a device
+    round trip in a while loop on a GPU). Here it is the fixed point of a parallel update (as in
+    Cluster-NMS): keep_i = finite_i and no j ranked above i with keep_j is near i, iterated from
+    "all kept". Rank r is final after r + 1 rounds, and in practice a few rounds converge, each one
+    (M, M) masked reduction. Only the top M = min(N, max(`SPREAD_POOL`, 8 k)) candidates by logit
+    take part, which bounds the (M, M) matrix.
+
+    Args:
+      positions: (N, 3) the candidates' base-frame origins, metres.
+      logits: (N,) scores; -inf marks a candidate that must not be taken (it fills a slot only when
+        fewer than k are finite, and then ends up last, with its -inf).
+      k: static, 1 <= k <= N.
+      min_separation: () metres, data (one compile for every value).
+
+    Returns:
+      (k,) int32 indices into the candidates, ordered by logit (best first).
+    """
+    n = logits.shape[0]
+    m = min(n, max(SPREAD_POOL, 8 * k))
+    pool_logits, pool = lax.top_k(logits, m)  # rank order
+    limit = jnp.asarray(min_separation, jnp.float32) ** 2
+
+    def spread():
+        p = positions[pool]
+        finite = jnp.isfinite(pool_logits)
+        near = jnp.sum((p[:, None, :] - p[None, :, :]) ** 2, axis=-1) < limit
+        above = jnp.arange(m)[:, None] < jnp.arange(m)[None, :]
+        suppressor = near & above & finite[:, None]  # [j, i]: j ranks above i and lies near it
+
+        def round_(state):
+            keep, _, rounds = state
+            new = finite & ~jnp.any(suppressor & keep[:, None], axis=0)
+            return new, jnp.any(new != keep), rounds + 1
+
+        keep, _, _ = lax.while_loop(lambda s: s[1] & (s[2] < m), round_, (finite, jnp.bool_(True), 0))
+        tier = jnp.where(keep, 0, jnp.where(finite, 1, 2))  # kept, then suppressed, then -inf
+        slots = jnp.sort(jnp.argsort(tier, stable=True)[:k])  # back to rank order
+        return pool[slots].astype(jnp.int32)
+
+    return lax.cond(limit > 0, spread, lambda: pool[:k].astype(jnp.int32))
 
 
 def remove_target(scene: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray:

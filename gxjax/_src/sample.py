@@ -22,6 +22,14 @@ parallel grippers. With a partial cloud only the seen points can collide. A raw 
 geometry: the filter is off for it (`object_collision=True` then raises). `object_collision=False`
 gives the plain mixture of experts of the official release.
 
+Spread (`min_separation`, ours, 2 cm by default): the top-k is taken greedily in score order,
+skipping a candidate whose base origin lies nearer than `min_separation` to one already kept
+(`experts.spread_top_k`); when that leaves fewer than `topk`, the best skipped ones fill the rest.
+The generator's samples crowd around a few modes, and the plain top-100 repeats a few grasps: on the
+validation set the spread raised mAUC from 0.125 to 0.149 over the same candidates, for 3 points
+of top-100 success (BUILD_NOTES.md, twelfth session). The best grasp is always the same.
+`min_separation=0` gives the plain top-k of the official release.
+
 Scene filter (`scene_points`): the scene cloud minus the points within `TARGET_RADIUS` of the
 target cloud (the target is what the fingers must touch), subsampled or padded (by repetition, which
 changes no distance) to `SCENE_POINTS`, against `GRIPPER_POINTS` points on the gripper's collision
@@ -63,6 +71,7 @@ GRIPPER_POINTS = 2000  # points on the gripper for the scene filter (official)
 TARGET_RADIUS = 0.005  # m: scene points this close to the target cloud belong to the target
 OBJECT_MARGIN = 0.001  # m: the object filter's tolerated penetration (cloud noise, labeller contact margin)
 OCCUPANCY_SIZE = 128  # voxels per axis of the object filter's gripper grid (~1 mm for a 13 cm hand)
+MIN_SEPARATION = 0.02  # m between kept grasps' base origins (chosen on the validation set, twelfth session)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -231,11 +240,13 @@ def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndar
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core(params, cfg, points, descriptor, family, key, occupancy, *, num_grasps, topk, planner, gravity):
+def _core(params, cfg, points, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk, planner,
+          gravity):
     """points (P, 3), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,), voxel (3,),
-    on ()) -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`, candidates inside the grid are
-    dropped. The switch is data, not static (a `lax.cond`): one compile serves both, and an "off"
-    call skips the lookups (87 ms of a 2,000-grasp call on the 2-core CPU)."""
+    on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
+    candidates inside the grid are dropped. The switch is data, not static (a `lax.cond`): one
+    compile serves both, and an "off" call skips the lookups (87 ms of a 2,000-grasp call on the
+    2-core CPU); so is `min_separation` (0: the plain top-k)."""
     pts, desc, fam = points[None], descriptor[None], family[None]
     candidates, valid, source = [], [], []
     # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
@@ -257,9 +268,8 @@ def _core(params, cfg, points, descriptor, family, key, occupancy, *, num_grasps
                         lambda: jnp.ones(poses.shape[0], bool))
     keep = jnp.concatenate(valid) & free
     logits = jnp.where(keep, logits, -jnp.inf)
-    k = min(topk, poses.shape[0])
-    top, order = jax.lax.top_k(logits, k)
-    return poses[order], top, jnp.concatenate(source)[order]
+    order = experts.spread_top_k(poses[:, :3, 3], logits, min(topk, poses.shape[0]), min_separation)
+    return poses[order], logits[order], jnp.concatenate(source)[order]
 
 
 def sample(
@@ -277,6 +287,7 @@ def sample(
     collision_threshold: float = 0.02,
     object_collision: bool | None = None,
     object_margin: float = OBJECT_MARGIN,
+    min_separation: float = MIN_SEPARATION,
 ) -> Grasps:
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
@@ -287,13 +298,15 @@ def sample(
     gripper_points: (M, 3) points on the open gripper in its base frame (default: the Gripper's own).
     object_collision: drop grasps whose open gripper penetrates the cloud by more than `object_margin`
     m (module docstring); None: on for a Gripper, off for a raw descriptor.
+    min_separation: m, the kept grasps' base-frame origins are at least this far apart where the
+    candidates allow (module docstring); 0 keeps the plain top-k by score.
     Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
     """
-    _check_call(planner, num_grasps, topk)
+    _check_call(planner, num_grasps, topk, min_separation)
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     poses, logits, expert = _core(
         model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
-        one.key, one.occupancy, num_grasps=int(num_grasps), topk=int(topk), planner=planner,
+        one.key, one.occupancy, jnp.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
         gravity=tuple(float(g) for g in gravity),
     )
     collision_free = None
@@ -303,11 +316,13 @@ def sample(
     return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
 
 
-def _check_call(planner: str, num_grasps: int, topk: int) -> None:
+def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float) -> None:
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
     if num_grasps < 1 or topk < 1:
         raise ValueError("num_grasps and topk must be >= 1")
+    if not (np.isfinite(min_separation) and min_separation >= 0):
+        raise ValueError(f"min_separation must be a finite distance >= 0 m, got {min_separation}")
 
 
 def _as_key(key) -> jax.Array:
@@ -375,6 +390,36 @@ def object_collision_free(poses, points, gripper, margin: float = OBJECT_MARGIN)
 _object_free = jax.jit(experts.object_collision_free)
 
 
+def spread_top_k(poses, scores, k: int, min_separation: float = MIN_SEPARATION) -> np.ndarray:
+    """Indices of up to k of the grasps `poses` (K, 4, 4) (m) with `scores` (K,), best first, whose
+    base origins lie at least `min_separation` m apart where the grasps allow: `sample`'s top-k
+    (`experts.spread_top_k`), for grasps from anywhere (another planner, a filtered or retargeted
+    baseline). A non-finite score is never taken. Returns (min(k, finite count),) int64."""
+    poses = np.asarray(poses, np.float32).reshape(-1, 4, 4)
+    logits = np.asarray(scores, np.float32).reshape(-1)
+    if len(logits) != len(poses):
+        raise ValueError(f"{len(poses)} poses but {len(logits)} scores")
+    if k < 1:
+        raise ValueError(f"k must be >= 1, got {k}")
+    if not (np.isfinite(min_separation) and min_separation >= 0):
+        raise ValueError(f"min_separation must be a finite distance >= 0 m, got {min_separation}")
+    logits = np.where(np.isfinite(logits), logits, -np.inf)
+    n = len(poses)
+    keep = min(int(k), int(np.isfinite(logits).sum()))
+    if keep == 0:
+        return np.zeros(0, np.int64)
+    # padded to a multiple of 256 (with -inf, never taken): each caller's count differs, and every
+    # new shape would compile again; k is static, so it is the caller's own (one compile per k)
+    pad = (-n) % 256
+    positions = np.concatenate([poses[:, :3, 3], np.zeros((pad, 3), np.float32)])
+    logits = np.concatenate([logits, np.full(pad, -np.inf, np.float32)])
+    idx = _spread(jnp.asarray(positions), jnp.asarray(logits), min(int(k), n + pad), jnp.float32(min_separation))
+    return np.asarray(idx, np.int64)[:keep]
+
+
+_spread = jax.jit(experts.spread_top_k, static_argnums=2)
+
+
 @functools.lru_cache(maxsize=1)
 def _empty_occupancy() -> tuple:
     """An occupancy nothing is inside: the filter switched off (and batch pairs without geometry)."""
@@ -401,9 +446,11 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, *, num_grasps, topk, planner, gravity):
+def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, min_separation, *, num_grasps, topk,
+                planner, gravity):
     def one(p, d, f, k, o):
-        return _core(params, cfg, p, d, f, k, o, num_grasps=num_grasps, topk=topk, planner=planner, gravity=gravity)
+        return _core(params, cfg, p, d, f, k, o, min_separation, num_grasps=num_grasps, topk=topk, planner=planner,
+                     gravity=gravity)
 
     return jax.vmap(one)(points, descriptor, family, keys, occupancy)
 
@@ -423,6 +470,7 @@ def sample_batch(
     collision_threshold: float = 0.02,
     object_collision: bool | None = None,
     object_margin: float = OBJECT_MARGIN,
+    min_separation: float = MIN_SEPARATION,
 ) -> list[Grasps]:
     """`sample` for B (cloud, gripper) pairs in one jitted, vmapped call.
 
@@ -432,10 +480,11 @@ def sample_batch(
     scene_points: one scene cloud (S, 3) for every pair (several objects in one scene: each pair's
     own cloud is removed from it as its target), or a sequence of B clouds, or None;
     gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own);
-    object_collision, object_margin: as in `sample`, per pair (None: on for the pairs with a Gripper).
+    object_collision, object_margin: as in `sample`, per pair (None: on for the pairs with a Gripper);
+    min_separation: as in `sample`, one value for every pair.
     Returns B `Grasps`.
     """
-    _check_call(planner, num_grasps, topk)
+    _check_call(planner, num_grasps, topk, min_separation)
     clouds = [points] if isinstance(points, np.ndarray) and np.ndim(points) == 2 else list(points)
     grips = list(grippers) if isinstance(grippers, (list, tuple)) else [grippers]
     b = max(len(clouds), len(grips))
@@ -454,6 +503,7 @@ def sample_batch(
         jnp.asarray([p.family for p in prepared], jnp.int32),
         jnp.stack([p.key for p in prepared]),
         tuple(jnp.stack(parts) for parts in zip(*(p.occupancy for p in prepared))),  # B grids of 2 MB, on the device
+        jnp.float32(min_separation),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
     )
     out = []
