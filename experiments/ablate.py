@@ -184,6 +184,7 @@ def run(
     planner: str = "diffusion",
     progress: bool = False,
     variant_plots: bool = True,
+    view: str = "full",
 ) -> dict:
     """Train and evaluate every variant of one ablation (module docstring); returns the record.
     `variants`: encodings (kind "encoding", default all of GRIPPER_ENCODINGS) or subset specs
@@ -237,6 +238,7 @@ def run(
             config={"ablation": kind, "variant": label, **identity},
             identity=identity,
             plots=variant_plots,
+            view=view,
         )
         results[label] = {
             "spec": label,
@@ -270,9 +272,10 @@ def run(
     }
     out.mkdir(parents=True, exist_ok=True)
     safe = evaluate.json_safe(record)  # NaN -> null, as the harness writes its records
-    (out / f"ablate_{kind}.json").write_text(json.dumps(safe, indent=1) + "\n")
-    (out / f"ablate_{kind}.md").write_text(report(record))
-    plot(out / f"ablate_{kind}.png", record)
+    stem = f"ablate_{kind}" if view == "full" else f"ablate_{kind}_{view}"
+    (out / f"{stem}.json").write_text(json.dumps(safe, indent=1) + "\n")
+    (out / f"{stem}.md").write_text(report(record))
+    plot(out / f"{stem}.png", record)
     return record
 
 
@@ -332,8 +335,9 @@ def main(argv=None) -> dict:
         planner=a.planner,
         progress=not a.no_progress,
         variant_plots=not a.no_variant_plots,
+        view=a.view,
     )
-    print(Path(a.out, f"ablate_{a.kind}.md").read_text())
+    print(Path(a.out, f"ablate_{a.kind}{'' if a.view == 'full' else '_' + a.view}.md").read_text())
     return record
 
 

@@ -14,6 +14,13 @@ Test set (REFERENCE.md "Evaluation"):
             `mjx_label.split_of` is "test" (the held-out 20%). Ground truth and predictions are cached
             per pair position, so another source is evaluated into another --out.
 
+Views (`--view`): "full" (default) gives every method the object's 2048 surface samples; "camera"
+gives each one what a single depth camera sees of the object (`view_cloud`: 0.3-0.6 m away, 15-75
+degrees above the horizontal, one view per object and seed, no noise), as a robot's segmented
+depth image would. The ground truth is the whole object's either way, and the antipodal baseline
+keeps its privileged access to the mesh. Outputs and caches of a camera run are tagged
+"<tag>_camera", beside the full-cloud ones in the same <out>.
+
 Ground truth: `mjx_label.label_run` with `--gt-grasps` antipodal candidates per (gripper, object)
 into <out>/ground_truth; its successful grasps are the positives. label_run resumes, so a rerun (or
 another method evaluated into the same <out>) reuses the shards and only labels what is missing.
@@ -139,6 +146,45 @@ def test_objects(m: int, source: str = "procedural", skip: int = 0) -> list:
             seen += 1
         i += 1
     return out
+
+
+VIEWS = ("full", "camera")
+CAMERA_DISTANCE = (0.3, 0.6)  # m from the object's box centre, the training views' range (REFERENCE.md)
+CAMERA_ELEVATION = (np.radians(15.0), np.radians(75.0))  # above the object frame's horizontal plane
+_VIEW_STREAM = 7  # the camera draws' own random stream, apart from the ground truth and predictions
+
+
+def view_cloud(obj, view: str, seed: int, oi: int) -> tuple[np.ndarray, np.ndarray | None]:
+    """The cloud a method sees of test object `oi`: (N, 3) m in the object frame, and the camera (3,)
+    (None for the full cloud).
+
+    "full": the object's 2048 surface samples. "camera": the samples a camera sees
+    (`gxjax._src.data.partial_view`, the training views' z-buffer with a 4-spacing pixel) from
+    `CAMERA_DISTANCE` m away at an elevation in `CAMERA_ELEVATION` above the object frame's
+    horizontal plane (z up, as the box expert assumes) and a uniform azimuth, looking at the box
+    centre: one view per object and seed, the same for every gripper and method. No noise and no
+    table: what a segmented single depth image gives. The ground truth stays the whole object's,
+    so grasps on the unseen side count for coverage (and the view hides where they are)."""
+    points = np.asarray(obj.surface_points, np.float64)
+    if view == "full":
+        return points, None
+    if view != "camera":
+        raise ValueError(f"unknown view {view!r}; use one of {VIEWS}")
+    from gxjax._src.data import mean_spacing, partial_view
+
+    rng = np.random.default_rng([int(seed), int(oi), _VIEW_STREAM])
+    elevation, azimuth = rng.uniform(*CAMERA_ELEVATION), rng.uniform(-np.pi, np.pi)
+    direction = np.array([np.cos(elevation) * np.cos(azimuth), np.cos(elevation) * np.sin(azimuth), np.sin(elevation)])
+    centre = (points.min(axis=0) + points.max(axis=0)) / 2
+    camera = centre + rng.uniform(*CAMERA_DISTANCE) * direction
+    seen = partial_view(points, obj.surface_normals, camera, 4.0 * mean_spacing(points), target=centre)
+    if seen.sum() < MIN_VIEW_POINTS:
+        raise ValueError(f"the camera view of {obj.name} sees {int(seen.sum())} of {len(points)} surface samples "
+                         f"(fewer than {MIN_VIEW_POINTS})")
+    return points[seen], camera
+
+
+MIN_VIEW_POINTS = 64
 
 
 def is_symmetric(gripper) -> bool:
@@ -456,12 +502,18 @@ def plot_gallery(path: Path, gripper, panels: list[tuple[str, np.ndarray, np.nda
 
 def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_grasps: int, seed: int = 0,
              backend: str = "c", threads=None, progress: bool = False, config: dict | None = None,
-             identity: dict | None = None, plots: bool = True) -> dict:
+             identity: dict | None = None, plots: bool = True, view: str = "full") -> dict:
     """The whole harness (module docstring); returns the <tag>.json record (plus "timing": seconds
     for the ground truth and the predictions, and how many prediction caches were reused).
     plots=False skips the <tag>_pc_*.png and <tag>_gallery_*.png figures (a caller that draws its
-    own, as experiments.zero_shot can)."""
+    own, as experiments.zero_shot can). view: the cloud the methods see (`view_cloud`); any view
+    but "full" writes its outputs and caches as "<tag>_<view>" (one --out holds both, one ground
+    truth)."""
     out = Path(out)
+    clouds = [view_cloud(obj, view, seed, oi)[0] for oi, obj in enumerate(objects)]
+    if view != "full":
+        tag = f"{tag}_{view}"
+        identity = {**(identity or {}), "view": view}
     t0 = time.perf_counter()
     positives = ground_truth(out / "ground_truth", grippers, objects, gt_grasps, seed, backend, threads, progress)
     t_gt = time.perf_counter() - t0
@@ -471,7 +523,7 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     t1 = time.perf_counter()
     for gi, g in enumerate(grippers):
         for oi, obj in enumerate(objects):
-            cloud = np.asarray(obj.surface_points, np.float64)
+            cloud = clouds[oi]
             meta = {"format": PREDICTION_FORMAT, "method": tag, "seed": int(seed), "k": int(pred_grasps),
                     "backend": backend, "protocol_version": protocol_version, "gripper": g.name,
                     "gripper_index": gi, "object": obj.name, "object_hash": obj.hash, "object_index": oi,
@@ -497,7 +549,8 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     record = {
         "config": {"method": tag, "grippers": [g.name for g in grippers], "objects": [o.name for o in objects],
                    "gt_grasps": int(gt_grasps), "pred_grasps": int(pred_grasps), "seed": int(seed),
-                   "backend": backend, "protocol_version": protocol_version, **(config or {})},
+                   "backend": backend, "protocol_version": protocol_version, "view": view,
+                   "view_points": [len(c) for c in clouds], **(config or {})},
         "mAUC": mauc,
         "pairs": rows,
         "per_gripper": per_gripper,
@@ -509,6 +562,7 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     (out / f"{tag}.md").write_text(
         f"# {tag}: mAUC {mauc:.3f}\n\n{len(grippers)} grippers x {len(objects)} held-out objects, "
         f"{gt_grasps} GT candidates and {pred_grasps} predictions per pair{sampling_note(identity or {})}, "
+        f"{'full clouds' if view == 'full' else f'{view} views ({int(np.mean([len(c) for c in clouds]))} points on average)'}, "
         f"seed {seed}, backend {backend}.\n\n"
         f"## Per gripper\n\n{gripper_md}\n## Per category\n\n{category_md}")
     if plots:
@@ -575,6 +629,9 @@ def add_test_set_arguments(p: argparse.ArgumentParser, grippers_flag: str = "--g
     p.add_argument("--pred-grasps", type=int, default=100, help="predictions per pair (default 100)")
     p.add_argument("--backend", choices=("auto", "mjx", "c"), default="auto")
     p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
+    p.add_argument("--view", choices=VIEWS, default="full",
+                   help="the cloud the methods see: the full surface samples or one camera view per object "
+                        "(outputs tagged _camera; the ground truth is the same)")
 
 
 def check_test_set_arguments(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
@@ -621,8 +678,8 @@ def main(argv=None) -> dict:
     tag = args.tag or tag
     record = evaluate(args.out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                       backend, args.threads, progress=not args.no_progress, config={"cli": vars(args), **identity},
-                      identity=identity)
-    print(Path(args.out, f"{tag}.md").read_text())
+                      identity=identity, view=args.view)
+    print(Path(args.out, f"{record['config']['method']}.md").read_text())
     return record
 
 

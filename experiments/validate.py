@@ -230,7 +230,8 @@ def main(argv=None) -> dict:
                                               min_separation=separation)
         record = ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                              backend, args.threads, progress=not args.no_progress,
-                             config={"cli": vars(args), **identity}, identity=identity, plots=False)
+                             config={"cli": vars(args), **identity}, identity=identity, plots=False,
+                             view=args.view)
         candidates.append({"tag": tag, "model": str(workdir), "step": step, "object_margin": margin,
                            "min_separation": separation, "mAUC": record["mAUC"],
                            "categories": {k: v["auc"] for k, v in record["categories"].items()} |
@@ -251,9 +252,10 @@ def main(argv=None) -> dict:
         "best_object_margin": best["object_margin"],
         "best_min_separation": best["min_separation"],
     }
-    (out / "validation.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
-    (out / "validation.md").write_text(markdown(result))
-    print((out / "validation.md").read_text())
+    stem = "validation" if args.view == "full" else f"validation_{args.view}"
+    (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
+    (out / f"{stem}.md").write_text(markdown(result))
+    print((out / f"{stem}.md").read_text())
     return result
 
 

@@ -386,6 +386,7 @@ def main(argv=None) -> dict:
             config={"cli": vars(args), **identity},
             identity=identity,
             plots=not args.no_method_plots,
+            view=args.view,
         )
     result = {
         "config": {
@@ -403,17 +404,20 @@ def main(argv=None) -> dict:
         **compare(records),
         "timing": {tag: r["timing"] for tag, r in records.items()},
     }
-    (out / "zero_shot.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
-    sampling = ev.sampling_note({"model": None, "samples": args.pred_samples, "object_margin": args.object_margin})
+    stem = "zero_shot" if args.view == "full" else f"zero_shot_{args.view}"
+    (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
+    sampling = ev.sampling_note({"model": None, "samples": args.pred_samples, "object_margin": args.object_margin,
+                                 **({"min_separation": args.min_separation} if args.min_separation > 0 else {})})
     header = (
         f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
-        f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, seed {args.seed}, "
+        f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, "
+        f"{'full clouds' if args.view == 'full' else f'{args.view} views'}, seed {args.seed}, "
         f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m); "
         f"gxjax, dtr and rtg: {sampling[2:]}."
     )
-    (out / "zero_shot.md").write_text(markdown(result, header))
-    plot_bars(out / "zero_shot.png", result["methods"])
-    print((out / "zero_shot.md").read_text())
+    (out / f"{stem}.md").write_text(markdown(result, header))
+    plot_bars(out / f"{stem}.png", result["methods"])
+    print((out / f"{stem}.md").read_text())
     return result
 
 

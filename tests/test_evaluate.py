@@ -117,3 +117,33 @@ def test_test_set_and_fixed_order():
     scores = evaluate.obb_fixed_scores(36, 5)
     assert len(np.unique(scores)) == 180 and scores.max() == 1.0 and scores.min() > 0
     assert np.argmax(scores) == 0 and np.argsort(-scores)[5] == 18 * 5  # yaw 180 degrees comes second
+
+
+def test_camera_view_is_one_side_of_the_object_and_fixed_per_seed():
+    obj = evaluate.test_objects(1)[0]
+    cloud, camera = evaluate.view_cloud(obj, "camera", 0, 0)
+    full = np.asarray(obj.surface_points)
+    assert 64 <= len(cloud) < 0.7 * len(full)
+    assert (np.abs(cloud[:, None] - full[None]).sum(-1).min(1) == 0).all()  # surface samples, no noise
+    seen = np.isin(np.arange(len(full)), np.flatnonzero((np.abs(full[:, None] - cloud[None]).sum(-1) == 0).any(1)))
+    towards = camera - full
+    assert (np.sum(np.asarray(obj.surface_normals)[seen] * towards[seen], -1) > 0).all()  # camera-facing only
+    dist = np.linalg.norm(camera - (full.min(0) + full.max(0)) / 2)
+    assert evaluate.CAMERA_DISTANCE[0] <= dist <= evaluate.CAMERA_DISTANCE[1] and camera[2] > full.mean(0)[2]
+    np.testing.assert_array_equal(evaluate.view_cloud(obj, "camera", 0, 0)[0], cloud)
+    assert not np.array_equal(evaluate.view_cloud(obj, "camera", 1, 0)[0], cloud)  # another seed, another view
+    assert evaluate.view_cloud(obj, "full", 0, 0)[1] is None
+
+
+def test_camera_view_runs_beside_the_full_clouds(run, monkeypatch):
+    """--view camera shares the ground truth, writes <tag>_camera and leaves the full-cloud caches alone."""
+    out, records = run
+    before = _cache_mtimes(out)
+    seen = []
+    monkeypatch.setattr(evaluate, "labelled_predictions",
+                        lambda path, meta, predict, g, obj, cloud, *a, **k: seen.append(len(cloud)) or
+                        (np.zeros((0, 4, 4)), np.zeros(0), np.zeros(0, bool), False))
+    record = evaluate.main(["--model", "obb", "--out", str(out), "--view", "camera", *ARGS])
+    assert record["config"]["view"] == "camera" and (out / "obb_camera.json").exists()
+    assert seen == record["config"]["view_points"] and max(seen) < 2048
+    assert _cache_mtimes(out) == before and json.loads((out / "obb.json").read_text())["config"]["view"] == "full"
