@@ -137,7 +137,7 @@ def test_camera_view_is_one_side_of_the_object_and_fixed_per_seed():
 
 def test_camera_view_runs_beside_the_full_clouds(run, monkeypatch):
     """--view camera shares the ground truth, writes <tag>_camera and leaves the full-cloud caches alone."""
-    out, records = run
+    out, _ = run
     before = _cache_mtimes(out)
     seen = []
     monkeypatch.setattr(evaluate, "labelled_predictions",

@@ -302,6 +302,6 @@ def test_spread_top_k_public_pads_and_refuses_bad_input():
     idx = gxjax.spread_top_k(poses, scores, 10, 0.03)
     assert list(idx) == greedy_spread(poses[:, :3, 3], np.where(np.isnan(scores), -np.inf, scores), 10, 0.03)
     assert len(gxjax.spread_top_k(poses, scores, 100, 0.03)) == n - 1  # every finite one, none twice
-    for bad in (dict(k=0), dict(min_separation=-0.01), dict(min_separation=float("nan"))):
+    for bad in ({"k": 0}, {"min_separation": -0.01}, {"min_separation": float("nan")}):
         with pytest.raises(ValueError):
             gxjax.spread_top_k(poses, scores, **{"k": 5, **bad})

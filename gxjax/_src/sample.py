@@ -306,8 +306,8 @@ def sample(
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     poses, logits, expert = _core(
         model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
-        one.key, one.occupancy, jnp.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
-        gravity=tuple(float(g) for g in gravity),
+        one.key, one.occupancy, jnp.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk),
+        planner=planner, gravity=tuple(float(g) for g in gravity),
     )
     collision_free = None
     if scene_points is not None:
@@ -321,6 +321,10 @@ def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float)
         raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
     if num_grasps < 1 or topk < 1:
         raise ValueError("num_grasps and topk must be >= 1")
+    _check_separation(min_separation)
+
+
+def _check_separation(min_separation: float) -> None:
     if not (np.isfinite(min_separation) and min_separation >= 0):
         raise ValueError(f"min_separation must be a finite distance >= 0 m, got {min_separation}")
 
@@ -401,8 +405,7 @@ def spread_top_k(poses, scores, k: int, min_separation: float = MIN_SEPARATION) 
         raise ValueError(f"{len(poses)} poses but {len(logits)} scores")
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
-    if not (np.isfinite(min_separation) and min_separation >= 0):
-        raise ValueError(f"min_separation must be a finite distance >= 0 m, got {min_separation}")
+    _check_separation(min_separation)
     logits = np.where(np.isfinite(logits), logits, -np.inf)
     n = len(poses)
     keep = min(int(k), int(np.isfinite(logits).sum()))
