@@ -34,7 +34,8 @@ cube's edge or corner can hold a cube wider than its opening, and then high scor
 are the discriminator being right. Per cube, "sim": {"success_rate" (share of the proposed grasps
 held), "precision_above_0.5" (share held among those scored above 0.5; NaN when none is), "mass"
 (kg)}. The rule does not read them: it is the issue's check on the scores; the simulated rates say
-whether a failed check is a wrong score.
+whether a failed check is a wrong score. At the default density a wide cube weighs 0.25-1.6 kg and
+a fitting one 1-60 g; `--density` (kg/m^3) sets both, so a light wide cube tests size alone.
 
 Outputs in OUT: nongraspable.json {"config", "rule", "grippers": {name: {"family", "max_opening",
 "fit_side", "wide_side" (m), "fit": stats, "wide": stats, "pass"[, "sim": {"fit", "wide"}]}}, "pass"}
@@ -95,9 +96,10 @@ def verdict(fit: dict, wide: dict) -> bool:
     return bool(wide["mean"] < fit["mean"] and wide["mean"] < THRESHOLD)
 
 
-def cube_object(side: float, name: str):
+def cube_object(side: float, name: str, density: float | None = None):
     """The `mjx_label.Object` of an axis-aligned cube of `side` m centred at the origin (the frame of
-    `cube_cloud`), made through the mesh import a user's object takes; default density."""
+    `cube_cloud`), made through the mesh import a user's object takes; `density` kg/m^3 (None:
+    the import's default)."""
     import tempfile
 
     import trimesh
@@ -107,15 +109,18 @@ def cube_object(side: float, name: str):
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / f"{name}.obj"
         trimesh.creation.box(extents=(side, side, side)).export(path)
-        return mjx_label.Object.from_mesh(path, name=name)
+        return mjx_label.Object.from_mesh(
+            path, name=name, **({} if density is None else {"density": float(density)}))
 
 
-def simulated_stats(gripper, side: float, poses, scores, threads: int | None = None) -> dict:
+def simulated_stats(gripper, side: float, poses, scores, threads: int | None = None,
+                    density: float | None = None) -> dict:
     """{"success_rate", "precision_above_0.5", "mass"} of (K, 4, 4) grasp `poses` (cube frame) with
-    (K,) `scores` on a cube of `side` m, labelled by the C backend (module docstring, --simulate)."""
+    (K,) `scores` on a cube of `side` m and `density` kg/m^3 (None: the import's default),
+    labelled by the C backend (module docstring, --simulate)."""
     import mjx_label
 
-    obj = cube_object(side, f"cube_{side * 1000:.1f}mm")
+    obj = cube_object(side, f"cube_{side * 1000:.1f}mm", density)
     poses, scores = np.asarray(poses, np.float64), np.asarray(scores, np.float64)
     if len(poses) == 0:
         return {"success_rate": math.nan, "precision_above_0.5": math.nan, "mass": float(obj.mass)}
@@ -142,6 +147,7 @@ def check_gripper(
     threads: int | None = None,
     object_margin: float | None = None,
     min_separation: float = 0.0,
+    density: float | None = None,
 ) -> dict:
     """The per-gripper record of nongraspable.json (both cubes sampled with independent keys; with
     `simulate` the proposals are also labelled on the cubes, module docstring)."""
@@ -172,7 +178,7 @@ def check_gripper(
         )
         row[which] = score_stats(np.asarray(g.scores))
         if simulate:
-            row.setdefault("sim", {})[which] = simulated_stats(gripper, side, g.poses, g.scores, threads)
+            row.setdefault("sim", {})[which] = simulated_stats(gripper, side, g.poses, g.scores, threads, density)
     row["pass"] = verdict(row["fit"], row["wide"])
     return row
 
@@ -236,6 +242,9 @@ def parse_args(argv=None) -> argparse.Namespace:
     add_min_separation_argument(p)
     p.add_argument("--simulate", action="store_true", help="also label the proposals on the cubes (C backend)")
     p.add_argument("--threads", type=int, default=None, help="--simulate's rollout threads (default all cores)")
+    p.add_argument("--density", type=float, default=None,
+                   help="--simulate's cube density, kg/m^3 (default: the mesh import's); a low one makes the wide "
+                        "cube as light as the fitting one, so only its size is tested")
     args = p.parse_args(argv)
     if args.grasps < 1 or args.points < 1:
         p.error("--grasps and --points must be >= 1")
@@ -258,6 +267,10 @@ def parse_args(argv=None) -> argparse.Namespace:
         p.error("no gripper: give --families or --real")
     args.object_margin = object_margin_of(p, args)
     check_min_separation(p, args.min_separation)
+    if args.density is not None and not (math.isfinite(args.density) and args.density > 0):
+        p.error(f"--density must be a positive number of kg/m^3, got {args.density}")
+    if args.density is not None and not args.simulate:
+        p.error("--density goes with --simulate")
     return args
 
 
@@ -286,6 +299,7 @@ def main(argv=None) -> dict:
             args.threads,
             args.object_margin,
             args.min_separation,
+            args.density,
         )
         for i, g in enumerate(grippers)
     }

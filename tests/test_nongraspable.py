@@ -44,6 +44,8 @@ def test_bad_arguments_are_refused(tmp_path):
         ["--fit-fraction", "1.2"],
         ["--families", ""],
         ["--real", "no_such_hand"],
+        ["--simulate", "--density", "0"],
+        ["--density", "10"],  # only with --simulate
     ):
         with pytest.raises(SystemExit):
             ng.parse_args(["--model", "m", "--out", str(tmp_path), *bad])
@@ -106,4 +108,6 @@ def test_simulation_holds_the_fitting_cube_not_the_wide_one():
     wide = ng.simulated_stats(g, wide_side, cands.poses, scores, threads=1)
     assert wide["success_rate"] == 0.0 and wide["precision_above_0.5"] == 0.0
     assert wide["mass"] == pytest.approx(150.0 * wide_side**3, rel=1e-3)
+    light = ng.simulated_stats(g, wide_side, np.zeros((0, 4, 4)), [], threads=1, density=10.0)
+    assert light["mass"] == pytest.approx(10.0 * wide_side**3, rel=1e-3)
     assert math.isnan(ng.simulated_stats(g, fit_side, np.zeros((0, 4, 4)), [], threads=1)["success_rate"])
