@@ -22,9 +22,12 @@ variants (and by any other method evaluated into <out>/eval).
 
 Outputs in <out>: ablate_<kind>.json {"kind", "config", "variants": {variant: {"spec", "encoding",
 "grippers" (training names, null = all), "workdir", "tag", "mAUC", "categories": {family | "all":
-mAUC}, "train_pairs", "final_step"}}, "winners": {family | "all": the variant with the highest mAUC,
-null for a tie}, "best": {family | "all": [variants at the highest mAUC]}},
-ablate_<kind>.md (the table of mAUC per variant and category, and the winners) and ablate_<kind>.png
+mAUC}, "train_pairs", "final_step", "vs_reference": {"mean", "low", "high"} or null}}, "reference"
+(the first variant), "winners": {family | "all": the variant with the highest mAUC, null for a
+tie}, "best": {family | "all": [variants at the highest mAUC]}},
+ablate_<kind>.md (the table of mAUC per variant and category with each variant's all-pairs
+difference to the reference and its 90% bootstrap interval over test grippers, as
+`experiments.validate` reports checkpoints, and the winners) and ablate_<kind>.png
 (grouped bars: mAUC per category, one bar per variant). The per-variant harness outputs
 (<tag>.json/.md/.png, prediction caches) are in <out>/eval.
 """
@@ -127,19 +130,23 @@ def report(record: dict) -> str:
             "Cells: mAUC (precision-coverage, 2 cm)."
         ),
         "",
-        "| variant | " + " | ".join(cats) + " |",
-        "|---|" + "---:|" * len(cats),
+        "| variant | " + " | ".join(cats) + f" | minus {record['reference']} (90%, grippers resampled) |",
+        "|---|" + "---:|" * len(cats) + "---:|",
     ]
     for name, v in record["variants"].items():
         cells = [
             _fmt(v["categories"].get(c)) + (" **best**" if name in record["best"][c] else "") for c in cats
         ]
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
+        d = v.get("vs_reference")
+        vs = "" if d is None else f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {vs} |")
     shown = {
         c: w or ("tie: " + ", ".join(record["best"][c]) if record["best"][c] else "none")
         for c, w in record["winners"].items()
     }
-    lines += ["", "Winners: " + "; ".join(f"{c}: {w}" for c, w in shown.items()), ""]
+    lines += ["", "Winners: " + "; ".join(f"{c}: {w}" for c, w in shown.items()), "",
+              f"A variant whose interval against {record['reference']} contains 0 is not told apart from it "
+              "by these test grippers.", ""]
     return "\n".join(lines)
 
 
@@ -219,7 +226,7 @@ def run(
             )
 
     grippers, test_objs = evaluate.parse_grippers(test_grippers), evaluate.test_objects(objects, object_source)
-    results = {}
+    results, pairs = {}, {}
     for label, cfg in specs.items():
         tag = variant_tag(kind, label)
         summary = train(cfg, data, out / "runs" / tag, progress=progress)
@@ -251,6 +258,12 @@ def run(
             "train_pairs": summary["train_pairs"],
             "final_step": summary["final_step"],
         }
+        pairs[label] = rec["pairs"]
+    from experiments.validate import paired_difference
+
+    reference = next(iter(results))
+    for label, v in results.items():
+        v["vs_reference"] = None if label == reference else paired_difference(pairs[label], pairs[reference], seed)
     record = {
         "kind": kind,
         "config": {
@@ -267,6 +280,7 @@ def run(
             "planner": planner,
         },
         "variants": results,
+        "reference": reference,
         "winners": winners(results),
         "best": best_variants(results),
     }

@@ -76,6 +76,13 @@ def test_outputs_and_winners(runs):
         md = (out / f"ablate_{kind}.md").read_text()
         assert all(f"| {n} |" in md for n in saved["variants"]) and "Winners:" in md
         assert (out / f"ablate_{kind}.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # each variant against the first one, paired over the test pairs (one pair here)
+    first, second = (records["grippers"]["variants"][n] for n in SUBSETS)
+    assert records["grippers"]["reference"] == SUBSETS[0] and first["vs_reference"] is None
+    d = second["vs_reference"]
+    if d is not None:  # None only when neither variant rates the pair (no positives)
+        assert d["mean"] == pytest.approx(second["mAUC"] - first["mAUC"]) and d["low"] <= d["mean"] <= d["high"]
+    assert f"minus {SUBSETS[0]}" in (out / "ablate_grippers.md").read_text()
     assert list(records["grippers"]["variants"]) == list(SUBSETS)
     assert records["encoding"]["variants"]["swept_volume"]["encoding"] == "swept_volume"
     # one ground truth for every variant: one gripper x one object, labelled once
