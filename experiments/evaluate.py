@@ -152,6 +152,7 @@ VIEWS = ("full", "camera")
 CAMERA_DISTANCE = (0.3, 0.6)  # m from the object's box centre, the training views' range (REFERENCE.md)
 CAMERA_ELEVATION = (np.radians(15.0), np.radians(75.0))  # above the object frame's horizontal plane
 _VIEW_STREAM = 7  # the camera draws' own random stream, apart from the ground truth and predictions
+MIN_VIEW_POINTS = 64  # a view that sees fewer samples is refused rather than scored
 
 
 def view_cloud(obj, view: str, seed: int, oi: int) -> tuple[np.ndarray, np.ndarray | None]:
@@ -182,9 +183,6 @@ def view_cloud(obj, view: str, seed: int, oi: int) -> tuple[np.ndarray, np.ndarr
         raise ValueError(f"the camera view of {obj.name} sees {int(seen.sum())} of {len(points)} surface samples "
                          f"(fewer than {MIN_VIEW_POINTS})")
     return points[seen], camera
-
-
-MIN_VIEW_POINTS = 64
 
 
 def is_symmetric(gripper) -> bool:
@@ -463,7 +461,7 @@ def plot_precision_coverage(path: Path, family: str, curves: list[tuple[str, dic
                     lw=1, alpha=0.7, label=label)
     ax.set(xlim=(0, 1), ylim=(0, 1.02), xlabel="coverage (2 cm)", ylabel="precision",
            title=f"{family}: mAUC {mauc:.3f}")
-    if len(curves) <= 10:
+    if len(curves) <= 10 and ax.get_legend_handles_labels()[0]:  # pairs without predictions draw no line
         ax.legend(fontsize=6)
     fig.tight_layout()
     fig.savefig(path, dpi=100)
