@@ -144,9 +144,9 @@ def report(record: dict) -> str:
         c: w or ("tie: " + ", ".join(record["best"][c]) if record["best"][c] else "none")
         for c, w in record["winners"].items()
     }
-    lines += ["", "Winners: " + "; ".join(f"{c}: {w}" for c, w in shown.items()), "",
-              f"A variant whose interval against {record['reference']} contains 0 is not told apart from it "
-              "by these test grippers.", ""]
+    caveat = (f"A variant whose interval against {record['reference']} contains 0 is not told apart from it "
+              "by these test grippers.")
+    lines += ["", "Winners: " + "; ".join(f"{c}: {w}" for c, w in shown.items()), "", caveat, ""]
     return "\n".join(lines)
 
 
