@@ -130,7 +130,8 @@ def markdown(result: dict) -> str:
         "",
         (f"{len(cfg['grippers'])} validation grippers ({', '.join(cfg['grippers'])}) x {len(cfg['objects'])} held-out "
          f"{cfg['object_source']} objects (test-split ranks {cfg['object_skip']}-{cfg['object_skip'] + len(cfg['objects']) - 1}), "
-         f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, seed {cfg['seed']}, "
+         f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, "
+         f"{'full clouds' if cfg.get('view', 'full') == 'full' else cfg['view'] + ' views'}, seed {cfg['seed']}, "
          f"backend {cfg['backend']}."),
         "",
         "| candidate | " + " | ".join(families) + " | all | minus best (90%, grippers resampled) |",
@@ -244,7 +245,7 @@ def main(argv=None) -> dict:
         "config": {"cli": vars(args), "backend": backend, "grippers": [g.name for g in grippers],
                    "objects": [o.name for o in objects], "object_source": args.object_source,
                    "object_skip": args.object_skip, "gt_grasps": args.gt_grasps, "pred_grasps": args.pred_grasps,
-                   "seed": args.seed},
+                   "seed": args.seed, "view": args.view},
         "candidates": candidates,
         "best": best["tag"],
         "best_model": best["model"],
