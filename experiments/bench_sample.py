@@ -96,7 +96,8 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
     gen = jax.jit(lambda k: models.generate(params, cfg, pts, desc, fam, k, n))
     box = jax.jit(lambda k: experts.obb_candidates(pts[0] + 0.0 * k, desc[0]))
     poses = jax.block_until_ready(gen(jax.random.key(0)))
-    n_box = int(jax.block_until_ready(box(0.0))[0].shape[0])
+    box_poses, box_ok = jax.block_until_ready(box(0.0))
+    n_box = int(box_poses.shape[0])
     # as many candidates as the moe core scores (the generator's n plus the box expert's n_box)
     cand = jax.numpy.tile(poses, (1, -(-(n + n_box) // n), 1, 1))[:, : n + n_box]
     disc = jax.jit(lambda k: models.score(params, cfg, pts + 0.0 * k, desc, fam, cand))
@@ -112,7 +113,6 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
     }
     # the spread-out top-n over the real moe candidates (generated and box poses, their scores): its
     # rounds depend on how the candidates crowd, so tiled copies would not do
-    box_poses, box_ok = box(0.0)
     union = jax.numpy.concatenate([poses[0], box_poses])
     logits = models.score(params, cfg, pts, desc, fam, union[None])[0]
     logits = jax.numpy.where(jax.numpy.concatenate([jax.numpy.ones(n, bool), box_ok]), logits, -jax.numpy.inf)

@@ -96,6 +96,7 @@ import procgrip
 from experiments.gripper_coverage import family_counts
 from gxjax._src import metrics
 from gxjax._src.sample import MIN_SEPARATION, OBJECT_MARGIN
+from gxjax._src.sample import _check_separation as check_separation
 
 OBB_YAWS = 36
 # diffusion samples per kept prediction by default: with the object filter on, 4x validated at
@@ -589,8 +590,11 @@ def add_min_separation_argument(p: argparse.ArgumentParser) -> None:
 
 
 def check_min_separation(p: argparse.ArgumentParser, value: float) -> None:
-    if not (math.isfinite(value) and value >= 0):
-        p.error(f"--min-separation must be a finite distance >= 0 m, got {value}")
+    """`p.error` for a --min-separation value `gxjax.sample` would refuse (its own check)."""
+    try:
+        check_separation(value)
+    except ValueError as e:
+        p.error(f"--min-separation: {e}")
 
 
 def add_pred_samples_argument(p: argparse.ArgumentParser) -> None:
