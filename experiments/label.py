@@ -34,6 +34,16 @@ def make_grippers(n: int) -> list:
     return [procgrip.generate(family, seed) for family, k in family_counts(n).items() for seed in range(k)]
 
 
+def procedural_grippers(n: int, grow_from: int = 0) -> list:
+    """`make_grippers(n)` without the grippers of `make_grippers(grow_from)`, in the same order.
+
+    The 40/40/20 mix of a larger n is not an extension of a smaller one's list (the families are
+    interleaved), so growing a 25-gripper dataset to 50 labels these 25 named grippers."""
+    have = {f"{family}_{seed:04d}" for family, k in family_counts(grow_from).items() for seed in range(k)}
+    return [procgrip.generate(family, seed) for family, k in family_counts(n).items()
+            for seed in range(k) if f"{family}_{seed:04d}" not in have]
+
+
 def resolve_backend(name: str) -> str:
     """"c" or "mjx" for a --backend value ("auto": MJX on an accelerator, else C)."""
     from mjx_label._src.protocol import resolve_backend as resolve
@@ -44,6 +54,9 @@ def resolve_backend(name: str) -> str:
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.label", description=__doc__.split("\n")[0])
     p.add_argument("--grippers", type=int, default=25, help="procedural grippers, 40/40/20 mix (default 25)")
+    p.add_argument("--grow-from", type=int, default=0, metavar="M",
+                   help="label only the grippers of the --grippers mix that the M-gripper mix lacks: grows an "
+                        "M-gripper dataset to N grippers in another --out (pass another --seed too)")
     p.add_argument("--real", nargs="+", default=[], metavar="NAME",
                    help="also label these real grippers (procgrip.real_gripper_names()); --grippers 0 for only them")
     p.add_argument("--objects", type=int, default=20, help="objects, indices 0..M-1 of the source (default 20)")
@@ -76,6 +89,8 @@ def parse_args(argv=None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.grippers < 0 or (args.grippers == 0 and not args.real):
         p.error("--grippers must be >= 1, or 0 with --real")
+    if not 0 <= args.grow_from < args.grippers and args.grow_from:
+        p.error(f"--grow-from {args.grow_from} must be below --grippers {args.grippers}")
     problem = distributed.check(args.coordinator, args.num_processes, args.process_id, args.distributed)
     if problem:
         p.error(problem)
@@ -101,7 +116,7 @@ def main(argv=None) -> dict:
         backend = resolve_backend(args.backend)
     except ValueError as e:
         raise SystemExit(f"error: --backend {args.backend}: {e}") from None
-    grippers = make_grippers(args.grippers) + [procgrip.real_gripper(name) for name in args.real]
+    grippers = procedural_grippers(args.grippers, args.grow_from) + [procgrip.real_gripper(name) for name in args.real]
     objects = [mjx_label.load_object(args.object_source, i) for i in range(args.objects)]
     config = {"cli": vars(args), "backend_requested": args.backend, "object_source": args.object_source}
     summary = mjx_label.label_run(

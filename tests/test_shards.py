@@ -330,9 +330,14 @@ def test_cli_mix_and_backend_choice(tmp_path):
 
     assert family_counts(25) == {"parallel_2f": 10, "revolute_2f": 10, "revolute_3f": 5}
     assert [g.family for g in label.make_grippers(5)] == ["parallel_2f"] * 2 + ["revolute_2f"] * 2 + ["revolute_3f"]
+    # growing a 2-gripper dataset to 5 labels exactly the 5-mix's other grippers, in its order
+    grown = [g.name for g in label.procedural_grippers(5, grow_from=2)]
+    assert grown == ["parallel_2f_0001", "revolute_2f_0001", "revolute_3f_0000"]
     assert label.resolve_backend("auto") == "c"  # no accelerator in the tests
     with pytest.raises(SystemExit):
         label.main(["--grippers", "1", "--objects", "1", "--out", str(tmp_path), "--backend", "isaac"])
+    with pytest.raises(SystemExit):
+        label.parse_args(["--grippers", "5", "--grow-from", "5"])
 
 
 def test_bench_label_reports_every_backend(tmp_path, capsys):
