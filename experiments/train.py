@@ -6,6 +6,8 @@
   python -m experiments.train --preset ci --data data/labels --workdir runs/ft \
       --init-from runs/ci --grippers parallel_2f_0000          # fine-tune one gripper
   python -m experiments.train --preset ci --data data/labels --workdir runs/box --encoding open_box
+  python -m experiments.train --preset ci --data data/labels --workdir runs/disc --init-from runs/ci \
+      --networks discriminator --init-fresh discriminator --disc-local-bins 8   # a new discriminator
 
 Rerunning the same command resumes from the last checkpoint in --workdir, with the same data order
 (a fine-tune run resumes from its own checkpoint, not from --init-from again).
@@ -53,6 +55,15 @@ class Args:
     optimiser; the widths and --encoding must match)."""
     init_from_step: int | None = None
     """The --init-from checkpoint step to start from (default: its latest)."""
+    networks: tuple[Literal["generator", "discriminator"], ...] | None = None
+    """Train only these networks (default both); the other keeps --init-from's parameters (the
+    paper trains the two as separate runs)."""
+    init_fresh: tuple[Literal["generator", "discriminator"], ...] = ()
+    """Networks that start from fresh parameters instead of --init-from's (e.g. a discriminator
+    of another architecture for an existing generator)."""
+    disc_local_bins: int | None = None
+    """Bins per axis of the discriminator's grasp-frame occupancy grid (0: off, the paper's
+    discriminator; default: the preset's; gxjax models "Local view")."""
     grippers: tuple[str, ...] | None = None
     """Train (and evaluate) only on the pairs of these gripper names (default: every gripper)."""
     encoding: Encoding | None = None
@@ -85,7 +96,8 @@ class Args:
 
 def config_of(args: Args):
     """The `TrainConfig` of the command line: the preset with --steps, --seed, --encoding,
-    --translation-schedule, --recentre-gripper, --grippers, --ema-decay, --checkpoint-every, --keep."""
+    --translation-schedule, --recentre-gripper, --disc-local-bins, --grippers, --ema-decay,
+    --networks, --checkpoint-every, --keep."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(args.preset)
@@ -96,6 +108,8 @@ def config_of(args: Args):
         model = dataclasses.replace(model, gripper_encoding=args.encoding)
     if args.recentre_gripper is not None:
         model = dataclasses.replace(model, recentre_gripper=args.recentre_gripper)
+    if args.disc_local_bins is not None:
+        model = dataclasses.replace(model, disc_local_bins=args.disc_local_bins)
     if args.translation_schedule is not None:
         model = dataclasses.replace(
             model, diffusion=dataclasses.replace(model.diffusion, translation_schedule=args.translation_schedule))
@@ -105,6 +119,8 @@ def config_of(args: Args):
         overrides["data"] = dataclasses.replace(cfg.data, grippers=args.grippers)
     if args.ema_decay is not None:
         overrides["ema_decay"] = args.ema_decay or None
+    if args.networks is not None:
+        overrides["networks"] = args.networks
     return dataclasses.replace(cfg, **overrides)
 
 
@@ -124,7 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
     cfg = config_of(args)
     summary = train(cfg, args.data, args.workdir, onpolicy_dirs=args.onpolicy, stop_at=args.stop_at,
                     progress=not args.no_progress, init_from=args.init_from, init_from_step=args.init_from_step,
-                    data_workers=args.data_workers)
+                    init_fresh=args.init_fresh, data_workers=args.data_workers)
     summary["preset"] = args.preset
     if jax.process_index() == 0:
         (args.workdir / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")

@@ -24,6 +24,7 @@ from gxjax._src.models import (
     discriminator_loss,
     generate,
     generator_loss,
+    grasp_occupancy,
     init_params,
     score,
     shared_centres,
@@ -244,6 +245,32 @@ def test_score_invariant_to_translating_cloud_and_grasps(params, fns):
     assert np.abs(np.asarray(fns["score"](params, batch["points"], *args, moved)) - logits).max() > 1e-3
     with pytest.raises(ValueError, match="grasps"):
         score(params, CFG, batch["points"], *args, batch["grasps"][:, :, :3])
+
+
+def test_grasp_occupancy_counts_points_in_the_hands_grid_and_moves_with_it():
+    """Hand-computed cells of a 2^3 grid over a Franka-like open box (8 x 1.8 x 1.8 cm at z = 10
+    cm); the same counts when cloud and grasp move together; a point outside is not counted; and
+    the branch changes the discriminator's parameter tree only by its own layers."""
+    desc = jnp.asarray(FRANKA[None])
+    pts = jnp.float32([[[0.02, 0.004, 0.105], [-0.02, 0.004, 0.105], [-0.02, -0.004, 0.095], [0.0, 0.0, 0.16]]])
+    grasp = jnp.eye(4)[None, None]
+    counts = np.expm1(np.asarray(grasp_occupancy(pts, grasp, desc, 2, 1.0)))[0, 0]
+    # cells (x, y, z) in x-major order: (1, 1, 1) = 7, (0, 1, 1) = 3, (0, 0, 0) = 0
+    np.testing.assert_allclose(counts, [1, 0, 0, 1, 0, 0, 0, 1], atol=1e-6)
+    rot = np.asarray(se3.random_rotation(jax.random.key(3), ()))
+    pose = np.eye(4, dtype=np.float32)
+    pose[:3, :3], pose[:3, 3] = rot, [0.3, -0.2, 0.1]
+    moved = grasp_occupancy(pts @ rot.T + pose[:3, 3], jnp.asarray(pose)[None, None], desc, 2, 1.0)
+    np.testing.assert_allclose(np.expm1(np.asarray(moved))[0, 0], counts, atol=1e-5)
+    # a wider grid takes the far point too (extent 8: 7.2 cm half height about the box centre)
+    assert float(np.expm1(np.asarray(grasp_occupancy(pts, grasp, desc, 2, 8.0))).sum()) == pytest.approx(4)
+    local = dataclasses.replace(CFG, disc_local_bins=4)
+    shapes = jax.eval_shape(lambda: init_params(local, jax.random.key(0), 1.0, 1.0))["discriminator"]["params"]
+    plain = jax.eval_shape(lambda: init_params(CFG, jax.random.key(0), 1.0, 1.0))["discriminator"]["params"]
+    assert set(shapes) - set(plain) == {"local_hidden", "local_out"}
+    assert shapes["local_hidden"]["kernel"].shape == (64, local.disc_local_dim)
+    with pytest.raises(ValueError, match="disc_local_bins"):
+        ModelConfig(disc_local_bins=-1)
 
 
 def test_box_frame_makes_an_off_centre_box_the_centred_one(params, fns):

@@ -254,6 +254,35 @@ def test_init_from_with_other_shapes_names_both_workdirs(shards, ci_run, tmp_pat
         train_mod.init_state_from(_cfg(), tmp_path)  # not a workdir
 
 
+def test_discriminator_only_run_keeps_the_generator_and_trains_a_new_discriminator(shards, ci_run, tmp_path):
+    """The paper's second stage: a run that trains only a fresh discriminator (here one with the
+    grasp-frame occupancy branch) next to the source's generator, which it leaves bit for bit."""
+    source = ci_run[0]
+    model = dataclasses.replace(TrainConfig.ci().model, disc_local_bins=4)
+    cfg = _cfg(steps=2, networks=("discriminator",), model=model)
+    run = train(cfg, shards, tmp_path / "disc", init_from=source, init_fresh=("discriminator",), progress=False)
+    assert run["init_from"]["fresh"] == ["discriminator"] and run["final_step"] == 2
+    kept = load_state(source, _cfg()).model_params()["generator"]
+    after = load_state(tmp_path / "disc", cfg)
+    for a, b in zip(_leaves(after.params["generator"]), _leaves(kept), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert "local_hidden" in after.params["discriminator"]["params"]
+    lines = [json.loads(x) for x in (tmp_path / "disc" / "metrics.jsonl").read_text().splitlines()]
+    logged = [x for x in lines if "loss_discriminator" in x]
+    assert logged and not any("loss_generator" in x for x in logged)
+    assert any("eval_disc_ap" in x for x in lines)  # the held-out evaluation scores with the new branch
+    # without a source for the kept generator, with a fresh network it does not train, or with the
+    # new discriminator taken from a source that has none, the run is refused
+    with pytest.raises(ValueError, match="must come from init_from"):
+        train(cfg, shards, tmp_path / "nosource", progress=False)
+    with pytest.raises(ValueError, match="does not train"):
+        train(cfg, shards, tmp_path / "x", init_from=source, init_fresh=("generator",), progress=False)
+    with pytest.raises(ValueError, match="other parameter shapes"):
+        train(cfg, shards, tmp_path / "y", init_from=source, progress=False)
+    with pytest.raises(ValueError, match="networks"):
+        _cfg(networks=("critic",))
+
+
 def test_grippers_filter_keeps_only_the_named_grippers(shards):
     from gxjax._src.data import DataConfig, GraspDataset
 

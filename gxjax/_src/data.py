@@ -638,19 +638,27 @@ def _init_batch_worker(args: tuple, kwargs: dict) -> None:
     _worker_dataset = GraspDataset(*args, **kwargs)
 
 
-def _batches_of(step: int) -> tuple[dict, dict]:
-    return _worker_dataset.generator_batch(step), _worker_dataset.discriminator_batch(step)
+def _batches(dataset: GraspDataset, step: int, networks) -> tuple[dict | None, dict | None]:
+    return (dataset.generator_batch(step) if "generator" in networks else None,
+            dataset.discriminator_batch(step) if "discriminator" in networks else None)
 
 
-def prefetched_batches(dataset: GraspDataset, start: int, end: int, workers: int, ahead: int = 0):
+def _batches_of(step: int, networks) -> tuple[dict | None, dict | None]:
+    return _batches(_worker_dataset, step, networks)
+
+
+def prefetched_batches(dataset: GraspDataset, start: int, end: int, workers: int, ahead: int = 0,
+                       networks=("generator", "discriminator")):
     """Yield (generator_batch(step), discriminator_batch(step)) of `dataset` for step in
-    [start, end). With workers > 0 they are built by that many spawned processes, each building its
+    [start, end), None in place of the batch of a network not in `networks` (a run that trains one
+    of them). With workers > 0 they are built by that many spawned processes, each building its
     own copy of `dataset` from the same shards; batches are functions of the step alone, so these
     are the batches `dataset` would give, in order, with `ahead` (default 2 x workers) steps in
     flight. With workers = 0 they are built here, one at a time."""
+    networks = tuple(networks)
     if workers <= 0:
         for step in range(start, end):
-            yield dataset.generator_batch(step), dataset.discriminator_batch(step)
+            yield _batches(dataset, step, networks)
         return
     import collections
     import multiprocessing
@@ -664,7 +672,7 @@ def prefetched_batches(dataset: GraspDataset, start: int, end: int, workers: int
         submitted = start
         for step in range(start, end):
             while submitted < end and len(pending) < ahead:
-                pending.append(pool.submit(_batches_of, submitted))
+                pending.append(pool.submit(_batches_of, submitted, networks))
                 submitted += 1
             yield pending.popleft().result()
     finally:

@@ -25,6 +25,16 @@ networks see of such a hand inside the training range. The presets turn it on; t
 default is off, so the configs of checkpoints trained before it (in the base frame) load as they
 were trained.
 
+Local view (`ModelConfig.disc_local_bins`, a gxjax addition): the paper's discriminator sees the
+object only through one global PointNet++ embedding per object, the same for all its grasps, so
+whether a given pose has a surface between its fingers, a corner, or nothing, must be read off that
+embedding and six pose numbers. With the branch on, each grasp also gets the cloud as seen from its
+own hand: the points counted in a bins^3 grid laid over the gripper's open box (from the descriptor,
+scaled by `disc_local_extent` about its centre) in the grasp's frame, log(1 + count), embedded by a
+two-layer MLP and added to the grasp's part of the head. It is a fixed-shape scatter (no
+neighbour search), exact under any rigid motion of cloud and grasps together, and adds one part to
+the head's first kernel, so checkpoints without it keep their parameter tree.
+
 kappa lives in the parameter pytree (`params["kappa_gen"]`, `params["kappa_disc"]`, float32 scalars)
 so checkpoints carry it, and enters every function through `stop_gradient`. Optimise one network's
 subtree (`params["generator"]` or `params["discriminator"]`), never the whole dict: AdamW's decoupled
@@ -66,6 +76,11 @@ class ModelConfig:
         BCE values of the batch.
       recentre_gripper: both networks work in the frame centred on the open box in x, y (module
         docstring); no parameter depends on it.
+      disc_local_bins: bins per axis of the discriminator's grasp-frame occupancy grid
+        (`grasp_occupancy`, module docstring "Local view"); 0 turns the branch off (the paper's
+        discriminator, and every checkpoint trained before it).
+      disc_local_extent: the grid's half size in half extents of the gripper's open box.
+      disc_local_dim: width of the occupancy grid's embedding, bins^3 -> dim -> dim.
     """
 
     pointnet: PointNetConfig = dataclasses.field(default_factory=PointNetConfig.full)
@@ -79,6 +94,9 @@ class ModelConfig:
     diffusion: DiffusionConfig = dataclasses.field(default_factory=DiffusionConfig)
     hard_fraction: float = 0.75
     recentre_gripper: bool = False
+    disc_local_bins: int = 0
+    disc_local_extent: float = 2.0
+    disc_local_dim: int = 128
 
     def __post_init__(self):
         if self.gripper_encoding not in GRIPPER_ENCODINGS:
@@ -90,6 +108,11 @@ class ModelConfig:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
         if not 0.0 < self.hard_fraction <= 1.0:
             raise ValueError(f"hard_fraction must be in (0, 1], got {self.hard_fraction}")
+        if self.disc_local_bins < 0 or self.disc_local_bins > 16:
+            raise ValueError(f"disc_local_bins must be in [0, 16] (0: off), got {self.disc_local_bins}")
+        if not self.disc_local_extent > 0 or self.disc_local_dim < 1:
+            raise ValueError(f"disc_local_extent must be > 0 and disc_local_dim >= 1, got "
+                             f"{self.disc_local_extent}, {self.disc_local_dim}")
 
     @classmethod
     def ci(cls) -> ModelConfig:
@@ -210,19 +233,27 @@ class Discriminator(nn.Module):
         self.pose_hidden = nn.Dense(c.disc_pose_embed_dim)
         self.pose_out = nn.Dense(c.disc_pose_embed_dim)
         widths = (c.disc_pose_embed_dim, c.disc_pointnet.out_dim, c.gripper_width)
+        if c.disc_local_bins:
+            self.local_hidden = nn.Dense(c.disc_local_dim)
+            self.local_out = nn.Dense(c.disc_local_dim)
+            widths += (c.disc_local_dim,)
         d = sum(widths)
         self.head_in = _SplitDense(widths, d // 2)
         self.head_mid = nn.Dense(d // 4)
         self.head_out = nn.Dense(1)
 
-    def __call__(self, points, descriptor, family, x, centres=None):
+    def __call__(self, points, descriptor, family, x, centres=None, local=None):
         """points (B, P, 3) centred and kappa-scaled, descriptor (B, 12), family (B,) int,
-        x (B, G, 6) pose vectors, centres: the encoder's FPS picks or None -> (B, G) logits."""
+        x (B, G, 6) pose vectors, centres: the encoder's FPS picks or None, local: (B, G, bins^3)
+        `grasp_occupancy` (with `disc_local_bins` only) -> (B, G) logits."""
         obj = self.object_encoder(points, None, centres)
         grip = self.gripper_encoder(descriptor, family)
         per_object = self.head_in.part(1, obj) + self.head_in.part(2, grip) + self.head_in.bias()
         pose = self.pose_out(nn.relu(self.pose_hidden(x)))
-        h = nn.relu(self.head_in.part(0, pose) + per_object[:, None])
+        per_grasp = self.head_in.part(0, pose)
+        if self.config.disc_local_bins:
+            per_grasp = per_grasp + self.head_in.part(3, self.local_out(nn.relu(self.local_hidden(local))))
+        h = nn.relu(per_grasp + per_object[:, None])
         return self.head_out(nn.relu(self.head_mid(h)))[..., 0]
 
 
@@ -279,6 +310,48 @@ def _translate(poses, offset):
     return poses.at[..., :3, 3].add(offset[:, None, :])
 
 
+# half extents below this (a flat or degenerate box axis) are raised to it, so every grid cell has a size
+_MIN_HALF_EXTENT = 0.005
+
+
+def grasp_occupancy(points, grasps, descriptor, bins: int, extent: float):
+    """The cloud as each grasp's hand sees it (module docstring, "Local view").
+
+    Args:
+      points: (B, P, 3) metres.
+      grasps: (B, G, 4, 4) `T_frame_gripper` in the frame of `points`, in the networks' gripper
+        frame (`_box_frame`'s output).
+      descriptor: (B, 12) metres, in that gripper frame: entries 0:3 the open box's extents, 3:6
+        its centre.
+      bins: cells per axis; extent: the grid spans the open box scaled by this about its centre.
+
+    Returns:
+      (B, G, bins^3) float32, log(1 + points per cell), cells in x-major order; points outside the
+      grid are not counted.
+    """
+    b, g = grasps.shape[:2]
+    half = jnp.maximum(0.5 * descriptor[:, 0:3], _MIN_HALF_EXTENT) * extent  # (B, 3)
+    rot, trans = grasps[..., :3, :3], grasps[..., :3, 3]
+    # R^T (p - t) per grasp, as p R - t R (one (P, 3) x (3, 3) product per grasp)
+    local = jnp.einsum("bpj,bgji->bgpi", points, rot) - jnp.einsum("bgj,bgji->bgi", trans, rot)[:, :, None]
+    u = (local - descriptor[:, None, None, 3:6]) / half[:, None, None]
+    cell = jnp.floor((u + 1.0) * (0.5 * bins)).astype(jnp.int32)  # (B, G, P, 3)
+    inside = jnp.all((cell >= 0) & (cell < bins), axis=-1)
+    cells = bins ** 3
+    flat = (cell[..., 0] * bins + cell[..., 1]) * bins + cell[..., 2]
+    flat = jnp.where(inside, flat, cells)  # one overflow cell per grasp, dropped below
+    ids = flat + (cells + 1) * jnp.arange(b * g, dtype=jnp.int32).reshape(b, g, 1)
+    counts = jnp.zeros(b * g * (cells + 1), jnp.float32).at[ids.reshape(-1)].add(1.0)
+    return jnp.log1p(counts.reshape(b, g, cells + 1)[..., :cells])
+
+
+def _local_view(cfg: ModelConfig, points, grasps, descriptor):
+    """`grasp_occupancy` with the config's grid, or None when the branch is off."""
+    if not cfg.disc_local_bins:
+        return None
+    return grasp_occupancy(points, grasps, descriptor, cfg.disc_local_bins, cfg.disc_local_extent)
+
+
 def init_params(cfg: ModelConfig, key: jax.Array, kappa_gen: float, kappa_disc: float) -> dict:
     """Fresh parameters for both networks.
 
@@ -309,7 +382,9 @@ def _init_networks(cfg: ModelConfig, key: jax.Array) -> dict:
     t = jnp.zeros((1, 1), jnp.int32)
     return {
         "generator": Denoiser(cfg).init(k_gen, points, descriptor, family, x, t),
-        "discriminator": Discriminator(cfg).init(k_disc, points, descriptor, family, x),
+        "discriminator": Discriminator(cfg).init(
+            k_disc, points, descriptor, family, x, None,
+            jnp.zeros((1, 1, cfg.disc_local_bins ** 3), jnp.float32) if cfg.disc_local_bins else None),
     }
 
 
@@ -367,7 +442,8 @@ def discriminator_loss(params: dict, cfg: ModelConfig, batch: dict):
     descriptor, grasps = _box_frame(cfg, descriptor, grasps)
     kappa = _kappa(params, "kappa_disc")
     logits = Discriminator(cfg).apply(params["discriminator"], points * kappa, descriptor, family,
-                                      se3.pose_to_vector(grasps, kappa))
+                                      se3.pose_to_vector(grasps, kappa), None,
+                                      _local_view(cfg, points, grasps, descriptor))
     per_grasp = jnp.maximum(logits, 0.0) - logits * labels + jnp.log1p(jnp.exp(-jnp.abs(logits)))
     k = max(1, int(cfg.hard_fraction * b * g))
     loss = jnp.mean(jax.lax.top_k(per_grasp.reshape(-1), k)[0])
@@ -441,7 +517,8 @@ def score(params: dict, cfg: ModelConfig, points, descriptor, family, grasps, ce
     kappa = _kappa(params, "kappa_disc")
     mean, cloud = _centred(points, kappa)
     x = se3.pose_to_vector(_translate(grasps, -mean), kappa)
-    return Discriminator(cfg).apply(params["discriminator"], cloud, descriptor, family, x, centres)
+    return Discriminator(cfg).apply(params["discriminator"], cloud, descriptor, family, x, centres,
+                                    _local_view(cfg, points, grasps, descriptor))
 
 
 def shared_centres(params: dict, cfg: ModelConfig, points):

@@ -33,6 +33,14 @@ workdir and step; once the fine-tune run has a checkpoint, a rerun resumes from 
 the source again (a rerun before its first checkpoint re-initialises from the recorded source step).
 `DataConfig.grippers` restricts both splits to some grippers (fine-tuning on one, ablations).
 
+Training one network (`TrainConfig.networks`): the paper trains the generator and the
+discriminator as two runs (780k and 300k steps). A run with `networks=("discriminator",)` keeps the
+generator of its `init_from` source untouched (its optimiser leaves it at zero update, no
+generator batch is built, its loss is not computed) and trains only the discriminator; with
+`init_fresh=("discriminator",)` that discriminator starts from fresh parameters, so it can have
+another architecture than the source's (e.g. `ModelConfig.disc_local_bins`). A network a run does
+not train must come from a source, with the source's shapes.
+
 Parameter averaging (`TrainConfig.ema_decay`): the state also carries an exponential moving
 average of both networks' parameters, updated after every step; the held-out evaluation, `load`,
 `experiments.ship` and every command that samples a workdir use the average (`model_params`).
@@ -70,6 +78,7 @@ from gxjax._src.data import DataConfig, GraspDataset, _as_dirs, prefetched_batch
 from gxjax._src.metrics import nearest_errors, recall
 
 # keys of the loader's batches that the losses read (the rest are for mapping back and logging)
+NETWORKS = ("generator", "discriminator")
 _GEN_KEYS = ("points", "grasps", "descriptor", "family")
 _DISC_KEYS = _GEN_KEYS + ("labels",)
 
@@ -90,6 +99,8 @@ class TrainConfig:
       max_to_keep: checkpoints kept.
       ema_decay: decay of the parameter average (module docstring); None: no average (runs before
         the tenth session, and configs that want the raw parameters).
+      networks: the networks this run trains (module docstring, "Training one network"); the
+        others keep the parameters `init_from` gave them.
     """
 
     model: models.ModelConfig = dataclasses.field(default_factory=models.ModelConfig.full)
@@ -106,6 +117,7 @@ class TrainConfig:
     eval_grasps: int = 200
     max_to_keep: int = 3
     ema_decay: float | None = None
+    networks: tuple[str, ...] = NETWORKS
 
     def __post_init__(self):
         for name in ("steps", "log_every", "checkpoint_every", "eval_objects", "eval_grasps", "max_to_keep"):
@@ -115,6 +127,9 @@ class TrainConfig:
             raise ValueError("TrainConfig.eval_every must be >= 0 and learning_rate > 0")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ValueError(f"TrainConfig.ema_decay must be in (0, 1) or None, got {self.ema_decay}")
+        if not self.networks or any(n not in NETWORKS for n in self.networks) or len(set(self.networks)) < len(
+                self.networks):
+            raise ValueError(f"TrainConfig.networks must be distinct names out of {NETWORKS}, got {self.networks}")
 
     @classmethod
     def ci(cls) -> TrainConfig:
@@ -164,22 +179,25 @@ def _shapes(tree) -> dict:
     return {jax.tree_util.keystr(path): tuple(np.shape(x)) for path, x in jax.tree_util.tree_leaves_with_path(tree)}
 
 
-def init_state_from(cfg: TrainConfig, source, step: int | None = None) -> tuple[TrainState, dict]:
+def init_state_from(cfg: TrainConfig, source, step: int | None = None,
+                    fresh: tuple[str, ...] = ()) -> tuple[TrainState, dict]:
     """A step-0 `TrainState` holding the generator and discriminator parameters of `source`'s latest
     (or given) checkpoint (its parameter average when it keeps one: the model it samples with),
-    SOURCE's kappas and a fresh optimiser state for `cfg` (module docstring).
+    SOURCE's kappas and a fresh optimiser state for `cfg` (module docstring). The networks named in
+    `fresh` get `init_state`'s fresh parameters instead (their shapes may differ from the source's).
 
     Returns (state, record): record {"workdir": resolved source, "step": its checkpoint step,
-    "kappa_gen", "kappa_disc"}. Raises FileNotFoundError when `source` is not a workdir with a
-    checkpoint, ValueError (naming both networks' differing parameters) when the shapes differ from
-    `cfg.model`'s.
+    "kappa_gen", "kappa_disc"} (and "fresh" when not empty). Raises FileNotFoundError when `source`
+    is not a workdir with a checkpoint, ValueError (naming both networks' differing parameters) when
+    the shapes of a network taken from it differ from `cfg.model`'s.
     """
     from gxjax._src.sample import load  # rebuilds the source's own ModelConfig from its config.json
 
     source = Path(source).resolve()
     model = load(source, step)
-    params = {"generator": model.params["generator"], "discriminator": model.params["discriminator"]}
     kappa_gen, kappa_disc = float(model.params["kappa_gen"]), float(model.params["kappa_disc"])
+    new = init_state(cfg, kappa_gen, kappa_disc).params if fresh else None
+    params = {n: new[n] if n in fresh else model.params[n] for n in NETWORKS}
     want = jax.eval_shape(lambda: init_state(cfg, kappa_gen, kappa_disc)).params
     have, need = _shapes(params), _shapes(want)
     if have != need:
@@ -192,7 +210,8 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None) -> tuple[
     state = TrainState(step=jnp.int32(0), params=params, opt_state=optimizer(cfg).init(params),
                        kappa_gen=jnp.float32(kappa_gen), kappa_disc=jnp.float32(kappa_disc),
                        ema_params=_fresh_average(cfg, params))
-    return state, {"workdir": str(source), "step": model.step, "kappa_gen": kappa_gen, "kappa_disc": kappa_disc}
+    record = {"workdir": str(source), "step": model.step, "kappa_gen": kappa_gen, "kappa_disc": kappa_disc}
+    return state, {**record, "fresh": list(fresh)} if fresh else record
 
 
 def _fresh_average(cfg: TrainConfig, params):
@@ -207,7 +226,12 @@ def _decayed(params):
 
 def optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
     adamw = optax.adamw(cfg.learning_rate, weight_decay=cfg.weight_decay, mask=_decayed)
-    return optax.chain(optax.clip_by_global_norm(cfg.grad_clip), adamw) if cfg.grad_clip else adamw
+    chain = optax.chain(optax.clip_by_global_norm(cfg.grad_clip), adamw) if cfg.grad_clip else adamw
+    if set(cfg.networks) == set(NETWORKS):  # the optimiser state of every run before `networks`
+        return chain
+    # a network not trained gets zero updates: AdamW's weight decay would shrink it otherwise
+    return optax.multi_transform({"train": chain, "frozen": optax.set_to_zero()},
+                                 {n: "train" if n in cfg.networks else "frozen" for n in NETWORKS})
 
 
 def init_state(cfg: TrainConfig, kappa_gen: float, kappa_disc: float) -> TrainState:
@@ -232,19 +256,25 @@ def trace_count() -> int:
 
 
 def train_step(cfg: TrainConfig, state: TrainState, gen_batch: dict, disc_batch: dict):
-    """One update of both networks. Returns (new state, metrics dict of scalars). Jit with cfg static."""
+    """One update of the networks `cfg.networks` names (the other's batch may be None). Returns
+    (new state, metrics dict of scalars). Jit with cfg static."""
     global _traces
     _traces += 1
     key = jax.random.fold_in(jax.random.key(cfg.seed), state.step)
 
     def loss_fn(params):
         full = {**params, "kappa_gen": state.kappa_gen, "kappa_disc": state.kappa_disc}
-        gen, gen_parts = models.generator_loss(full, cfg.model, gen_batch, key)
-        disc, disc_metrics = models.discriminator_loss(full, cfg.model, disc_batch)
-        metrics = {"loss_generator": gen, "loss_translation": gen_parts["translation"],
-                   "loss_rotation": gen_parts["rotation"], "loss_discriminator": disc,
-                   **{f"disc_{k}": v for k, v in disc_metrics.items()}}
-        return gen + disc, metrics
+        total, metrics = 0.0, {}
+        if "generator" in cfg.networks:
+            gen, gen_parts = models.generator_loss(full, cfg.model, gen_batch, key)
+            total += gen
+            metrics |= {"loss_generator": gen, "loss_translation": gen_parts["translation"],
+                        "loss_rotation": gen_parts["rotation"]}
+        if "discriminator" in cfg.networks:
+            disc, disc_metrics = models.discriminator_loss(full, cfg.model, disc_batch)
+            total += disc
+            metrics |= {"loss_discriminator": disc, **{f"disc_{k}": v for k, v in disc_metrics.items()}}
+        return total, metrics
 
     grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params)
     updates, opt_state = optimizer(cfg).update(grads, state.opt_state, state.params)
@@ -330,7 +360,7 @@ def _with_later_fields(train_record: dict) -> dict:
     """A config.json "train" record with the fields added since it was written, at the values that
     reproduce how such runs trained: no parameter average, networks in the base frame."""
     model = {"recentre_gripper": False, **train_record["model"]}
-    return {"ema_decay": None, **train_record, "model": model}
+    return {"ema_decay": None, "networks": list(NETWORKS), **train_record, "model": model}
 
 
 def _run_differences(saved: dict, now: dict) -> list[str]:
@@ -352,10 +382,12 @@ def _step_config(cfg: TrainConfig) -> TrainConfig:
     resumed run) then share one jit cache entry, i.e. one compile per process."""
     return dataclasses.replace(TrainConfig.ci(), model=cfg.model, learning_rate=cfg.learning_rate,
                                weight_decay=cfg.weight_decay, grad_clip=cfg.grad_clip, seed=cfg.seed,
-                               ema_decay=cfg.ema_decay)
+                               ema_decay=cfg.ema_decay, networks=cfg.networks)
 
 
-def _device_batch(batch: dict, keys, sharding) -> dict:
+def _device_batch(batch: dict | None, keys, sharding) -> dict | None:
+    if batch is None:
+        return None
     return {k: jax.make_array_from_process_local_data(sharding, np.asarray(batch[k])) for k in keys}
 
 
@@ -369,6 +401,7 @@ def train(
     progress: bool = True,
     init_from=None,
     init_from_step: int | None = None,
+    init_fresh: tuple[str, ...] = (),
     data_workers: int = 0,
 ) -> dict:
     """Train (or resume) in `workdir` until `cfg.steps` (or `stop_at`, e.g. a job's time slice).
@@ -379,7 +412,8 @@ def train(
 
     `init_from`: another training workdir whose latest checkpoint (or `init_from_step`'s) starts this
     run (module docstring, "Fine-tuning"); recorded in config.json, so a rerun may pass it again or
-    leave it out.
+    leave it out. `init_fresh`: networks that start from fresh parameters instead of the source's
+    (module docstring, "Training one network"); they must be among `cfg.networks`.
     With `cfg.eval_every` > 0 a fresh run also evaluates at step 0 (the starting point of a curve).
 
     Returns a summary: steps done in this call, final step, compile and run seconds, steps/s, the
@@ -389,6 +423,15 @@ def train(
     """
     from tqdm import tqdm
 
+    init_fresh = tuple(init_fresh)
+    if init_fresh and init_from is None:
+        raise ValueError(f"init_fresh {init_fresh} needs init_from (the source of the other network)")
+    if any(n not in cfg.networks for n in init_fresh):
+        raise ValueError(f"init_fresh {init_fresh}: a network this run does not train (networks "
+                         f"{cfg.networks}) cannot start from fresh parameters")
+    if set(cfg.networks) != set(NETWORKS) and init_from is None and not (Path(workdir) / "config.json").exists():
+        kept = [n for n in NETWORKS if n not in cfg.networks]
+        raise ValueError(f"networks {cfg.networks}: the {kept[0]} this run keeps must come from init_from")
     data_dirs, onpolicy_dirs = _as_dirs(data_dirs), _as_dirs(onpolicy_dirs)
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
@@ -414,9 +457,12 @@ def train(
         raise ValueError(f"init_from_step {init_from_step} needs init_from (the workdir it is a step of)")
     if init_from is not None and saved is not None and (
             Path(init_from).resolve() != Path((saved_source or {}).get("workdir", ""))
-            or init_from_step not in (None, (saved_source or {}).get("step"))):
-        was = f"{saved_source['workdir']} step {saved_source['step']}" if saved_source else "scratch"
-        asked = f"{Path(init_from).resolve()}" + ("" if init_from_step is None else f" step {init_from_step}")
+            or init_from_step not in (None, (saved_source or {}).get("step"))
+            or list(init_fresh) != (saved_source or {}).get("fresh", [])):
+        was = (f"{saved_source['workdir']} step {saved_source['step']} (fresh {saved_source.get('fresh', [])})"
+               if saved_source else "scratch")
+        asked = (f"{Path(init_from).resolve()}" + ("" if init_from_step is None else f" step {init_from_step}")
+                 + f" (fresh {list(init_fresh)})")
         raise ValueError(f"{workdir} was started from {was}, not from init_from {asked}; use a new --workdir")
     manager = ocp.CheckpointManager(
         workdir / "checkpoints",
@@ -430,10 +476,10 @@ def train(
         state = init_state(cfg, kappa_gen, kappa_disc)
     elif init_from is not None or saved_source is not None:
         # before the first checkpoint a rerun starts again from the source step it recorded
-        where, at = ((init_from, init_from_step) if saved_source is None
-                     else (saved_source["workdir"], saved_source["step"]))
+        where, at, fresh = ((init_from, init_from_step, init_fresh) if saved_source is None
+                            else (saved_source["workdir"], saved_source["step"], tuple(saved_source.get("fresh", ()))))
         try:
-            state, source = init_state_from(cfg, where, at)
+            state, source = init_state_from(cfg, where, at, fresh)
         except ValueError as e:
             raise ValueError(f"cannot start {workdir} from {Path(where).resolve()}: {e}") from None
     else:
@@ -507,7 +553,7 @@ def train(
         eval_seconds += time.perf_counter() - t0
     with tqdm(total=max(0, end - start_step), disable=not progress or pid != 0, unit="step", desc="training",
               dynamic_ncols=True) as bar:
-        batches = prefetched_batches(train_data, start_step, end, data_workers)
+        batches = prefetched_batches(train_data, start_step, end, data_workers, networks=cfg.networks)
         for step, (gen, disc) in zip(range(start_step, end), batches):
             gen = _device_batch(gen, _GEN_KEYS, sharded)
             disc = _device_batch(disc, _DISC_KEYS, sharded)
@@ -527,7 +573,8 @@ def train(
                 elapsed = time.perf_counter() - window_start
                 last = {"step": done, **metrics, "steps_per_second": window_steps / max(elapsed, 1e-9)}
                 log(last)
-                bar.set_postfix(loss_g=f"{metrics['loss_generator']:.3f}", loss_d=f"{metrics['loss_discriminator']:.3f}")
+                bar.set_postfix({name: f"{metrics[key]:.3f}" for name, key in (
+                    ("loss_g", "loss_generator"), ("loss_d", "loss_discriminator")) if key in metrics})
                 window_start, window_steps = time.perf_counter(), 0
             if has_test and ((cfg.eval_every and done % cfg.eval_every == 0) or done == cfg.steps):
                 t0 = time.perf_counter()
@@ -585,7 +632,8 @@ def checkpoint_config(record: dict, model: models.ModelConfig | None = None) -> 
     train_record = record["train"]
     return dataclasses.replace(
         TrainConfig.ci(), model=model if model is not None else _model_config(train_record["model"]),
-        grad_clip=train_record.get("grad_clip"), ema_decay=train_record.get("ema_decay"))
+        grad_clip=train_record.get("grad_clip"), ema_decay=train_record.get("ema_decay"),
+        networks=tuple(train_record.get("networks", NETWORKS)))
 
 
 def restore(workdir, step: int | None = None, model: models.ModelConfig | None = None) -> tuple[TrainState, int]:
