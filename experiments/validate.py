@@ -20,7 +20,8 @@ Validation set:
             `--object-skip + --objects` in index order (default 10-15): held out from training like
             the test objects, and not among the first 10 that the reported tables use.
 
-Candidates: every checkpoint of each `--model` workdir (or only `--steps`) with each object filter
+Candidates: every checkpoint of each `--model` workdir (or only `--steps`, or a model's own steps:
+`--model DIR@3000,5000`) with each object filter
 margin of `--object-margin` (m, default 0.001; `--no-object-filter` adds the plain mixture of
 experts, or alone is the only one) and each spread of `--min-separation` (m, default
 `gxjax.sample`'s 0.02; 0 is the plain top-k), tagged
@@ -52,6 +53,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 from pathlib import Path
 
 from experiments import evaluate as ev
@@ -159,10 +161,21 @@ def candidate_tag(workdir: Path, step: int, object_margin: float | None, samples
     return tag + ("" if samples is None else f"_samples{samples}")
 
 
+def model_and_steps(spec: str, steps):
+    """(workdir, steps) of one `--model` value: "DIR" takes `steps` (--steps, None: every
+    checkpoint), "DIR@5000" or "DIR@3000,5000" its own."""
+    head, at, tail = spec.rpartition("@")
+    if at and head and re.fullmatch(r"\d+(,\d+)*", tail):
+        return head, [int(x) for x in tail.split(",")]
+    return spec, steps
+
+
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.validate", description=__doc__.split("\n")[0])
-    p.add_argument("--model", action="append", required=True, help="a training workdir (repeat for several)")
-    p.add_argument("--steps", type=int, nargs="+", default=None, help="only these steps (default: every checkpoint)")
+    p.add_argument("--model", action="append", required=True,
+                   help="a training workdir (repeat for several); DIR@5000 or DIR@3000,5000: only those steps of it")
+    p.add_argument("--steps", type=int, nargs="+", default=None,
+                   help="only these steps of every --model without its own @STEPS (default: every checkpoint)")
     p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe")
     p.add_argument("--object-margin", type=float, nargs="+", default=None,
                    help=f"object filter margins (m) to validate, each a candidate (default {ev.OBJECT_MARGIN})")
@@ -205,6 +218,7 @@ def main(argv=None) -> dict:
     objects = ev.test_objects(args.objects, args.object_source, skip=args.object_skip)
     plan = []  # (workdir, step, object margin or None, min separation)
     for model in args.model:
+        model, wanted = model_and_steps(model, args.steps)
         workdir = Path(model).resolve()
         try:
             steps = checkpoint_steps(workdir)
@@ -215,11 +229,11 @@ def main(argv=None) -> dict:
         if seen:
             raise SystemExit(f"validate: {workdir} was trained on the validation gripper(s) {', '.join(seen)}; "
                              "pass --grippers with other seeds")
-        if args.steps is not None:
-            missing = sorted(set(args.steps) - set(steps))
-            if len(missing) == len(set(args.steps)):
-                raise SystemExit(f"validate: {workdir} has none of the checkpoints {args.steps} (it has {steps})")
-            steps = [s for s in steps if s in args.steps]
+        if wanted is not None:
+            missing = sorted(set(wanted) - set(steps))
+            if len(missing) == len(set(wanted)):
+                raise SystemExit(f"validate: {workdir} has none of the checkpoints {wanted} (it has {steps})")
+            steps = [s for s in steps if s in wanted]
         plan += [(workdir, s, m, d) for s in steps for m in args.object_margin for d in args.min_separation]
 
     out = Path(args.out)

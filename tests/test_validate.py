@@ -46,8 +46,8 @@ def test_validate_scores_every_checkpoint_and_picks_the_best(two_checkpoints, tm
     for c in result["candidates"]:
         assert json.loads((out / f"{c['tag']}.json").read_text())["config"]["step"] == c["step"]
 
-    # a rerun relabels nothing; --steps restricts the candidates
-    again = validate.main(["--model", str(two_checkpoints), "--out", str(out), "--steps", "2", *ARGS])
+    # a rerun relabels nothing; DIR@STEPS (like --steps, below) restricts the candidates
+    again = validate.main(["--model", f"{two_checkpoints}@2", "--out", str(out), *ARGS])
     assert [c["step"] for c in again["candidates"]] == [2]
     assert json.loads((out / f"{again['best']}.json").read_text())["timing"]["predictions_reused"] == 2
     assert again["candidates"][0]["categories"]["all"] == pytest.approx(aucs[1])
@@ -95,6 +95,9 @@ def test_best_candidate_rule():
     def c(tag, auc):
         return {"tag": tag, "categories": {"all": auc}}
 
+    assert validate.model_and_steps("runs/a", None) == ("runs/a", None)
+    assert validate.model_and_steps("runs/a@3000,5000", [7]) == ("runs/a", [3000, 5000])
+    assert validate.model_and_steps("runs/x@home", [7]) == ("runs/x@home", [7])  # an @ in a name
     assert validate.best_candidate([c("a", 0.2), c("b", 0.3), c("c", 0.1)])["tag"] == "b"
     assert validate.best_candidate([c("a", 0.3), c("b", 0.3)])["tag"] == "b"  # a tie: the later one
     assert validate.best_candidate([c("a", math.nan), c("b", 0.0), c("d", None)])["tag"] == "b"
