@@ -116,6 +116,22 @@ def onpolicy_manifest(onpolicy_dirs) -> list[dict]:
     return out
 
 
+def _lineage(record: dict) -> str:
+    """The MANIFEST line saying where a run's networks started, "" for a run from scratch."""
+    source = record.get("init_from")
+    if not source:
+        return ""
+    trained = record["train"].get("networks", ["generator", "discriminator"])
+    kept = [n for n in ("generator", "discriminator") if n not in trained]
+    fresh = source.get("fresh", [])
+    parts = [f"started from `{source['workdir']}` step {source['step']}"]
+    if fresh:
+        parts.append(f"the {' and '.join(fresh)} from fresh parameters")
+    if kept:
+        parts.append(f"the {' and '.join(kept)} kept as that step's (not trained here)")
+    return "- " + "; ".join(parts)
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="python -m experiments.ship", description=__doc__.splitlines()[0])
     p.add_argument("--workdir", type=Path, required=True, help="a training workdir")
@@ -145,6 +161,7 @@ def main(argv: list[str] | None = None) -> dict:
         "onpolicy": onpolicy_manifest(record.get("onpolicy_dirs", [])),
         "note": args.note,
         "recentre_gripper_switched_on_at_export": switched,
+        "init_from": record.get("init_from"),
     }
     gxjax.save_model(model, args.out, info)
     lines = [
@@ -156,6 +173,7 @@ def main(argv: list[str] | None = None) -> dict:
         f"- note: {args.note}" if args.note else "",
         ("- box frame (`recentre_gripper`) switched on at export; the run trained in the base frame"
          if switched else ""),
+        _lineage(record),
         "",
         "| label folder | protocol | backend | grippers | objects | grasps | positives |",
         "| --- | --- | --- | ---: | ---: | ---: | ---: |",

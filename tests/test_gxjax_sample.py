@@ -216,6 +216,12 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     assert f"| {mjx_label.PROTOCOL_VERSION} | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
     assert data["grasps_per_second"] > 0  # the labelling figures, from the folder's history
     assert exported.config.recentre_gripper  # the ci preset trains in the box frame
+    # a run from scratch has no lineage line; a second-stage discriminator run names its source
+    assert info["init_from"] is None and "started from" not in (tmp_path / "shipped" / "MANIFEST.md").read_text()
+    stage = {"init_from": {"workdir": "/runs/a", "step": 5000, "fresh": ["discriminator"]},
+             "train": {"networks": ["discriminator"]}}
+    assert ship._lineage(stage) == ("- started from `/runs/a` step 5000; the discriminator from fresh parameters; "
+                                    "the generator kept as that step's (not trained here)")
 
 
 def test_ship_can_switch_the_box_frame_on_for_a_base_frame_run(ci_model_dir, tmp_path):
