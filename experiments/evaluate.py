@@ -82,6 +82,7 @@ Per-pair metrics (`gxjax._src.metrics`; the rows' means are the tables' cells):
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import os
@@ -307,9 +308,15 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
 
 def model_identity(model, planner: str, object_margin: float | None = None, samples: int | None = None,
                    min_separation: float = 0.0) -> dict:
-    """The cache identity of a model method (`make_method`): the model's workdir, step and planner,
-    and each sampling option only when used, so that caches from before an option existed stay valid."""
+    """The cache identity of a model method (`make_method`): the model's workdir, step and planner
+    (and for an exported model the hash of its parameters), and each sampling option only when used,
+    so that caches from before an option existed stay valid."""
     identity = {"model": model.source, "step": model.step, "planner": planner}
+    exported = Path(model.source) / "params.msgpack"
+    if exported.is_file():
+        # an export folder is overwritten by the next `experiments.ship`, whose step may repeat (the
+        # thirteenth session's model is step 3000 of a run, as any model could be): its bytes name it
+        identity["export"] = hashlib.sha256(exported.read_bytes()).hexdigest()[:16]
     if object_margin is not None:
         identity["object_margin"] = float(object_margin)
     if samples is not None:

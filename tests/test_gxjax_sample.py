@@ -216,6 +216,11 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     assert f"| {mjx_label.PROTOCOL_VERSION} | c | 1 | 6 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
     assert data["grasps_per_second"] > 0  # the labelling figures, from the folder's history
     assert exported.config.recentre_gripper  # the ci preset trains in the box frame
+    # evaluation caches tell two exports of the same step apart by their parameters' bytes
+    from experiments.evaluate import model_identity
+
+    assert len(model_identity(exported, "moe")["export"]) == 16
+    assert "export" not in model_identity(gxjax.load(ci_model_dir), "moe")
     # a run from scratch has no lineage line; a second-stage discriminator run names its source
     assert info["init_from"] is None and "started from" not in (tmp_path / "shipped" / "MANIFEST.md").read_text()
     stage = {"init_from": {"workdir": "/runs/a", "step": 5000, "fresh": ["discriminator"]},
