@@ -63,7 +63,8 @@ class Args:
     of another architecture for an existing generator)."""
     disc_local_bins: int | None = None
     """Bins per axis of the discriminator's grasp-frame occupancy grid (0: off, the paper's
-    discriminator; default: the preset's; gxjax models "Local view")."""
+    discriminator; default: the preset's, 8 in small and full; gxjax models "Local view"; runs
+    before the thirteenth session had none: resume those with 0)."""
     grippers: tuple[str, ...] | None = None
     """Train (and evaluate) only on the pairs of these gripper names (default: every gripper)."""
     encoding: Encoding | None = None

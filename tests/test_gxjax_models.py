@@ -139,8 +139,10 @@ def test_full_parameter_counts():
     # Head on D = 2048: 2048*1024 + 1024*512 + 512*6 weights plus biases; time MLP 512-2048-512.
     assert count(gen["head_in"]) + count(gen["head_mid"]) + count(gen["head_out"]) == 2_626_054
     assert count(gen["time_hidden"]) + count(gen["time_out"]) == 2_099_712
-    # Discriminator head on D = 256 + 512 + 512 = 1280 -> 640 -> 320 -> 1.
-    assert disc["head_in"]["kernel"].shape == (1280, 640) and disc["head_out"]["kernel"].shape == (320, 1)
+    # Discriminator head on D = 256 (pose) + 512 (object) + 512 (gripper) + 128 (local view) = 1408
+    # -> 704 -> 352 -> 1; the view's MLP 512 -> 128 -> 128.
+    assert disc["head_in"]["kernel"].shape == (1408, 704) and disc["head_out"]["kernel"].shape == (352, 1)
+    assert count(disc["local_hidden"]) + count(disc["local_out"]) == 512 * 128 + 128 + 128 * 128 + 128
     assert 7e6 < count(gen) < 9e6 and 3e6 < count(disc) < 5e6
     assert shapes["kappa_gen"].shape == () and shapes["kappa_disc"].dtype == jnp.float32
 

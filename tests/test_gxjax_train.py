@@ -127,8 +127,8 @@ def test_a_run_without_average_loads_and_refuses_one_on_resume(shards, tmp_path)
 
 
 def test_a_workdir_from_before_the_average_loads_and_resumes(shards, tmp_path):
-    """The layout older workdirs have on disk (no ema_decay in config.json, no ema_params entry in
-    the checkpoint) loads, and resumes with --ema-decay 0."""
+    """The layout older workdirs have on disk (no ema_decay, networks or local-view fields in
+    config.json, no ema_params entry in the checkpoint) loads, and resumes with --ema-decay 0."""
     import orbax.checkpoint as ocp
 
     import gxjax
@@ -139,7 +139,10 @@ def test_a_workdir_from_before_the_average_loads_and_resumes(shards, tmp_path):
     old = tmp_path / "old"
     old.mkdir()
     record = json.loads((tmp_path / "new" / "config.json").read_text())
-    del record["train"]["ema_decay"]
+    for later in ("ema_decay", "networks"):  # fields added since such runs were recorded
+        del record["train"][later]
+    for later in ("disc_local_bins", "disc_local_extent", "disc_local_dim"):
+        del record["train"]["model"][later]
     (old / "config.json").write_text(json.dumps(record))
     manager = ocp.CheckpointManager(old / "checkpoints", options=ocp.CheckpointManagerOptions(create=True))
     fields = {f.name: getattr(state, f.name) for f in dataclasses.fields(state) if f.name != "ema_params"}

@@ -78,7 +78,8 @@ class ModelConfig:
         docstring); no parameter depends on it.
       disc_local_bins: bins per axis of the discriminator's grasp-frame occupancy grid
         (`grasp_occupancy`, module docstring "Local view"); 0 turns the branch off (the paper's
-        discriminator, and every checkpoint trained before it).
+        discriminator, every checkpoint trained before it, and the ci preset); 8 in `small` and
+        `full`.
       disc_local_extent: the grid's half size in half extents of the gripper's open box.
       disc_local_dim: width of the occupancy grid's embedding, bins^3 -> dim -> dim.
     """
@@ -123,16 +124,18 @@ class ModelConfig:
 
     @classmethod
     def small(cls) -> ModelConfig:
-        """Half-width `full` (1.7M generator, 0.74M discriminator parameters), for short GPU runs."""
+        """Half-width `full` (1.7M generator, 0.93M discriminator parameters, 0.74M without the local
+        view), for short GPU runs."""
         return cls(pointnet=PointNetConfig.small(), disc_pointnet=PointNetConfig.small(), gripper_width=256,
                    time_embed_dim=256, time_hidden_dim=1024, pose_embed_dim=256, disc_pose_embed_dim=128,
-                   recentre_gripper=True)
+                   recentre_gripper=True, disc_local_bins=8)
 
     @classmethod
     def full(cls) -> ModelConfig:
         """The paper's networks (REFERENCE.md "Generator", "Discriminator"), T = 20: 7.9M generator
-        (object encoder 2.36M), 4.0M discriminator parameters; in the box frame (a gxjax addition)."""
-        return cls(recentre_gripper=True)
+        (object encoder 2.36M), 4.3M discriminator parameters (4.0M without the local view); in the
+        box frame and with the discriminator's local view (gxjax additions)."""
+        return cls(recentre_gripper=True, disc_local_bins=8)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -358,8 +358,10 @@ def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: fl
 
 def _with_later_fields(train_record: dict) -> dict:
     """A config.json "train" record with the fields added since it was written, at the values that
-    reproduce how such runs trained: no parameter average, networks in the base frame."""
-    model = {"recentre_gripper": False, **train_record["model"]}
+    reproduce how such runs trained: no parameter average, networks in the base frame, both networks
+    trained, the paper's discriminator (no local view)."""
+    model = {"recentre_gripper": False, "disc_local_bins": 0, "disc_local_extent": 2.0, "disc_local_dim": 128,
+             **train_record["model"]}
     return {"ema_decay": None, "networks": list(NETWORKS), **train_record, "model": model}
 
 
