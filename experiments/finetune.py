@@ -10,7 +10,8 @@ only that many, and a scratch arm as long as the budget allows makes its final e
 --pretrained-step / --single-step pick a source checkpoint (default: its latest), e.g. the one
 `experiments.validate` chose for the shipped model.
 
---preset (and --encoding, default the preset's) must give the sources' network shapes; a mismatch
+--preset (and --encoding and --disc-local-bins, default the preset's) must give the sources'
+network shapes (sources from before the thirteenth session: --disc-local-bins 0); a mismatch
 is an error naming the source and the arm's workdir.
 
 Arms (same preset, seed and batches: they differ only in their starting parameters and, with
@@ -101,14 +102,18 @@ def target(curves: dict, fraction: float = TARGET_FRACTION) -> dict:
 
 
 def arm_config(
-    preset: str, gripper: str, steps: int, eval_every: int, seed: int, encoding: str | None = None
+    preset: str, gripper: str, steps: int, eval_every: int, seed: int, encoding: str | None = None,
+    disc_local_bins: int | None = None,
 ):
-    """The `TrainConfig` every arm shares: the preset (with `encoding`, default the preset's) on
-    `gripper`'s pairs only. The sources must have been trained with the same widths and encoding."""
+    """The `TrainConfig` every arm shares: the preset (with `encoding` and `disc_local_bins`, default
+    the preset's) on `gripper`'s pairs only. The sources must have been trained with the same widths,
+    encoding and discriminator view."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(preset)
     model = cfg.model if encoding is None else dataclasses.replace(cfg.model, gripper_encoding=encoding)
+    if disc_local_bins is not None:
+        model = dataclasses.replace(model, disc_local_bins=disc_local_bins)
     return dataclasses.replace(
         cfg,
         model=model,
@@ -214,6 +219,7 @@ def run(
     seed: int = 0,
     progress: bool = False,
     encoding: str | None = None,
+    disc_local_bins: int | None = None,
     scratch_steps: int | None = None,
     source_steps: dict | None = None,
 ) -> dict:
@@ -233,7 +239,8 @@ def run(
     arms, curves = {}, {}
     for arm in ARMS:
         workdir = out / "arms" / arm
-        cfg = arm_config(preset, gripper, scratch_steps if arm == "scratch" else steps, eval_every, seed, encoding)
+        cfg = arm_config(preset, gripper, scratch_steps if arm == "scratch" else steps, eval_every, seed, encoding,
+                         disc_local_bins)
         summary = train(cfg, data, workdir, init_from=sources[arm], init_from_step=source_steps.get(arm),
                         progress=progress)
         curves[arm] = read_curve(workdir)
@@ -292,6 +299,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--encoding", choices=GRIPPER_ENCODINGS, default=None, help="the sources' (default: the preset's)"
     )
+    p.add_argument("--disc-local-bins", type=int, default=None,
+                   help="the sources' discriminator view (default: the preset's; 0 for runs before the thirteenth session)")
     p.add_argument("--out", required=True)
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
@@ -311,6 +320,7 @@ def main(argv=None) -> dict:
         a.seed,
         progress=not a.no_progress,
         encoding=a.encoding,
+        disc_local_bins=a.disc_local_bins,
         scratch_steps=a.scratch_steps,
         source_steps={"pretrained": a.pretrained_step, "single": a.single_step},
     )

@@ -143,6 +143,14 @@ def test_target_verdict_from_curves():
         finetune.target({"scratch": curve([], []), "pretrained": scratch})
 
 
+def test_arm_config_takes_the_sources_discriminator_view():
+    """Sources from before the local view fine-tune with --disc-local-bins 0 under a preset that has it."""
+    assert finetune.arm_config("small", GRIPPER, 2, 1, SEED).model.disc_local_bins == 8
+    old = finetune.parse_args(["--gripper", GRIPPER, "--data", "d", "--pretrained", "p", "--single", "s", "--steps", "2",
+                               "--eval-every", "1", "--out", "o", "--disc-local-bins", "0"])
+    assert finetune.arm_config("small", GRIPPER, 2, 1, SEED, disc_local_bins=old.disc_local_bins).model.disc_local_bins == 0
+
+
 def test_rerun_resumes_without_reading_the_source(setup):
     """With the pretrained source gone, a rerun continues each arm from its own checkpoint (a re-init
     would fail to load the source), and --steps 3 extends the curves by one evaluation."""
