@@ -169,7 +169,11 @@ SHARDED = textwrap.dedent(
     import jax
     from gxjax._src.train import TrainConfig, train
     assert jax.device_count() == 2
-    s = train(TrainConfig.ci(), sys.argv[1], sys.argv[2], progress=False)
+    import dataclasses
+    # stopping short of the config's end skips the final evaluation (a sampler compile this
+    # test does not look at); no learning-rate schedule, so step 6's losses are the same
+    cfg = dataclasses.replace(TrainConfig.ci(), steps=8)
+    s = train(cfg, sys.argv[1], sys.argv[2], progress=False, stop_at=6)
     print(json.dumps(s["last_metrics"]))
     """
 )
@@ -334,7 +338,7 @@ def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path, free_
     every device in the mesh, a checkpoint that a single process resumes."""
     workdir = tmp_path / "two_procs"
     cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
-           str(workdir), "--steps", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{free_port}",
+           str(workdir), "--steps", "3", "--stop-at", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{free_port}",
            "--num-processes", "2"]
     env = dict(os.environ, JAX_PLATFORMS="cpu")
     procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
