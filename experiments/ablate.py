@@ -46,9 +46,9 @@ KINDS = ("encoding", "grippers")
 
 def _procedural_names(n: int) -> list[str]:
     """Names of `experiments.label.make_grippers(n)` without building the grippers."""
-    from experiments.gripper_coverage import family_counts
+    from experiments.label import procedural_mix
 
-    return [f"{family}_{seed:04d}" for family, k in family_counts(n).items() for seed in range(k)]
+    return [f"{family}_{seed:04d}" for family, seed in procedural_mix(n)]
 
 
 def _is_procedural(name: str) -> bool:

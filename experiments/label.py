@@ -29,9 +29,15 @@ from experiments.gripper_coverage import family_counts
 from mjx_label._src.run import DEFAULT_OBJECTS_PER_SHARD
 
 
+def procedural_mix(n: int) -> list[tuple[str, int]]:
+    """(family, seed) of the N procedural grippers in the 40/40/20 mix, seeds 0.. per family,
+    family-major: the order of `make_grippers(n)`."""
+    return [(family, seed) for family, k in family_counts(n).items() for seed in range(k)]
+
+
 def make_grippers(n: int) -> list:
     """N procedural grippers in the 40/40/20 mix, seeds 0.. per family, family-major."""
-    return [procgrip.generate(family, seed) for family, k in family_counts(n).items() for seed in range(k)]
+    return [procgrip.generate(family, seed) for family, seed in procedural_mix(n)]
 
 
 def procedural_grippers(n: int, grow_from: int = 0) -> list:
@@ -39,9 +45,8 @@ def procedural_grippers(n: int, grow_from: int = 0) -> list:
 
     The 40/40/20 mix of a larger n is not an extension of a smaller one's list (the families are
     interleaved), so growing a 25-gripper dataset to 50 labels these 25 named grippers."""
-    have = {f"{family}_{seed:04d}" for family, k in family_counts(grow_from).items() for seed in range(k)}
-    return [procgrip.generate(family, seed) for family, k in family_counts(n).items()
-            for seed in range(k) if f"{family}_{seed:04d}" not in have]
+    have = set(procedural_mix(grow_from))
+    return [procgrip.generate(family, seed) for family, seed in procedural_mix(n) if (family, seed) not in have]
 
 
 def resolve_backend(name: str) -> str:

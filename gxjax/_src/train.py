@@ -198,7 +198,8 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None,
     kappa_gen, kappa_disc = float(model.params["kappa_gen"]), float(model.params["kappa_disc"])
     new = init_state(cfg, kappa_gen, kappa_disc).params if fresh else None
     params = {n: new[n] if n in fresh else model.params[n] for n in NETWORKS}
-    want = jax.eval_shape(lambda: init_state(cfg, kappa_gen, kappa_disc)).params
+    # the run's parameter shapes: the fresh parameters already have them
+    want = new if fresh else jax.eval_shape(lambda: init_state(cfg, kappa_gen, kappa_disc)).params
     have, need = _shapes(params), _shapes(want)
     if have != need:
         diff = sorted(k for k in have.keys() | need.keys() if have.get(k) != need.get(k))
