@@ -115,13 +115,18 @@ PREDICTION_FORMAT = "gxjax-eval-prediction-1"
 
 def parse_grippers(spec: str) -> list:
     """Test grippers of a `--grippers` value: a comma list whose items are "procedural:OFFSET:N"
-    (N procedural grippers in the training mix, seeds from OFFSET) or real gripper names, e.g.
-    "procedural:25:5,wsg_50,robotiq_2f85"."""
+    (N procedural grippers in the training mix, seeds from OFFSET), one procedural gripper by its
+    own name ("revolute_3f_0026": family and seed) or real gripper names, e.g.
+    "procedural:25:5,revolute_3f_0026,wsg_50,robotiq_2f85"."""
     items = [s.strip() for s in spec.split(",") if s.strip()]
     if not items:
         raise ValueError("--grippers is empty")
     grippers = []
     for item in items:
+        named = _procedural_name(item)
+        if named is not None:
+            grippers.append(procgrip.generate(*named))
+            continue
         if not item.startswith("procedural:"):
             grippers.append(procgrip.real_gripper(item))
             continue
@@ -134,6 +139,14 @@ def parse_grippers(spec: str) -> list:
         # the mix and the family-major order of make_grippers, seeds shifted off the training ones
         grippers += [procgrip.generate(f, offset + s) for f, k in family_counts(n).items() for s in range(k)]
     return grippers
+
+
+def _procedural_name(item: str) -> tuple[str, int] | None:
+    """(family, seed) of a procedural gripper's name `{family}_{seed:04d}`, else None."""
+    family, _, seed = item.rpartition("_")
+    if family in procgrip.family_names() and seed.isdigit():
+        return family, int(seed)
+    return None
 
 
 def test_objects(m: int, source: str = "procedural", skip: int = 0) -> list:

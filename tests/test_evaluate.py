@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import mjx_label
+import procgrip
 from experiments import evaluate
 
 ARGS = ["--grippers", "procedural:28:1", "--objects", "2", "--gt-grasps", "16", "--pred-grasps", "8",
@@ -101,7 +102,12 @@ def test_test_set_and_fixed_order():
     if importlib.util.find_spec("pybullet_data") is not None:  # wsg_50 ships with pybullet
         mixed = evaluate.parse_grippers("procedural:25:1, wsg_50")
         assert [g.name for g in mixed] == ["parallel_2f_0025", "wsg_50"]
-    for bad in ("", "procedural:25", "procedural:-1:2"):
+    # one procedural gripper by the name the tables print: the same hand as the mix's
+    named = evaluate.parse_grippers("revolute_3f_0026")
+    assert [g.name for g in named] == ["revolute_3f_0026"]
+    assert named[0].family == "revolute_3f" and named[0].seed == 26
+    assert np.allclose(named[0].open_box, procgrip.generate("revolute_3f", 26).open_box)
+    for bad in ("", "procedural:25", "procedural:-1:2", "revolute_3f_00x6"):
         with pytest.raises(ValueError):
             evaluate.parse_grippers(bad)
     assert all(mjx_label.split_of(o) == "test" for o in evaluate.test_objects(3))
