@@ -8,8 +8,8 @@ Test set (REFERENCE.md "Evaluation"):
             40% revolute_2f, 20% revolute_3f, largest remainders), procgrip seeds OFFSET.. in each
             family. `experiments.label.make_grippers(n)` uses seeds 0.. per family, so an offset of
             25 keeps every test gripper out of any training set of up to 62 grippers (its largest
-            family then holds 25 seeds, 0..24). Items of a comma list may mix such specs and real
-            names (`procgrip.real_gripper`).
+            family then holds 25 seeds, 0..24). Items of a comma list may mix such specs, single
+            procedural grippers by name (`revolute_3f_0026`) and real names (`procgrip.real_gripper`).
   objects   the first M objects of `--object-source` (default procedural; pybullet_random, ...) whose
             `mjx_label.split_of` is "test" (the held-out 20%). Ground truth and predictions are cached
             per pair position, so another source is evaluated into another --out.
@@ -643,7 +643,8 @@ def add_test_set_arguments(p: argparse.ArgumentParser, grippers_flag: str = "--g
     """The test-set and labelling flags of every command built on this harness (evaluate,
     zero_shot, ablate): test grippers, held-out objects, GT / prediction counts, backend, threads."""
     p.add_argument(grippers_flag, default="procedural:25:5",
-                   help="procedural:OFFSET:N and/or real gripper names, comma separated")
+                   help="procedural:OFFSET:N, procedural names (revolute_3f_0026) and/or real gripper names, "
+                   "comma separated")
     p.add_argument("--objects", type=int, default=10, help="the first M held-out objects of --object-source (default 10)")
     p.add_argument("--object-source", default="procedural", choices=mjx_label.object_sources(),
                    help="where the held-out objects come from (default procedural; a new source needs its own --out)")
