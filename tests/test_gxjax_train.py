@@ -6,9 +6,11 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import signal
 import subprocess
 import sys
 import textwrap
+import time
 
 import jax
 import numpy as np
@@ -86,6 +88,50 @@ def test_killed_run_resumes_to_the_same_parameters(shards, ci_run, tmp_path):
     logged = [json.loads(x)["step"] for x in (tmp_path / "split" / "metrics.jsonl").read_text().splitlines()
               if "loss_generator" in x]
     assert logged == [2, 3, 4, 6]
+
+
+def test_interrupted_run_checkpoints_its_last_step_and_resumes_to_the_same_parameters(
+        shards, ci_run, tmp_path, monkeypatch):
+    """Ctrl-C after 4 of 6 steps (ci checkpoints every 3): step 4 is saved on the way out, and the
+    rerun ends where the uninterrupted run did."""
+    real_batches = train_mod.prefetched_batches
+
+    def interrupted_after_four(*args, **kwargs):
+        for i, batch in enumerate(real_batches(*args, **kwargs)):
+            if i == 4:
+                raise KeyboardInterrupt
+            yield batch
+
+    monkeypatch.setattr(train_mod, "prefetched_batches", interrupted_after_four)
+    with pytest.raises(KeyboardInterrupt):
+        train(_cfg(), shards, tmp_path / "stopped", progress=False)
+    assert sorted(int(p.name) for p in (tmp_path / "stopped" / "checkpoints").iterdir() if p.name.isdigit()) == [3, 4]
+    monkeypatch.setattr(train_mod, "prefetched_batches", real_batches)
+    rest = train(_cfg(), shards, tmp_path / "stopped", progress=False)
+    assert rest["start_step"] == 4 and rest["final_step"] == 6
+    a, b = load_state(ci_run[0], _cfg()), load_state(tmp_path / "stopped", _cfg())
+    for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
+                    jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+
+
+def test_cli_stops_on_sigterm_through_the_interrupt_checkpoint(shards, ci_run, tmp_path):
+    """A scheduler's SIGTERM ends `experiments.train` through the same path as Ctrl-C (its
+    checkpoint is checked above), with an exit status and a message that says how to resume."""
+    workdir = tmp_path / "term"
+    cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
+           str(workdir), "--steps", "100000", "--no-progress"]
+    proc = subprocess.Popen(cmd, env=dict(os.environ, JAX_PLATFORMS="cpu"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    metrics, deadline = workdir / "metrics.jsonl", time.monotonic() + 300
+    while not (metrics.exists() and "loss_generator" in metrics.read_text()):
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()[-3000:]
+        time.sleep(0.2)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 1, err[-3000:]
+    assert "training interrupted" in err and "rerun the same command to resume" in err
+    assert any(p.name.isdigit() for p in (workdir / "checkpoints").iterdir())
 
 
 def test_another_config_in_the_same_workdir_is_refused(shards, ci_run):

@@ -64,6 +64,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 import time
 from pathlib import Path
 
@@ -557,35 +558,45 @@ def train(
     with tqdm(total=max(0, end - start_step), disable=not progress or pid != 0, unit="step", desc="training",
               dynamic_ncols=True) as bar:
         batches = prefetched_batches(train_data, start_step, end, data_workers, networks=cfg.networks)
-        for step, (gen, disc) in zip(range(start_step, end), batches):
-            gen = _device_batch(gen, _GEN_KEYS, sharded)
-            disc = _device_batch(disc, _DISC_KEYS, sharded)
-            if step_fn is None:  # compiled ahead of time, so its cost is reported apart
-                t0 = time.perf_counter()
-                step_fn = jax.jit(train_step, static_argnums=0, donate_argnums=1).lower(
-                    _step_config(cfg), state, gen, disc).compile()
-                compile_seconds = time.perf_counter() - t0
-                window_start = time.perf_counter()
-            state, metrics = step_fn(state, gen, disc)
-            window_steps += 1
-            done = step + 1
-            if done % cfg.log_every == 0 or done == end:
-                metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
-                if not all(math.isfinite(v) for v in metrics.values()):
-                    raise FloatingPointError(f"non-finite metrics at step {done}: {metrics}")
-                elapsed = time.perf_counter() - window_start
-                last = {"step": done, **metrics, "steps_per_second": window_steps / max(elapsed, 1e-9)}
-                log(last)
-                bar.set_postfix({name: f"{metrics[key]:.3f}" for name, key in (
-                    ("loss_g", "loss_generator"), ("loss_d", "loss_discriminator")) if key in metrics})
-                window_start, window_steps = time.perf_counter(), 0
-            if has_test and ((cfg.eval_every and done % cfg.eval_every == 0) or done == cfg.steps):
-                t0 = time.perf_counter()
-                log({"step": done, **evaluate(cfg, state, test_data, done, generate_fn, score_fn)})
-                eval_seconds += time.perf_counter() - t0
-            if done % cfg.checkpoint_every == 0 or done == end:
-                manager.save(done, args=ocp.args.StandardSave(state), force=done == end)
-            bar.update(1)
+        try:
+            for step, (gen, disc) in zip(range(start_step, end), batches):
+                gen = _device_batch(gen, _GEN_KEYS, sharded)
+                disc = _device_batch(disc, _DISC_KEYS, sharded)
+                if step_fn is None:  # compiled ahead of time, so its cost is reported apart
+                    t0 = time.perf_counter()
+                    step_fn = jax.jit(train_step, static_argnums=0, donate_argnums=1).lower(
+                        _step_config(cfg), state, gen, disc).compile()
+                    compile_seconds = time.perf_counter() - t0
+                    window_start = time.perf_counter()
+                state, metrics = step_fn(state, gen, disc)
+                window_steps += 1
+                done = step + 1
+                if done % cfg.log_every == 0 or done == end:
+                    metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+                    if not all(math.isfinite(v) for v in metrics.values()):
+                        raise FloatingPointError(f"non-finite metrics at step {done}: {metrics}")
+                    elapsed = time.perf_counter() - window_start
+                    last = {"step": done, **metrics, "steps_per_second": window_steps / max(elapsed, 1e-9)}
+                    log(last)
+                    bar.set_postfix({name: f"{metrics[key]:.3f}" for name, key in (
+                        ("loss_g", "loss_generator"), ("loss_d", "loss_discriminator")) if key in metrics})
+                    window_start, window_steps = time.perf_counter(), 0
+                if has_test and ((cfg.eval_every and done % cfg.eval_every == 0) or done == cfg.steps):
+                    t0 = time.perf_counter()
+                    log({"step": done, **evaluate(cfg, state, test_data, done, generate_fn, score_fn)})
+                    eval_seconds += time.perf_counter() - t0
+                if done % cfg.checkpoint_every == 0 or done == end:
+                    manager.save(done, args=ocp.args.StandardSave(state), force=done == end)
+                bar.update(1)
+        except KeyboardInterrupt:
+            # Ctrl-C (or SIGTERM through the CLI) between two steps keeps the steps done so far, so
+            # a CPU run that checkpoints every 2,000 steps does not lose them; a multi-process save
+            # is collective and the other processes are not stopping, so only a lone process saves
+            if jax.process_count() == 1:
+                _save_on_interrupt(manager, state)
+            if writer is not None:
+                writer.close()
+            raise
     manager.wait_until_finished()
     manager.close()
     if writer is not None:
@@ -609,6 +620,24 @@ def train(
         "device": str(jax.devices()[0].device_kind),
         "last_metrics": last,
     }
+
+
+def _save_on_interrupt(manager, state: TrainState) -> None:
+    """Checkpoint `state` at its own step unless that step is already saved. An interrupt that lands
+    while the step function holds the donated state leaves nothing to save; then the last periodic
+    checkpoint stands."""
+    import orbax.checkpoint as ocp
+
+    try:
+        step = int(jax.device_get(state.step))
+    except RuntimeError:  # the donated buffers of a step that was interrupted mid-call
+        print("training interrupted mid-step: resuming from the last checkpoint", file=sys.stderr)
+        return
+    if step > 0 and step not in manager.all_steps():
+        manager.save(step, args=ocp.args.StandardSave(state), force=True)
+    manager.wait_until_finished()
+    manager.close()
+    print(f"training interrupted: checkpoint at step {step} in {manager.directory}", file=sys.stderr)
 
 
 def _restore_into(manager, step: int, abstract: TrainState) -> TrainState:
