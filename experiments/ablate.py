@@ -52,9 +52,9 @@ def _procedural_names(n: int) -> list[str]:
 
 
 def _is_procedural(name: str) -> bool:
-    import procgrip
+    from experiments.label import procedural_name
 
-    return re.fullmatch(rf"(?:{'|'.join(procgrip.family_names())})_\d{{4}}", name) is not None
+    return procedural_name(name) is not None
 
 
 def resolve_subset(spec: str, available) -> tuple[str, ...] | None:

@@ -95,6 +95,7 @@ import numpy as np
 import mjx_label
 import procgrip
 from experiments.gripper_coverage import family_counts
+from experiments.label import procedural_name
 from gxjax._src import metrics
 from gxjax._src.sample import MIN_SEPARATION, OBJECT_MARGIN
 from gxjax._src.sample import _check_separation as check_separation
@@ -123,7 +124,7 @@ def parse_grippers(spec: str) -> list:
         raise ValueError("--grippers is empty")
     grippers = []
     for item in items:
-        named = _procedural_name(item)
+        named = procedural_name(item)
         if named is not None:
             grippers.append(procgrip.generate(*named))
             continue
@@ -139,14 +140,6 @@ def parse_grippers(spec: str) -> list:
         # the mix and the family-major order of make_grippers, seeds shifted off the training ones
         grippers += [procgrip.generate(f, offset + s) for f, k in family_counts(n).items() for s in range(k)]
     return grippers
-
-
-def _procedural_name(item: str) -> tuple[str, int] | None:
-    """(family, seed) of a procedural gripper's name `{family}_{seed:04d}`, else None."""
-    family, _, seed = item.rpartition("_")
-    if family in procgrip.family_names() and seed.isdigit():
-        return family, int(seed)
-    return None
 
 
 def test_objects(m: int, source: str = "procedural", skip: int = 0) -> list:

@@ -35,6 +35,15 @@ def procedural_mix(n: int) -> list[tuple[str, int]]:
     return [(family, seed) for family, k in family_counts(n).items() for seed in range(k)]
 
 
+def procedural_name(name: str) -> tuple[str, int] | None:
+    """(family, seed) of a procedural gripper's name as `procgrip.generate` writes it,
+    `{family}_{seed:04d}` ("revolute_3f_0026"); None for any other name."""
+    family, _, seed = name.rpartition("_")
+    if family in procgrip.family_names() and seed.isdigit() and f"{int(seed):04d}" == seed:
+        return family, int(seed)
+    return None
+
+
 def make_grippers(n: int) -> list:
     """N procedural grippers in the 40/40/20 mix, seeds 0.. per family, family-major."""
     return [procgrip.generate(family, seed) for family, seed in procedural_mix(n)]

@@ -107,7 +107,7 @@ def test_test_set_and_fixed_order():
     assert [g.name for g in named] == ["revolute_3f_0026"]
     assert named[0].family == "revolute_3f" and named[0].seed == 26
     assert np.allclose(named[0].open_box, procgrip.generate("revolute_3f", 26).open_box)
-    for bad in ("", "procedural:25", "procedural:-1:2", "revolute_3f_00x6"):
+    for bad in ("", "procedural:25", "procedural:-1:2", "revolute_3f_00x6", "revolute_3f_26"):
         with pytest.raises(ValueError):
             evaluate.parse_grippers(bad)
     assert all(mjx_label.split_of(o) == "test" for o in evaluate.test_objects(3))
