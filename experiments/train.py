@@ -10,8 +10,8 @@
       --networks discriminator --init-fresh discriminator --disc-local-bins 8   # a new discriminator
 
 Rerunning the same command resumes from the last checkpoint in --workdir, with the same data order
-(a fine-tune run resumes from its own checkpoint, not from --init-from again). Ctrl-C or SIGTERM
-stops a one-process run after a checkpoint of its last finished step, so nothing done is lost.
+(a fine-tune run resumes from its own checkpoint, not from --init-from again). Ctrl-C stops a
+one-process run after a checkpoint of its last finished step, so nothing done is lost.
 The summary (steps/s, compile time apart, kappa, last metrics) is printed and written to
 <workdir>/summary.json; per-step metrics are in <workdir>/metrics.jsonl and <workdir>/tb.
 """
@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import signal
 from pathlib import Path
 from typing import Literal
 
@@ -127,10 +126,6 @@ def config_of(args: Args):
     return dataclasses.replace(cfg, **overrides)
 
 
-def _interrupt(signum, frame):
-    raise KeyboardInterrupt
-
-
 def main(argv: list[str] | None = None) -> dict:
     args = tyro.cli(Args, args=argv)
     import jax
@@ -145,8 +140,6 @@ def main(argv: list[str] | None = None) -> dict:
     from gxjax._src.train import train
 
     cfg = config_of(args)
-    # a job scheduler's SIGTERM takes the Ctrl-C path: `train` checkpoints the last finished step
-    previous = signal.signal(signal.SIGTERM, _interrupt)
     try:
         summary = train(cfg, args.data, args.workdir, onpolicy_dirs=args.onpolicy, stop_at=args.stop_at,
                         progress=not args.no_progress, init_from=args.init_from,
@@ -154,8 +147,6 @@ def main(argv: list[str] | None = None) -> dict:
                         data_workers=args.data_workers)
     except KeyboardInterrupt:
         raise SystemExit(f"interrupted; rerun the same command to resume in {args.workdir}") from None
-    finally:
-        signal.signal(signal.SIGTERM, previous)
     summary["preset"] = args.preset
     if jax.process_index() == 0:
         (args.workdir / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")

@@ -6,11 +6,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
-import time
 
 import jax
 import numpy as np
@@ -113,25 +111,6 @@ def test_interrupted_run_checkpoints_its_last_step_and_resumes_to_the_same_param
     for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
                     jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
-
-
-def test_cli_stops_on_sigterm_through_the_interrupt_checkpoint(shards, ci_run, tmp_path):
-    """A scheduler's SIGTERM ends `experiments.train` through the same path as Ctrl-C (its
-    checkpoint is checked above), with an exit status and a message that says how to resume."""
-    workdir = tmp_path / "term"
-    cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
-           str(workdir), "--steps", "100000", "--no-progress"]
-    proc = subprocess.Popen(cmd, env=dict(os.environ, JAX_PLATFORMS="cpu"), stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
-    metrics, deadline = workdir / "metrics.jsonl", time.monotonic() + 300
-    while not (metrics.exists() and "loss_generator" in metrics.read_text()):
-        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()[-3000:]
-        time.sleep(0.2)
-    proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=120)
-    assert proc.returncode == 1, err[-3000:]
-    assert "training interrupted" in err and "rerun the same command to resume" in err
-    assert any(p.name.isdigit() for p in (workdir / "checkpoints").iterdir())
 
 
 def test_another_config_in_the_same_workdir_is_refused(shards, ci_run):

@@ -589,7 +589,7 @@ def train(
                     manager.save(done, args=ocp.args.StandardSave(state), force=done == end)
                 bar.update(1)
         except KeyboardInterrupt:
-            # Ctrl-C (or SIGTERM through the CLI) between two steps keeps the steps done so far, so
+            # Ctrl-C between two steps keeps the steps done so far, so
             # a CPU run that checkpoints every 2,000 steps does not lose them; a multi-process save
             # is collective and the other processes are not stopping, so only a lone process saves
             if jax.process_count() == 1:
@@ -629,15 +629,17 @@ def _save_on_interrupt(manager, state: TrainState) -> None:
     import orbax.checkpoint as ocp
 
     try:
-        step = int(jax.device_get(state.step))
-    except RuntimeError:  # the donated buffers of a step that was interrupted mid-call
-        print("training interrupted mid-step: resuming from the last checkpoint", file=sys.stderr)
-        return
-    if step > 0 and step not in manager.all_steps():
-        manager.save(step, args=ocp.args.StandardSave(state), force=True)
-    manager.wait_until_finished()
-    manager.close()
-    print(f"training interrupted: checkpoint at step {step} in {manager.directory}", file=sys.stderr)
+        try:
+            step = int(jax.device_get(state.step))
+        except RuntimeError:  # the donated buffers of a step that was interrupted mid-call
+            print("training interrupted mid-step: resuming from the last checkpoint", file=sys.stderr)
+            return
+        if step > 0 and step not in manager.all_steps():
+            manager.save(step, args=ocp.args.StandardSave(state), force=True)
+        print(f"training interrupted: checkpoint at step {step} in {manager.directory}", file=sys.stderr)
+    finally:  # an open manager's writer thread would keep the interpreter from exiting
+        manager.wait_until_finished()
+        manager.close()
 
 
 def _restore_into(manager, step: int, abstract: TrainState) -> TrainState:
