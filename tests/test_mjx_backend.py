@@ -1,37 +1,34 @@
 """The MJX backend: fixed-topology convex pieces, sanity cases, agreement with C, one compile per
 gripper across objects and runs, and sharding over (fake) devices.
 
-All MJX tests share one compiled rollout (same gripper, protocol, batch size and a one-piece
-template), so the suite pays one compile on XLA CPU; the sharding test pays one more in a
-subprocess with two fake CPU devices.
+Every MJX rollout runs in one subprocess with two fake CPU devices (`mjx_scenarios.py`), so the
+suite pays one XLA CPU compile of the rollout (about a minute) and every check runs on the sharded
+path; one device is its degenerate case (a 1-slot-per-call mesh of one). The C references run here.
 """
 
 from __future__ import annotations
 
-import json
 import os
+import pickle
 import subprocess
 import sys
-import textwrap
+from pathlib import Path
 
+import mjx_scenarios
 import numpy as np
 import pytest
+from mjx_scenarios import MJX, SHORT
 
 import mjx_label
 import procgrip
-from mjx_label import Protocol, label_grasps
+from mjx_label import label_grasps
 from mjx_label._src import mjx_backend
 from mjx_label._src.convex import convex_template, template_sizes
-
-BOX = (0.05, 0.04, 0.04)
-# a short protocol (1.4 s): same phases, fewer steps, so XLA CPU runs it in seconds
-SHORT = Protocol(close_time=0.6, close_ramp=0.3, tug_duration=0.1, shake_duration=0.3)
-MJX = {"backend": "mjx", "protocol": SHORT, "batch_size": 8, "max_pieces": 1}
 
 
 @pytest.fixture(scope="module")
 def gripper():
-    return procgrip.generate("parallel_2f", 1)
+    return mjx_scenarios.gripper()
 
 
 # ---- fixed-topology convex pieces ---------------------------------------------------------------
@@ -76,16 +73,26 @@ def test_convex_template_rejects_bad_pieces():
         convex_template(flat, 32)
 
 
-# ---- sanity cases on the MJX backend; one compile for all objects -------------------------------
+# ---- the MJX rollouts, on two fake devices ------------------------------------------------------
 @pytest.fixture(scope="module")
-def compiled(gripper, box_factory, centred):
-    """Label the centred box once (compiles); returns the compile count after it."""
-    labels = label_grasps(gripper, box_factory(BOX), centred, **MJX)
-    return mjx_backend.compile_count(), labels
+def mjx(tmp_path_factory):
+    """The results of `mjx_scenarios.main` (one compile on two fake CPU devices) and its folder."""
+    out = tmp_path_factory.mktemp("mjx")
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    run = subprocess.run([sys.executable, mjx_scenarios.__file__, str(out)], env=env, capture_output=True,
+                         text=True, timeout=900, check=False)
+    assert run.returncode == 0, run.stderr[-3000:]
+    return pickle.loads((out / "results.pkl").read_bytes()), out
 
 
-def test_centred_box_is_held(compiled):
-    _, labels = compiled
+def test_batches_shard_over_two_devices(mjx):
+    res, _ = mjx
+    # 8 grasps a call stay 8 on two devices (2 slots of 4), not rounded up to 16
+    assert res["devices"] == 2 and res["batch"] == 8 and res["slots"] == 2 and res["group"] == 4
+
+
+def test_centred_box_is_held(mjx):
+    labels = mjx[0]["centred"]
     assert labels.backend == "mjx"
     assert labels.success.tolist() == [True]
     assert np.all(labels.contacts_per_side > 0)
@@ -93,48 +100,38 @@ def test_centred_box_is_held(compiled):
     assert labels.time_held[0] == pytest.approx(SHORT.duration - SHORT.close_time)
 
 
-def test_sanity_cases_and_no_recompilation_across_objects(gripper, box_factory, compiled, centred):
-    count, _ = compiled
-    far = np.eye(4)
-    far[:3, 3] = (0.0, 0.0, 0.5)
-    air = label_grasps(gripper, box_factory(BOX), far[None], **MJX)
+def test_sanity_cases_and_no_recompilation_across_objects(mjx):
+    res, _ = mjx
+    air, wide, heavy, sphere = (res[k] for k in ("air", "wide", "heavy", "sphere"))
     assert air.success.tolist() == [False] and np.all(air.contacts_per_side == 0)
-
-    wide = box_factory((gripper.stroke + 0.02, 0.04, 0.04), name="wide")
-    w = label_grasps(gripper, wide, centred, **MJX)
-    assert w.success.tolist() == [False]
-    assert w.initial_collision[0] or np.any(w.contacts_per_side == 0)
-
-    heavy = box_factory(BOX, density=150.0 * 2000, name="heavy")
-    h = label_grasps(gripper, heavy, centred, **MJX)
-    assert h.success.tolist() == [False]
-    assert h.slip_translation[0] > SHORT.max_slip_translation
-
-    sphere = mjx_label.load_object("procedural", 2)  # a different shape, mass and piece
-    s = label_grasps(gripper, sphere, mjx_label.sample_candidates(gripper, sphere, 12, 0), **MJX)
-    assert len(s) == 12
-    # four more objects of other shapes, sizes and masses: still the one compile
-    assert mjx_backend.compile_count() == count
+    assert wide.success.tolist() == [False]
+    assert wide.initial_collision[0] or np.any(wide.contacts_per_side == 0)
+    assert heavy.success.tolist() == [False]
+    assert heavy.slip_translation[0] > SHORT.max_slip_translation
+    assert len(sphere) == 12
+    # four more objects of other shapes, sizes and masses, a mixed call and a label run: still the
+    # one compile
+    assert res["compiles_at_end"] == res["compiles_after_first"] == 1
 
 
-def test_rollout_matmuls_run_at_full_float32(gripper, compiled):
+def test_rollout_matmuls_run_at_full_float32(mjx):
     """XLA's GPU default would round these dots to TF32 (BUILD_NOTES: 9x more diverged rollouts).
     A few of MJX's collision dots ask for "high" (3-pass bf16, about float32) themselves; none may
     be left at the default."""
-    lab = mjx_backend.labeller(gripper, SHORT, 8, 1)
-    dots = [line for line in lab._compiled.as_text().splitlines() if " dot(" in line]
+    dots = mjx[0]["dots"]
     highest = [line for line in dots if "operand_precision={highest,highest}" in line]
     assert dots and all("operand_precision={high" in line for line in dots)
     assert len(highest) > len(dots) / 2
 
 
-def test_mjx_agrees_with_c(gripper, compiled):
-    """The same grasps on both backends; the agreement at scale is measured by bench_label."""
+def test_mjx_agrees_with_c(gripper, mjx):
+    """The same grasps on both backends (the box's and the capsule's in one MJX batch); the agreement
+    at scale is measured by bench_label."""
+    res, _ = mjx
     agree = total = 0
-    for index in (0, 3):  # box, capsule
-        obj = mjx_label.load_object("procedural", index)
-        cands = mjx_label.sample_candidates(gripper, obj, 24, 1)
-        m = label_grasps(gripper, obj, cands, **MJX)
+    for index, m, poses in zip(mjx_scenarios.AGREEMENT_OBJECTS, res["agreement"], res["agreement_poses"], strict=True):
+        obj, cands = mjx_scenarios.agreement_candidates(gripper, index)
+        np.testing.assert_array_equal(cands.poses, poses)  # the subprocess labelled these grasps
         c = label_grasps(gripper, obj, cands, backend="c", protocol=SHORT)
         assert np.array_equal(m.initial_collision, c.initial_collision)
         sim = m.simulated
@@ -154,11 +151,13 @@ def test_mjx_agrees_with_c(gripper, compiled):
     assert agree / total >= 0.8, f"MJX and C agree on {agree}/{total}"
 
 
-def test_objects_with_more_pieces_than_the_template_are_refused(gripper, compiled, centred):
+def test_objects_with_more_pieces_than_the_template_are_refused(gripper, centred):
     mug = mjx_label.load_object("procedural", 8)
     assert int(np.sum(mug.piece_mask)) > 1
+    before = mjx_backend.compile_count()
     with pytest.raises(ValueError, match="max_pieces"):
         label_grasps(gripper, mug, centred, **MJX)
+    assert mjx_backend.compile_count() == before  # refused before compiling anything
 
 
 def test_object_fields_for_a_hand_whose_first_meshes_are_visual():
@@ -176,73 +175,10 @@ def test_object_fields_for_a_hand_whose_first_meshes_are_visual():
     assert type(piece) is type(template.model._impl.mesh_convex[int(template.object_meshes[0])])
 
 
-def test_label_run_on_mjx_compiles_once_per_gripper(tmp_path, gripper, compiled):
-    objects = [mjx_label.load_object("procedural", i) for i in (0, 2, 3)]
-    summary = mjx_label.label_run(
-        tmp_path / "run", [gripper], objects, 8, seed=0, backend="mjx", objects_per_shard=1,
-        protocol=SHORT, progress=False, batch_size=8, max_pieces=1,
-    )
-    assert summary["backend"] == "mjx" and summary["shards"]["labelled"] == 3
-    assert summary["compiles"] == 0  # the labeller compiled by the fixture is reused
-    shard = mjx_label.read_shard(next((tmp_path / "run").glob("g0000_*_o00001-00002.npz")))
+def test_label_run_on_mjx_compiles_once_per_gripper(mjx):
+    res, out = mjx
+    summary = res["run"]
+    assert summary["backend"] == "mjx" and summary["shards"]["labelled"] == len(mjx_scenarios.RUN_OBJECTS)
+    assert summary["compiles"] == 0  # the labeller compiled by the first call is reused
+    shard = mjx_label.read_shard(next(Path(out / "run").glob("g0000_*_o00001-00002.npz")))
     assert shard["meta"]["backend"] == "mjx" and len(shard["success"]) == 8
-
-
-# ---- sharding over devices ---------------------------------------------------------------------
-SHARDED = textwrap.dedent(
-    """
-    import json, sys
-    import jax
-    import numpy as np
-    import mjx_label, procgrip
-    from mjx_label import Protocol, label_grasps
-    from mjx_label._src import mjx_backend
-    assert jax.local_device_count() == 2, jax.devices()
-    g = procgrip.generate("parallel_2f", 1)
-    obj = mjx_label.load_object("procedural", 2)
-    poses = np.load(sys.argv[1])
-    p = Protocol(close_time=0.6, close_ramp=0.3, tug_duration=0.1, shake_duration=0.3)
-    lab = mjx_backend.labeller(g, p, 8, 1)
-    labels = label_grasps(g, obj, poses, backend="mjx", protocol=p, batch_size=8, max_pieces=1,
-                          collides=np.zeros(len(poses), bool))
-    # two objects in one call: two slots of 8 (one per device), each padded
-    box = mjx_label.load_object("procedural", 0)
-    box_poses = np.load(sys.argv[2])
-    mixed = mjx_label.label_batch(g, [obj, box], [poses, box_poses], "mjx", p, batch_size=8, max_pieces=1,
-                                  collides=[np.zeros(len(poses), bool), np.zeros(len(box_poses), bool)])
-    print(json.dumps({"success": labels.success.tolist(), "slip": labels.slip_translation.tolist(),
-                      "mixed_success": [m.success.tolist() for m in mixed],
-                      "mixed_slip": [m.slip_translation.tolist() for m in mixed],
-                      "batch": lab.batch_size, "slots": lab.slots, "devices": len(lab.mesh.devices.ravel())}))
-    """
-)
-
-
-def test_batches_shard_over_fake_cpu_devices(tmp_path, gripper, compiled):
-    obj = mjx_label.load_object("procedural", 2)
-    cands = mjx_label.sample_candidates(gripper, obj, 24, 3)
-    poses = cands.poses[~cands.collides][:6]
-    box = mjx_label.load_object("procedural", 0)
-    box_cands = mjx_label.sample_candidates(gripper, box, 24, 4)
-    box_poses = box_cands.poses[~box_cands.collides][:5]
-    np.save(tmp_path / "poses.npy", poses)
-    np.save(tmp_path / "box_poses.npy", box_poses)
-    (tmp_path / "sharded.py").write_text(SHARDED)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
-    out = subprocess.run(
-        [sys.executable, str(tmp_path / "sharded.py"), str(tmp_path / "poses.npy"), str(tmp_path / "box_poses.npy")],
-        env=env, capture_output=True, text=True, timeout=600, check=False,
-    )
-    assert out.returncode == 0, out.stderr[-3000:]
-    result = json.loads(out.stdout.strip().splitlines()[-1])
-    assert result["devices"] == 2 and result["batch"] == 16 and result["slots"] == 2
-    one = label_grasps(gripper, obj, poses, collides=np.zeros(len(poses), bool), **MJX)
-    assert result["success"] == one.success.tolist()
-    # the partitioned program may order float32 sums differently; a sphere between flat pads
-    # amplifies that to ~0.1 mm of slip (gx-4), far below the 2 cm bound: the labels must agree
-    assert np.allclose(result["slip"], one.slip_translation, atol=1e-3)
-    # two objects packed into one call come back to their own rows, as labelled one at a time here
-    alone = label_grasps(gripper, box, box_poses, collides=np.zeros(len(box_poses), bool), **MJX)
-    for got, slip, want in zip(result["mixed_success"], result["mixed_slip"], (one, alone)):
-        assert got == want.success.tolist()
-        assert np.allclose(slip, want.slip_translation, atol=1e-3)

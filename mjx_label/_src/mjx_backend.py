@@ -98,11 +98,12 @@ def default_batch_size() -> int:
     return 8192 if _on_accelerator() else 64
 
 
-def default_group_size(batch_size: int) -> int:
+def default_group_size(batch_size: int, devices: int = 1) -> int:
     """G, grasps per slot (one object, one shared model): 64 on accelerators, 8 on CPU, at most
-    the batch. Larger G shares the model more widely; smaller G pads less (an object's last slot
-    is padded up to G)."""
-    return max(1, min(64 if _on_accelerator() else 8, int(batch_size)))
+    the batch's share of one of `devices` (so the batch is not rounded up past what was asked: 8
+    grasps on 2 devices are 2 slots of 4, not 2 of 8). Larger G shares the model more widely;
+    smaller G pads less (an object's last slot is padded up to G)."""
+    return max(1, min(64 if _on_accelerator() else 8, int(batch_size) // max(1, int(devices))))
 
 
 # ---- the per-gripper template -------------------------------------------------------------------
@@ -401,7 +402,7 @@ class Labeller:
         self.template = template_model(gripper, self.protocol, options, max_pieces)
         ndev = jax.local_device_count()
         b = int(batch_size or default_batch_size())
-        self.group_size = int(group_size or default_group_size(b))
+        self.group_size = int(group_size or default_group_size(b, ndev))
         per_call = self.group_size * ndev
         self.batch_size = -(-b // per_call) * per_call
         self.slots = self.batch_size // self.group_size
