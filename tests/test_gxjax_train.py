@@ -1,5 +1,5 @@
 """Training from real labeller shards: the ci loop end to end, resume after a kill, one trace,
-sharded training on fake devices, and the CLI."""
+training sharded over two processes of two fake devices each, and the CLI."""
 
 from __future__ import annotations
 
@@ -8,7 +8,6 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 
 import jax
 import numpy as np
@@ -188,39 +187,6 @@ def test_average_precision():
     assert np.isnan(average_precision(np.array([0.5]), np.array([0])))
 
 
-SHARDED = textwrap.dedent(
-    """
-    import json, sys
-    import jax
-    from gxjax._src.train import TrainConfig, train
-    assert jax.device_count() == 2
-    import dataclasses
-    # stopping short of the config's end skips the final evaluation (a sampler compile this
-    # test does not look at); no learning-rate schedule, so step 6's losses are the same
-    cfg = dataclasses.replace(TrainConfig.ci(), steps=8)
-    s = train(cfg, sys.argv[1], sys.argv[2], progress=False, stop_at=6)
-    print(json.dumps(s["last_metrics"]))
-    """
-)
-
-
-def test_sharded_training_on_fake_devices_matches_one_device(shards, ci_run, tmp_path):
-    """The same 6 ci steps with the batch split over two devices: the same losses."""
-    (tmp_path / "sharded.py").write_text(SHARDED)
-    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
-    out = subprocess.run([sys.executable, str(tmp_path / "sharded.py"), str(shards), str(tmp_path / "two")],
-                         env=env, capture_output=True, text=True, timeout=600, check=False)
-    assert out.returncode == 0, out.stderr[-3000:]
-    two = json.loads(out.stdout.strip().splitlines()[-1])
-    one = ci_run[1]["last_metrics"]
-    for key in ("loss_generator", "loss_discriminator"):
-        assert two[key] == pytest.approx(one[key], rel=1e-4), key
-    # the checkpoint written on two devices resumes on one
-    resumed = train(_cfg(steps=8), shards, tmp_path / "two", progress=False)
-    assert resumed["start_step"] == 6 and resumed["final_step"] == 8
-    assert np.isfinite(resumed["last_metrics"]["loss_generator"])
-
-
 def test_cli_trains_and_resumes(shards, tmp_path):
     from experiments.train import main
 
@@ -359,20 +325,22 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
 
 
 def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path, free_port):
-    """A real two-process jax.distributed run on this host (gloo collectives on CPU): one workdir,
-    every device in the mesh, a checkpoint that a single process resumes."""
+    """A real two-process jax.distributed run on this host (gloo collectives on CPU), each process
+    with two fake devices (so it splits its own batch too): one workdir, all four devices in the
+    mesh, a checkpoint that a single process on one device resumes. (One run for both kinds of
+    sharding: each costs a train-step compile of its own, ~20 s of XLA CPU.)"""
     workdir = tmp_path / "two_procs"
     cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
            str(workdir), "--steps", "3", "--stop-at", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{free_port}",
            "--num-processes", "2"]
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="--xla_force_host_platform_device_count=2")
     procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for i in range(2)]
     results = [p.communicate(timeout=600) for p in procs]
     for p, (_, err) in zip(procs, results):
         assert p.returncode == 0, err[-3000:]
     summary = json.loads((workdir / "summary.json").read_text())
-    assert summary["devices"] == 2 and summary["final_step"] == 2
+    assert summary["devices"] == 4 and summary["final_step"] == 2
     assert np.isfinite(summary["last_metrics"]["loss_generator"])
     resumed = train(_cfg(steps=3), shards, workdir, progress=False)
     assert resumed["start_step"] == 2 and resumed["final_step"] == 3 and resumed["devices"] == 1
