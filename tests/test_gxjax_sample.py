@@ -29,6 +29,8 @@ def _box_cloud(n=400, seed=0, offset=(0.0, 0.0, 0.0)) -> np.ndarray:
 
 
 DESCRIPTOR = np.array([0.08, 0.02, 0.02, 0.0, 0.0, 0.1, 0.04, 0.02, 0.02, 0.0, 0.0, 0.1], np.float32)
+# The tests share a few call sizes (16 diffusion samples; 8 kept, or 400: every candidate), since
+# each (size, planner) is an XLA compile of its own (~5 s of the ci model on the CPU).
 
 
 def test_load_reads_the_workdir(model):
@@ -81,25 +83,25 @@ def test_repeated_calls_compile_nothing_whatever_they_keep(model):
     """Once warm, a call compiles nothing, even when the threshold keeps a different number of
     grasps each time (indexing device arrays by a new count would compile a gather per count)."""
     cloud = _box_cloud()
-    first = gxjax.sample(model, cloud, DESCRIPTOR, 3, num_grasps=16, topk=16)
+    first = gxjax.sample(model, cloud, DESCRIPTOR, 3, num_grasps=16, topk=400)
     thresholds = np.quantile(np.asarray(first.scores), [0.1, 0.4, 0.7])
     compiles = []
     jax.monitoring.register_event_duration_secs_listener(
         lambda event, seconds, **_: compiles.append(event) if event.endswith("backend_compile_duration") else None)
-    kept = [len(gxjax.sample(model, cloud, DESCRIPTOR, 3, num_grasps=16, topk=16, threshold=float(t)))
+    kept = [len(gxjax.sample(model, cloud, DESCRIPTOR, 3, num_grasps=16, topk=400, threshold=float(t)))
             for t in thresholds]
     assert len(set(kept)) == 3 and compiles == []
 
 
 def test_planners_and_threshold(model):
     cloud = _box_cloud()
-    obb = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=20, planner="obb")
+    obb = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=16, topk=8, planner="obb")
     assert len(obb) > 0 and np.all(np.asarray(obb.expert) == 1)
-    diff = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=4, planner="diffusion")
+    diff = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=16, topk=8, planner="diffusion")
     assert np.all(np.asarray(diff.expert) == 0)
-    moe = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=400, planner="moe")
+    moe = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=16, topk=400, planner="moe")
     assert set(np.unique(np.asarray(moe.expert))) <= {0, 1} and len(moe) >= len(diff)
-    none = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=4, topk=4, threshold=1.01)
+    none = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=16, topk=8, threshold=1.01)
     assert len(none) == 0
 
 
@@ -108,11 +110,11 @@ def test_spread_keeps_the_greedy_spread_of_all_candidates(model):
     better kept one, refilled by the best skipped) of every candidate the experts proposed; 0 is
     the plain top-k, and the separation is data: no compile per value."""
     cloud, key = _box_cloud(), jax.random.key(2)
-    every = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=4, topk=400, min_separation=0.0)
-    plain = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=4, topk=8, min_separation=0.0)
+    every = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400, min_separation=0.0)
+    plain = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, min_separation=0.0)
     np.testing.assert_allclose(np.asarray(plain.poses), np.asarray(every.poses)[:8], atol=1e-6)
     before = sample_mod._core._cache_size()
-    spread = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=4, topk=8, min_separation=0.03)
+    spread = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, min_separation=0.03)
     assert sample_mod._core._cache_size() == before
     want = gxjax.spread_top_k(every.poses, every.scores, 8, 0.03)
     np.testing.assert_allclose(np.asarray(spread.poses), np.asarray(every.poses)[want], atol=1e-6)
@@ -149,17 +151,17 @@ def test_scene_filter_drops_grasps_inside_clutter(model):
 
     gripper = procgrip.generate("parallel_2f", 1)
     cloud = _box_cloud()
-    free = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", object_collision=False)
+    free = gxjax.sample(model, cloud, gripper, 3, num_grasps=16, topk=8, planner="diffusion", object_collision=False)
     assert free.opening.shape == (8, len(gripper.joints))
     far = np.random.default_rng(0).uniform(-0.05, 0.05, (500, 3)) + [5.0, 5.0, 5.0]
-    kept = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=far,
+    kept = gxjax.sample(model, cloud, gripper, 3, num_grasps=16, topk=8, planner="diffusion", scene_points=far,
                         object_collision=False)
     assert len(kept) == 8
     # a dense shell of clutter all around the object: no gripper fits
     g = np.linspace(-0.4, 0.4, 25)
     grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), -1).reshape(-1, 3)
     shell = grid[np.abs(grid).max(axis=1) > 0.06]
-    boxed = gxjax.sample(model, cloud, gripper, 3, num_grasps=8, topk=8, planner="diffusion", scene_points=shell,
+    boxed = gxjax.sample(model, cloud, gripper, 3, num_grasps=16, topk=8, planner="diffusion", scene_points=shell,
                          object_collision=False)
     assert len(boxed) == 0
     with pytest.raises(ValueError, match="gripper_points"):
@@ -172,10 +174,10 @@ def test_batched_sampling_matches_single_calls(model):
     clouds = [_box_cloud(seed=1), _box_cloud(n=250, seed=2, offset=(0.1, 0.0, 0.0))]
     grippers = [DESCRIPTOR, procgrip.generate("revolute_2f", 0)]
     key = jax.random.key(9)
-    batch = gxjax.sample_batch(model, clouds, grippers, key, num_grasps=8, topk=6)
+    batch = gxjax.sample_batch(model, clouds, grippers, key, num_grasps=16, topk=8)
     assert len(batch) == 2
     for i, (c, g) in enumerate(zip(clouds, grippers)):
-        one = gxjax.sample(model, c, g, jax.random.fold_in(key, i), num_grasps=8, topk=6)
+        one = gxjax.sample(model, c, g, jax.random.fold_in(key, i), num_grasps=16, topk=8)
         np.testing.assert_allclose(np.asarray(batch[i].poses), np.asarray(one.poses), atol=1e-4)
         np.testing.assert_allclose(np.asarray(batch[i].scores), np.asarray(one.scores), atol=1e-5)
         assert batch[i].opening.shape == one.opening.shape
@@ -193,12 +195,12 @@ def test_batched_scene_filter_matches_single_calls(model):
     shell = grid[np.abs(grid).max(axis=1) > 0.06]  # clutter all around the first object only
     far = np.random.default_rng(0).uniform(-0.05, 0.05, (500, 3)) + [5.0, 5.0, 5.0]
     key = jax.random.key(4)
-    batch = gxjax.sample_batch(model, clouds, gripper, key, num_grasps=8, topk=8, planner="diffusion",
-                               scene_points=[shell, far], object_collision=False)
+    batch = gxjax.sample_batch(model, clouds, gripper, key, num_grasps=16, topk=8, scene_points=[shell, far],
+                               object_collision=False)
     assert len(batch[0]) == 0 and len(batch[1]) == 8
     for i, scene in enumerate((shell, far)):
-        one = gxjax.sample(model, clouds[i], gripper, jax.random.fold_in(key, i), num_grasps=8, topk=8,
-                           planner="diffusion", scene_points=scene, object_collision=False)
+        one = gxjax.sample(model, clouds[i], gripper, jax.random.fold_in(key, i), num_grasps=16, topk=8,
+                           scene_points=scene, object_collision=False)
         np.testing.assert_allclose(np.asarray(batch[i].poses), np.asarray(one.poses), atol=1e-4)
     with pytest.raises(ValueError, match="scene_points: 3 arrays for 2 pairs"):
         gxjax.sample_batch(model, clouds, gripper, key, scene_points=[far] * 3)
