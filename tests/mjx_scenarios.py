@@ -24,7 +24,7 @@ from mjx_label._src import mjx_backend
 BOX = (0.05, 0.04, 0.04)
 # a short protocol (1.4 s): same phases, fewer steps, so XLA CPU runs it in seconds
 SHORT = Protocol(close_time=0.6, close_ramp=0.3, tug_duration=0.1, shake_duration=0.3)
-BATCH = 8  # grasps per call: 2 slots of 4, one per device
+BATCH = 16  # grasps per call: 2 slots of 8 (one object each), one per device
 MJX = {"backend": "mjx", "protocol": SHORT, "batch_size": BATCH, "max_pieces": 1}
 AGREEMENT_OBJECTS = (0, 3)  # procedural box, capsule
 RUN_OBJECTS = (0, 2)
@@ -64,8 +64,9 @@ def main(out: Path) -> None:
     res["centred"] = label_grasps(g, box(out, BOX), here, **MJX)
     res["compiles_after_first"] = mjx_backend.compile_count()
     lab = mjx_backend.labeller(g, SHORT, BATCH, 1)
-    res["batch"], res["slots"], res["group"] = lab.batch_size, lab.slots, lab.group_size
     res["dots"] = [line for line in lab._compiled.as_text().splitlines() if " dot(" in line]
+    small = mjx_backend.Labeller(g, SHORT, 8, max_pieces=1)  # (built, not compiled)
+    res["small_batch"] = small.batch_size, small.slots, small.group_size
 
     # sanity cases: other shapes, sizes and masses, packed into shared calls (2 slots a call, so the
     # one-slot cases share calls with each other and with the sphere): a row sent back to the wrong

@@ -87,8 +87,9 @@ def mjx(tmp_path_factory):
 
 def test_batches_shard_over_two_devices(mjx):
     res, _ = mjx
-    # 8 grasps a call stay 8 on two devices (2 slots of 4), not rounded up to 16
-    assert res["devices"] == 2 and res["batch"] == 8 and res["slots"] == 2 and res["group"] == 4
+    assert res["devices"] == 2
+    # 8 grasps a call stay 8 on two devices (2 slots of 4, batch, slots, slot size), not rounded up to 16
+    assert res["small_batch"] == (8, 2, 4)
 
 
 def test_centred_box_is_held(mjx):

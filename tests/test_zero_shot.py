@@ -167,21 +167,22 @@ def test_rtg_predictions_are_dtr_predictions_shifted(run, ci_model_dir):
     test_gripper, train_gripper = procgrip.generate("parallel_2f", 28), procgrip.generate("parallel_2f", 0)
     delta = result["rtg_shift"]["parallel_2f_0028"]
     assert delta == pytest.approx(test_gripper.depth - train_gripper.depth)
-    plain = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper)
-    assert "object_margin" not in plain["dtr"][1] and "samples" not in plain["dtr"][1]
+    # (the run's sample count, and all its candidates kept: the sampler the run compiled)
+    samples, everything = evaluate.SAMPLES_PER_KEPT * 8, zero_shot.ALL_CANDIDATES
+    plain = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, samples=samples)
+    assert "object_margin" not in plain["dtr"][1]
     obj = evaluate.test_objects(1)[0]
     cloud = np.asarray(obj.surface_points, np.float64)
-    d, ds, _ = plain["dtr"][0](test_gripper, obj, cloud, 8, evaluate._pair_key(0, 0, 0))
-    r, rs, _ = plain["rtg"][0](test_gripper, obj, cloud, 8, evaluate._pair_key(0, 0, 0))
+    d, ds, _ = plain["dtr"][0](test_gripper, obj, cloud, everything, evaluate._pair_key(0, 0, 0))
+    r, rs, _ = plain["rtg"][0](test_gripper, obj, cloud, everything, evaluate._pair_key(0, 0, 0))
     assert len(d) > 0
     np.testing.assert_allclose(r, zero_shot.rtg_shift(d, delta), atol=1e-12)
     np.testing.assert_array_equal(rs, ds)
     # the spread runs on the test gripper's bases: RTG spreads its own shifted grasps
-    every = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, samples=16)
-    spread = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, samples=16, min_separation=0.05)
-    assert spread["rtg"][1]["min_separation"] == 0.05 and "min_separation" not in every["rtg"][1]
+    spread = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, samples=samples, min_separation=0.05)
+    assert spread["rtg"][1]["min_separation"] == 0.05 and "min_separation" not in plain["rtg"][1]
     for tag in ("dtr", "rtg"):
-        p, ps, _ = every[tag][0](test_gripper, obj, cloud, zero_shot.ALL_CANDIDATES, evaluate._pair_key(0, 0, 0))
+        p, ps, _ = plain[tag][0](test_gripper, obj, cloud, everything, evaluate._pair_key(0, 0, 0))
         q, qs, _ = spread[tag][0](test_gripper, obj, cloud, 8, evaluate._pair_key(0, 0, 0))
         want = gxjax.spread_top_k(p, ps, 8, 0.05)
         np.testing.assert_allclose(q, p[want], atol=1e-12)
