@@ -134,35 +134,19 @@ def test_parameter_average_is_what_a_workdir_samples_with(shards, tmp_path):
         np.testing.assert_array_equal(a, b)
 
 
-def test_a_run_without_average_loads_and_refuses_one_on_resume(shards, tmp_path):
-    """Workdirs from before the average (ema_decay None) still load, with their raw parameters; resuming
-    one with the average on is refused, naming the setting."""
-    import gxjax
-
-    plain = _cfg(steps=2, ema_decay=None)
-    train(plain, shards, tmp_path / "plain", progress=False)
-    state = load_state(tmp_path / "plain", plain)
-    assert state.ema_params is None
-    loaded = gxjax.load(tmp_path / "plain").params
-    for a, b in zip(_leaves(loaded["generator"]), _leaves(state.params["generator"]), strict=True):
-        np.testing.assert_array_equal(a, b)
-    with pytest.raises(ValueError, match="ema_decay"):
-        train(_cfg(steps=4), shards, tmp_path / "plain", progress=False)
-
-
-def test_a_workdir_from_before_the_average_loads_and_resumes(shards, tmp_path):
+def test_a_workdir_from_before_the_average_loads_resumes_and_refuses_the_average(shards, ci_run, tmp_path):
     """The layout older workdirs have on disk (no ema_decay, networks or local-view fields in
-    config.json, no ema_params entry in the checkpoint) loads, and resumes with --ema-decay 0."""
+    config.json, no ema_params entry in the checkpoint) loads with its raw parameters and resumes
+    with --ema-decay 0; resuming it with the average on is refused, naming the setting."""
     import orbax.checkpoint as ocp
 
     import gxjax
 
-    plain = _cfg(steps=2, ema_decay=None)
-    train(plain, shards, tmp_path / "new", progress=False)
-    state = load_state(tmp_path / "new", plain)
+    source, _, _ = ci_run
+    state = load_state(source, _cfg())
     old = tmp_path / "old"
     old.mkdir()
-    record = json.loads((tmp_path / "new" / "config.json").read_text())
+    record = json.loads((source / "config.json").read_text())
     for later in ("ema_decay", "networks"):  # fields added since such runs were recorded
         del record["train"][later]
     for later in ("disc_local_bins", "disc_local_extent", "disc_local_dim"):
@@ -170,15 +154,22 @@ def test_a_workdir_from_before_the_average_loads_and_resumes(shards, tmp_path):
     (old / "config.json").write_text(json.dumps(record))
     manager = ocp.CheckpointManager(old / "checkpoints", options=ocp.CheckpointManagerOptions(create=True))
     fields = {f.name: getattr(state, f.name) for f in dataclasses.fields(state) if f.name != "ema_params"}
-    manager.save(2, args=ocp.args.StandardSave(fields))
+    manager.save(6, args=ocp.args.StandardSave(fields))
     manager.wait_until_finished()
     manager.close()
     loaded = gxjax.load(old)
-    assert loaded.step == 2
+    assert loaded.step == 6
     for a, b in zip(_leaves(loaded.params["generator"]), _leaves(state.params["generator"]), strict=True):
+        np.testing.assert_array_equal(a, b)  # the raw parameters: there is no average
+    plain = _cfg(steps=7, ema_decay=None)
+    resumed = train(plain, shards, old, progress=False)
+    assert resumed["start_step"] == 6 and resumed["final_step"] == 7
+    after = load_state(old, plain)
+    assert after.ema_params is None
+    for a, b in zip(_leaves(gxjax.load(old).params["generator"]), _leaves(after.params["generator"]), strict=True):
         np.testing.assert_array_equal(a, b)
-    resumed = train(_cfg(steps=3, ema_decay=None), shards, old, progress=False)
-    assert resumed["start_step"] == 2 and resumed["final_step"] == 3
+    with pytest.raises(ValueError, match="ema_decay"):
+        train(_cfg(steps=8), shards, old, progress=False)
 
 
 def test_average_precision():
