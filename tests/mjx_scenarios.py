@@ -18,7 +18,7 @@ import numpy as np
 
 import mjx_label
 import procgrip
-from mjx_label import Protocol, label_batch, label_grasps
+from mjx_label import Protocol, label_batch
 from mjx_label._src import mjx_backend
 
 BOX = (0.05, 0.04, 0.04)
@@ -61,21 +61,22 @@ def main(out: Path) -> None:
     res: dict = {"devices": jax.local_device_count()}
     here = centred(g)
 
-    res["centred"] = label_grasps(g, box(out, BOX), here, **MJX)
+    # the first call (it compiles): the centred box, and the same box out of reach
+    far = np.eye(4)
+    far[:3, 3] = (0.0, 0.0, 0.5)
+    plain = box(out, BOX)
+    res["centred"], res["air"] = label_batch(g, [plain, plain], [here, far[None]], **MJX)
     res["compiles_after_first"] = mjx_backend.compile_count()
     lab = mjx_backend.labeller(g, SHORT, BATCH, 1)
     res["dots"] = [line for line in lab._compiled.as_text().splitlines() if " dot(" in line]
     small = mjx_backend.Labeller(g, SHORT, 8, max_pieces=1)  # (built, not compiled)
     res["small_batch"] = small.batch_size, small.slots, small.group_size
 
-    # sanity cases: other shapes, sizes and masses, packed into shared calls (2 slots a call, so the
-    # one-slot cases share calls with each other and with the sphere): a row sent back to the wrong
-    # object would break their verdicts
-    far = np.eye(4)
-    far[:3, 3] = (0.0, 0.0, 0.5)
+    # sanity cases: other shapes, sizes and masses, packed into shared calls (2 slots a call: the
+    # one-slot cases share calls with each other or with the sphere), so a row sent back to the
+    # wrong object would break their verdicts
     sphere = mjx_label.load_object("procedural", 2)
-    cases = {"air": (box(out, BOX), far[None]),
-             "wide": (box(out, (g.stroke + 0.02, 0.04, 0.04), name="wide"), here),
+    cases = {"wide": (box(out, (g.stroke + 0.02, 0.04, 0.04), name="wide"), here),
              "heavy": (box(out, BOX, density=150.0 * 2000, name="heavy"), here),
              "sphere": (sphere, mjx_label.sample_candidates(g, sphere, 12, 0))}
     labels = label_batch(g, [o for o, _ in cases.values()], [p for _, p in cases.values()], **MJX)
@@ -88,7 +89,7 @@ def main(out: Path) -> None:
 
     res["run"] = mjx_label.label_run(
         out / "run", [g], [mjx_label.load_object("procedural", i) for i in RUN_OBJECTS], 8, seed=0, backend="mjx",
-        objects_per_shard=1, protocol=SHORT, progress=False, batch_size=BATCH, max_pieces=1,
+        objects_per_shard=2, protocol=SHORT, progress=False, batch_size=BATCH, max_pieces=1,
     )
     res["compiles_at_end"] = mjx_backend.compile_count()
     (out / "results.pkl").write_bytes(pickle.dumps(res))

@@ -179,7 +179,7 @@ def test_object_fields_for_a_hand_whose_first_meshes_are_visual():
 def test_label_run_on_mjx_compiles_once_per_gripper(mjx):
     res, out = mjx
     summary = res["run"]
-    assert summary["backend"] == "mjx" and summary["shards"]["labelled"] == len(mjx_scenarios.RUN_OBJECTS)
+    assert summary["backend"] == "mjx" and summary["shards"]["labelled"] == 1
     assert summary["compiles"] == 0  # the labeller compiled by the first call is reused
-    shard = mjx_label.read_shard(next(Path(out / "run").glob("g0000_*_o00001-00002.npz")))
-    assert shard["meta"]["backend"] == "mjx" and len(shard["success"]) == 8
+    shard = mjx_label.read_shard(next(Path(out / "run").glob("g0000_*_o00000-00002.npz")))
+    assert shard["meta"]["backend"] == "mjx" and len(shard["success"]) == 8 * len(mjx_scenarios.RUN_OBJECTS)
