@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from pathlib import Path
 from typing import Literal
 
@@ -137,7 +138,7 @@ def main(argv: list[str] | None = None) -> dict:
         raise SystemExit(f"error: {problem}")
     if args.distributed:
         distributed.initialize(args.coordinator, args.num_processes, args.process_id)
-    from gxjax._src.train import train
+    from gxjax._src.train import Stopped, train
 
     cfg = config_of(args)
     try:
@@ -147,6 +148,9 @@ def main(argv: list[str] | None = None) -> dict:
                         data_workers=args.data_workers)
     except KeyboardInterrupt:
         raise SystemExit(f"interrupted; rerun the same command to resume in {args.workdir}") from None
+    except Stopped as stopped:  # the shell's status for a signal, so `timeout` and schedulers see one
+        print(f"{stopped}; rerun the same command to resume in {args.workdir}", file=sys.stderr)
+        raise SystemExit(128 + stopped.signum) from None
     summary["preset"] = args.preset
     if jax.process_index() == 0:
         (args.workdir / "summary.json").write_text(json.dumps(summary, indent=1, default=str) + "\n")

@@ -112,6 +112,36 @@ def test_interrupted_run_checkpoints_its_last_step_and_resumes_to_the_same_param
         np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
 
 
+def test_sigterm_stops_after_the_step_checkpoints_it_and_the_rerun_resumes(shards, ci_run, tmp_path, monkeypatch):
+    """SIGTERM (`timeout`, a scheduler) while step 5 of 6 is on its way: that step finishes, is saved,
+    `Stopped` names it, the handler before the run is back, and the rerun ends where the uninterrupted
+    run did."""
+    import signal
+
+    real_batches = train_mod.prefetched_batches
+
+    def terminated_during_five(*args, **kwargs):
+        for i, batch in enumerate(real_batches(*args, **kwargs)):
+            if i == 4:
+                os.kill(os.getpid(), signal.SIGTERM)
+            yield batch
+
+    before = signal.getsignal(signal.SIGTERM)
+    monkeypatch.setattr(train_mod, "prefetched_batches", terminated_during_five)
+    with pytest.raises(train_mod.Stopped, match="SIGTERM after step 5") as stopped:
+        train(_cfg(), shards, tmp_path / "stopped", progress=False)
+    assert stopped.value.step == 5 and stopped.value.signum == signal.SIGTERM
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert sorted(int(p.name) for p in (tmp_path / "stopped" / "checkpoints").iterdir() if p.name.isdigit()) == [3, 5]
+    monkeypatch.setattr(train_mod, "prefetched_batches", real_batches)
+    rest = train(_cfg(), shards, tmp_path / "stopped", progress=False)
+    assert rest["start_step"] == 5 and rest["final_step"] == 6
+    a, b = load_state(ci_run[0], _cfg()), load_state(tmp_path / "stopped", _cfg())
+    for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
+                    jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+
+
 def test_another_config_in_the_same_workdir_is_refused(shards, ci_run):
     with pytest.raises(ValueError, match="another config"):
         train(_cfg(learning_rate=5e-4), shards, ci_run[0], progress=False)

@@ -61,10 +61,14 @@ part of the global batch (`jax.make_array_from_process_local_data`); several hos
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
+import os
+import signal
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -420,6 +424,9 @@ def train(
     (module docstring, "Training one network"); they must be among `cfg.networks`.
     With `cfg.eval_every` > 0 a fresh run also evaluates at step 0 (the starting point of a curve).
 
+    Ctrl-C (KeyboardInterrupt, re-raised) or SIGTERM (raises `Stopped`) between two steps first
+    checkpoints the last finished step, in a one-process run; the same call then resumes there.
+
     Returns a summary: steps done in this call, final step, compile and run seconds, steps/s, the
     last metrics, the kappa in use and `init_from`. Raises ValueError when the data has no positives,
     the workdir holds another run (or was started from another source), or `init_from`'s parameter
@@ -556,7 +563,7 @@ def train(
         log({"step": 0, **evaluate(cfg, state, test_data, 0, generate_fn, score_fn)})
         eval_seconds += time.perf_counter() - t0
     with tqdm(total=max(0, end - start_step), disable=not progress or pid != 0, unit="step", desc="training",
-              dynamic_ncols=True) as bar:
+              dynamic_ncols=True) as bar, _stop_requests(jax.process_count() == 1) as stop:
         batches = prefetched_batches(train_data, start_step, end, data_workers, networks=cfg.networks)
         try:
             for step, (gen, disc) in zip(range(start_step, end), batches):
@@ -588,8 +595,10 @@ def train(
                 if done % cfg.checkpoint_every == 0 or done == end:
                     manager.save(done, args=ocp.args.StandardSave(state), force=done == end)
                 bar.update(1)
-        except KeyboardInterrupt:
-            # Ctrl-C between two steps keeps the steps done so far, so
+                if stop and done < end:
+                    raise Stopped(stop[0], done)
+        except (KeyboardInterrupt, Stopped):
+            # Ctrl-C or SIGTERM between two steps keeps the steps done so far, so
             # a CPU run that checkpoints every 2,000 steps does not lose them; a multi-process save
             # is collective and the other processes are not stopping, so only a lone process saves
             if jax.process_count() == 1:
@@ -620,6 +629,40 @@ def train(
         "device": str(jax.devices()[0].device_kind),
         "last_metrics": last,
     }
+
+
+class Stopped(Exception):
+    """`train` stopped on a signal (SIGTERM: `timeout`, a batch scheduler's preemption) after
+    checkpointing its last finished step; rerunning the same call resumes there."""
+
+    def __init__(self, signum: int, step: int):
+        super().__init__(f"training stopped by {signal.Signals(signum).name} after step {step}")
+        self.signum, self.step = signum, step
+
+
+@contextlib.contextmanager
+def _stop_requests(enabled: bool):
+    """A list that SIGTERM appends its number to while the block runs, for the loop to read between
+    steps: a handler that raised instead could land inside a library that swallows the exception
+    (the fifteenth session's CLI kept training after its SIGTERM became a KeyboardInterrupt). A
+    second SIGTERM terminates at once. Off for multi-process runs (their checkpoint is collective)
+    and outside the main thread (Python delivers signals there only)."""
+    requested: list[int] = []
+    if not enabled or threading.current_thread() is not threading.main_thread():
+        yield requested
+        return
+
+    def request(signum, frame):
+        if requested:  # asked twice: stop now, as without the handler
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+        requested.append(signum)
+
+    previous = signal.signal(signal.SIGTERM, request)
+    try:
+        yield requested
+    finally:
+        signal.signal(signal.SIGTERM, previous)
 
 
 def _save_on_interrupt(manager, state: TrainState) -> None:
