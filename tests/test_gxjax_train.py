@@ -166,8 +166,9 @@ def test_parameter_average_is_what_a_workdir_samples_with(shards, tmp_path):
 
 def test_a_workdir_from_before_the_average_loads_resumes_and_refuses_the_average(shards, ci_run, tmp_path):
     """The layout older workdirs have on disk (no ema_decay, networks or local-view fields in
-    config.json, no ema_params entry in the checkpoint) loads with its raw parameters and resumes
-    with --ema-decay 0; resuming it with the average on is refused, naming the setting."""
+    config.json, no ema_params entry in the checkpoint) loads with its raw parameters and is
+    restored by a resume with --ema-decay 0; resuming it with the average on is refused, naming the
+    setting."""
     import orbax.checkpoint as ocp
 
     import gxjax
@@ -191,9 +192,11 @@ def test_a_workdir_from_before_the_average_loads_resumes_and_refuses_the_average
     assert loaded.step == 6
     for a, b in zip(_leaves(loaded.params["generator"]), _leaves(state.params["generator"]), strict=True):
         np.testing.assert_array_equal(a, b)  # the raw parameters: there is no average
+    # resumed up to the step it holds: the restore of the old layout, without the ~20 s compile of a
+    # train step without the average (that step differs only by skipping the average's update)
     plain = _cfg(steps=7, ema_decay=None)
-    resumed = train(plain, shards, old, progress=False)
-    assert resumed["start_step"] == 6 and resumed["final_step"] == 7
+    resumed = train(plain, shards, old, stop_at=6, progress=False)
+    assert resumed["start_step"] == 6 and resumed["final_step"] == 6 and resumed["steps_done"] == 0
     after = load_state(old, plain)
     assert after.ema_params is None
     for a, b in zip(_leaves(gxjax.load(old).params["generator"]), _leaves(after.params["generator"]), strict=True):
