@@ -74,9 +74,14 @@ _DAMPED_BOX = """
 
 
 def test_implicit_step_integrates_the_solvers_acceleration_not_its_residual():
-    m = mjx.put_model(mujoco.MjModel.from_xml_string(_DAMPED_BOX))
-    d = mjx.make_data(m).replace(qvel=jnp.array([0.4, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0]))
-    d = jax.jit(mjx.forward)(m, d)
+    model = mujoco.MjModel.from_xml_string(_DAMPED_BOX)
+    m = mjx.put_model(model)
+    # the forward state from the C engine (the same quantities; jitting mjx.forward for it alone
+    # cost ~15 s of XLA CPU compile)
+    data = mujoco.MjData(model)
+    data.qvel[:] = (0.4, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0)
+    mujoco.mj_forward(model, data)
+    d = mjx.put_data(model, data)
     from mujoco.mjx._src import forward, support
 
     consistent = d.replace(qfrc_constraint=support.mul_m(m, d, d.qacc) - d.qfrc_smooth)
