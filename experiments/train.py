@@ -10,8 +10,9 @@
       --networks discriminator --init-fresh discriminator --disc-local-bins 8   # a new discriminator
 
 Rerunning the same command resumes from the last checkpoint in --workdir, with the same data order
-(a fine-tune run resumes from its own checkpoint, not from --init-from again). Ctrl-C stops a
-one-process run after a checkpoint of its last finished step, so nothing done is lost.
+(a fine-tune run resumes from its own checkpoint, not from --init-from again). Ctrl-C or SIGTERM
+stops a one-process run after a checkpoint of its last finished step, so nothing done is lost
+(after SIGTERM the exit status is 143).
 The summary (steps/s, compile time apart, kappa, last metrics) is printed and written to
 <workdir>/summary.json; per-step metrics are in <workdir>/metrics.jsonl and <workdir>/tb.
 """

@@ -34,6 +34,18 @@ def _cfg(steps=6, **kw) -> TrainConfig:
     return dataclasses.replace(TrainConfig.ci(), steps=steps, **kw)
 
 
+def _checkpoint_steps(workdir) -> list[int]:
+    return sorted(int(p.name) for p in (workdir / "checkpoints").iterdir() if p.name.isdigit())
+
+
+def _assert_same_parameters(a_dir, b_dir) -> None:
+    """The ci runs in two workdirs end with the same parameters and parameter average."""
+    a, b = load_state(a_dir, _cfg()), load_state(b_dir, _cfg())
+    for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
+                    jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
+        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+
+
 @pytest.fixture(scope="module")
 def ci_run(shards, tmp_path_factory):
     """An uninterrupted 6-step ci run: (workdir, summary, traces it took)."""
@@ -59,7 +71,7 @@ def test_ci_run_writes_checkpoints_metrics_and_evaluates(ci_run):
         assert evals and 0.0 <= evals[-1]["eval_disc_ap"] <= 1.0 and evals[-1]["eval_translation_error"] >= 0
     record = json.loads((workdir / "config.json").read_text())
     assert record["kappa_gen"] == pytest.approx(summary["kappa"])
-    assert sorted(p.name for p in (workdir / "checkpoints").iterdir() if p.name.isdigit()) == ["3", "6"]
+    assert _checkpoint_steps(workdir) == [3, 6]
     # the restored state carries the trained parameters
     state = load_state(workdir, _cfg())
     assert int(state.step) == 6
@@ -75,11 +87,8 @@ def test_killed_run_resumes_to_the_same_parameters(shards, ci_run, tmp_path):
     assert part["final_step"] == 3
     rest = train(_cfg(), shards, tmp_path / "split", progress=False)
     assert rest["start_step"] == 3 and rest["steps_done"] == 3
-    a, b = load_state(workdir, _cfg()), load_state(tmp_path / "split", _cfg())
-    assert a.ema_params is not None  # the ci preset keeps a parameter average: it resumes too
-    for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
-                    jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+    assert load_state(workdir, _cfg()).ema_params is not None  # the ci preset keeps an average: it resumes too
+    _assert_same_parameters(workdir, tmp_path / "split")
     assert whole["last_metrics"]["loss_generator"] == pytest.approx(rest["last_metrics"]["loss_generator"], rel=1e-5)
     # the split run logs each step once (3: where it stopped)
     logged = [json.loads(x)["step"] for x in (tmp_path / "split" / "metrics.jsonl").read_text().splitlines()
@@ -102,14 +111,11 @@ def test_interrupted_run_checkpoints_its_last_step_and_resumes_to_the_same_param
     monkeypatch.setattr(train_mod, "prefetched_batches", interrupted_after_four)
     with pytest.raises(KeyboardInterrupt):
         train(_cfg(), shards, tmp_path / "stopped", progress=False)
-    assert sorted(int(p.name) for p in (tmp_path / "stopped" / "checkpoints").iterdir() if p.name.isdigit()) == [3, 4]
+    assert _checkpoint_steps(tmp_path / "stopped") == [3, 4]
     monkeypatch.setattr(train_mod, "prefetched_batches", real_batches)
     rest = train(_cfg(), shards, tmp_path / "stopped", progress=False)
     assert rest["start_step"] == 4 and rest["final_step"] == 6
-    a, b = load_state(ci_run[0], _cfg()), load_state(tmp_path / "stopped", _cfg())
-    for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
-                    jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+    _assert_same_parameters(ci_run[0], tmp_path / "stopped")
 
 
 def test_sigterm_stops_after_the_step_checkpoints_it_and_the_rerun_resumes(shards, ci_run, tmp_path, monkeypatch):
@@ -132,14 +138,11 @@ def test_sigterm_stops_after_the_step_checkpoints_it_and_the_rerun_resumes(shard
         train(_cfg(), shards, tmp_path / "stopped", progress=False)
     assert stopped.value.step == 5 and stopped.value.signum == signal.SIGTERM
     assert signal.getsignal(signal.SIGTERM) is before
-    assert sorted(int(p.name) for p in (tmp_path / "stopped" / "checkpoints").iterdir() if p.name.isdigit()) == [3, 5]
+    assert _checkpoint_steps(tmp_path / "stopped") == [3, 5]
     monkeypatch.setattr(train_mod, "prefetched_batches", real_batches)
     rest = train(_cfg(), shards, tmp_path / "stopped", progress=False)
     assert rest["start_step"] == 5 and rest["final_step"] == 6
-    a, b = load_state(ci_run[0], _cfg()), load_state(tmp_path / "stopped", _cfg())
-    for x, y in zip(jax.tree_util.tree_leaves((a.params, a.ema_params)),
-                    jax.tree_util.tree_leaves((b.params, b.ema_params)), strict=True):
-        np.testing.assert_allclose(np.asarray(x), np.asarray(y), rtol=1e-6, atol=1e-7)
+    _assert_same_parameters(ci_run[0], tmp_path / "stopped")
 
 
 def test_another_config_in_the_same_workdir_is_refused(shards, ci_run):
