@@ -11,6 +11,18 @@ command takes a random subset of `--points` of the object's stored surface sampl
 a full cloud, no noise), samples `--grasps` grasps with the generator of the latest checkpoint in
 `--workdir` (object frame in, object frame out) and labels them with `mjx_label.label_batch`
 (open-gripper collisions recomputed, so colliding samples are negatives without simulation).
+`--workdir` may also be an exported model folder (`experiments.ship`; the shipped model is
+`gxjax/weights/default`), whose recorded step stands for the checkpoint step.
+
+Object filter (`--object-filter MARGIN`, ours): `gxjax.sample` drops every proposal whose open hand
+already holds cloud points (its object filter), so the discriminator only ever ranks grasps that
+clear the object, and among the generator's raw samples most of those on a large object collide
+(92% for the eighth session's onpolicy_large): negatives it learns nothing from. With the filter
+each pair generates `--oversample` x `--grasps` grasps and keeps the first `--grasps` whose open
+hand clears the object's stored surface samples by MARGIN m (`gxjax.object_collision_free`); a pair
+keeps fewer when fewer pass (none, for an object the hand cannot approach at all). The shards
+record "object_filter", "oversample" and "generated_grasps" in their meta; the summary's
+"kept_rate" per family is kept / generated.
 
 Output (`--out`): one shard per input shard that has train objects, with the input's file name
 and the labeller's payload layout, so `gxjax.GraspDataset(..., onpolicy_dirs=[out])` reads them:
@@ -33,7 +45,8 @@ most train objects any input shard has; short shards are padded), so a pair's gr
 on which other pairs are done in the same call, on resumption or on the order of work.
 
 Resume: an output shard that verifies (`read_shard`) and whose meta matches this run (input shard
-sha256, checkpoint step, workdir, preset, points, grasps, seed, backend, protocol) is skipped
+sha256, checkpoint step, workdir, preset, points, grasps, seed, backend, protocol, object filter and
+oversampling) is skipped
 without loading the model; a corrupted or truncated one is redone, and so is a valid one from
 another config (a newer checkpoint, say), with a warning. A rerun after training on does the
 work again for the new step.
@@ -55,7 +68,7 @@ import numpy as np
 SOURCE = "on_generator"
 # meta keys that must equal this run's for an existing output shard to be kept
 _MATCH_KEYS = ("source", "format", "protocol_version", "checkpoint_step", "workdir", "preset", "points",
-               "grasps_per_pair", "seed", "backend", "shard_index", "input_sha256")
+               "grasps_per_pair", "seed", "backend", "shard_index", "input_sha256", "object_filter", "oversample")
 
 
 class OnPolicyError(Exception):
@@ -130,23 +143,33 @@ def _plain(x):
 
 def checkpoint_step(workdir: Path, preset: str):
     """(TrainConfig of `preset` with the run's own model config, the latest checkpoint step) of the run
-    in `workdir`, without loading it. Raises OnPolicyError when there is no run or checkpoint, or the
-    preset's networks are not the ones the run trained (config.json records them).
+    in `workdir`, without loading it; `workdir` may also be an exported model folder
+    (`experiments.ship`, e.g. the shipped `gxjax/weights/default`: model.json + params.msgpack), whose
+    recorded step stands for the checkpoint. Raises OnPolicyError when there is no run, checkpoint or
+    model, or the preset's networks are not the ones the run trained (config.json or model.json
+    records them).
 
     Only the networks must match the preset: settings that leave the parameters' shapes alone (the
     diffusion schedules and steps, hard mining) are the run's, so a run trained with
     `--translation-schedule cosine` samples with the cosine schedule it learnt."""
     import orbax.checkpoint as ocp
 
-    from gxjax._src.sample import _model_config
+    from gxjax._src.sample import MODEL_FORMAT, _model_config
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(preset)
-    config = workdir / "config.json"
-    if not config.is_file():
-        raise OnPolicyError(f"no checkpoint in {workdir}: no config.json (train a run there first: "
-                            "python -m experiments.train --workdir ...)")
-    trained = _model_config(json.loads(config.read_text())["train"]["model"])
+    config, exported = workdir / "config.json", workdir / "model.json"
+    if exported.is_file():
+        record = json.loads(exported.read_text())
+        if record.get("format") != MODEL_FORMAT:
+            raise OnPolicyError(f"{exported} is not a gxjax model (format {record.get('format')!r}, "
+                                f"want {MODEL_FORMAT!r})")
+        trained, step = _model_config(record["model"]), int(record.get("step", -1))
+    elif config.is_file():
+        trained, step = _model_config(json.loads(config.read_text())["train"]["model"]), None
+    else:
+        raise OnPolicyError(f"no checkpoint in {workdir}: neither a training run's config.json nor an exported "
+                            "model's model.json (train a run there first: python -m experiments.train --workdir ...)")
 
     def networks(model) -> dict:
         return {k: v for k, v in _plain(dataclasses.asdict(model)).items() if k not in _SHAPELESS}
@@ -156,6 +179,8 @@ def checkpoint_step(workdir: Path, preset: str):
         hint = f"it was trained with --preset {match[0]}" if match else "its networks match no preset"
         raise OnPolicyError(f"--preset {preset} does not match the checkpoint's shapes in {workdir}: {hint}")
     cfg = dataclasses.replace(cfg, model=trained)
+    if step is not None:
+        return cfg, step
     if not (workdir / "checkpoints").is_dir():
         raise OnPolicyError(f"no checkpoint in {workdir}: no checkpoints/ folder")
     manager = ocp.CheckpointManager(workdir / "checkpoints")
@@ -168,9 +193,14 @@ def checkpoint_step(workdir: Path, preset: str):
 
 def load_params(workdir: Path, cfg, step: int) -> dict:
     """The model parameters (with both kappas; the run's parameter average when it keeps one) of
-    checkpoint `step`, restored without computing an initialisation (`train.restore`)."""
+    checkpoint `step`, restored without computing an initialisation (`train.restore`); an exported
+    model folder's own parameters."""
     from gxjax._src.train import restore
 
+    if (workdir / "model.json").is_file():
+        from gxjax._src.sample import load
+
+        return load(workdir).params
     try:
         state, _ = restore(workdir, step, cfg.model)
     except (ValueError, TypeError, KeyError) as e:  # orbax's shape / structure mismatches
@@ -347,6 +377,7 @@ def output_meta(inp: InputShard, run: dict) -> dict:
 
 def _record(inp: InputShard, payload_or_shard: dict, digest: str, status: str) -> dict:
     success = np.asarray(payload_or_shard["success"], bool)
+    meta = payload_or_shard["meta"]
     return {
         "file": inp.file,
         "input": str(inp.path),
@@ -355,6 +386,8 @@ def _record(inp: InputShard, payload_or_shard: dict, digest: str, status: str) -
         "objects": list(inp.train),
         "pairs": len(inp.train),
         "grasps": len(success),
+        # before the object filter (= grasps without it)
+        "generated": int(meta.get("generated_grasps", len(success))),
         "positives": int(success.sum()),
         "initial_collisions": int(np.asarray(payload_or_shard["initial_collision"], bool).sum()),
         "sha256": digest,
@@ -373,7 +406,8 @@ def _existing(path: Path, want: dict) -> tuple[str, dict | None]:
     except ShardError as e:
         warnings.warn(f"redoing corrupted on-generator shard: {e}", stacklevel=3)
         return "corrupted", None
-    if any(shard["meta"].get(k) != want[k] for k in _MATCH_KEYS):
+    # .get on both sides: shards from before the object filter carry no filter keys, and match a run without it
+    if any(shard["meta"].get(k) != want.get(k) for k in _MATCH_KEYS):
         warnings.warn(f"redoing {path}: it was made with another checkpoint or config", stacklevel=3)
         return "stale", None
     return "resumed", shard
@@ -428,13 +462,21 @@ def label_onpolicy(
     batch_size: int | None = None,
     progress: bool = True,
     config: dict | None = None,
+    object_filter: float | None = None,
+    oversample: int = 4,
 ) -> dict:
     """Generate `grasps` grasps per train-split (gripper, object) pair of the labeller folders with
-    the latest checkpoint of `workdir`, label them and write on-generator shards to `out_dir`.
+    the latest checkpoint of `workdir` (or the exported model there), label them and write
+    on-generator shards to `out_dir`.
 
     points: P, surface samples per cloud (default: the preset's `DataConfig.num_points`); threads:
-    C rollout threads; batch_size: MJX grasps per compiled call. Returns the summary (also written
-    to `out_dir`/summary.json). Raises OnPolicyError for bad input (module docstring).
+    C rollout threads; batch_size: MJX grasps per compiled call.
+    object_filter: None, or a margin in m: generate `oversample` x `grasps` per pair and keep the
+    first `grasps` of those whose open hand clears the object's stored surface samples by it
+    (`gxjax.object_collision_free`, the planner's object filter), so the discriminator learns on
+    what `gxjax.sample` asks it to rank; a pair keeps fewer when fewer pass (module docstring).
+    Returns the summary (also written to `out_dir`/summary.json). Raises OnPolicyError for bad input
+    (module docstring).
     """
     from tqdm import tqdm
 
@@ -446,6 +488,11 @@ def label_onpolicy(
     grasps = int(grasps)
     if grasps < 1 or (points is not None and points < 1):
         raise OnPolicyError(f"--grasps and --points must be >= 1, got {grasps} and {points}")
+    if object_filter is not None:
+        object_filter, oversample = float(object_filter), int(oversample)
+        if not (np.isfinite(object_filter) and object_filter >= 0) or oversample < 1:
+            raise OnPolicyError(f"--object-filter must be a margin >= 0 m and --oversample >= 1, got "
+                                f"{object_filter} and {oversample}")
     try:
         backend = resolve_backend(backend)
     except ValueError as e:
@@ -465,15 +512,16 @@ def label_onpolicy(
     protocol_version = Protocol().version
     run_meta = {"format": SHARD_FORMAT, "protocol_version": protocol_version, "checkpoint_step": step,
                 "workdir": str(workdir), "preset": preset, "points": points, "grasps_per_pair": int(grasps),
-                "seed": int(seed), "backend": backend}
+                "seed": int(seed), "backend": backend, "object_filter": object_filter,
+                "oversample": oversample if object_filter is not None else None}
 
     out.mkdir(parents=True, exist_ok=True)
     counts = {"inputs": len(inputs), "without_train_objects": len(inputs) - len(usable), "resumed": 0,
               "corrupted": 0, "stale": 0, "labelled": 0}
     records, todo = _plan(out, usable, run_meta, counts)
     _write_manifest(out, usable, records, counts, run_meta, complete=not todo)
-    times = {"prepare_seconds": 0.0, "compile_seconds": 0.0, "generate_seconds": 0.0, "label_seconds": 0.0,
-             "write_seconds": 0.0}
+    times = {"prepare_seconds": 0.0, "compile_seconds": 0.0, "generate_seconds": 0.0, "filter_seconds": 0.0,
+             "label_seconds": 0.0, "write_seconds": 0.0}
     labelled = {"pairs": 0, "grasps": 0}
     if todo:
         start = time.perf_counter()
@@ -485,16 +533,17 @@ def label_onpolicy(
 
         def sampler(surface_count: int):
             if surface_count not in samplers:
-                samplers[surface_count], seconds = make_sampler(cfg, params, batch, surface_count, points, grasps)
+                generated = grasps * (oversample if object_filter is not None else 1)
+                samplers[surface_count], seconds = make_sampler(cfg, params, batch, surface_count, points, generated)
                 times["compile_seconds"] += seconds
             return samplers[surface_count]
 
         with tqdm(total=sum(len(i.train) for i in todo) * grasps, unit="grasp", unit_scale=True,
                   disable=not progress, desc="on-generator", dynamic_ncols=True) as bar:
             for inp in todo:
-                payload = _do_shard(inp, sampler, params, batch, grippers, seed, backend, threads, batch_size,
-                                    max_pieces, times)
-                payload["meta"] = output_meta(inp, run_meta)
+                payload, generated = _do_shard(inp, sampler, params, batch, grippers, seed, backend, threads,
+                                               batch_size, max_pieces, times, object_filter, grasps)
+                payload["meta"] = {**output_meta(inp, run_meta), "generated_grasps": generated}
                 start = time.perf_counter()
                 digest = write_shard(out / inp.file, payload)
                 times["write_seconds"] += time.perf_counter() - start
@@ -541,9 +590,10 @@ def _write_manifest(out: Path, usable, records: dict, counts: dict, run_meta: di
 
 
 def _do_shard(inp: InputShard, sampler, params, batch: int, grippers: dict, seed: int, backend: str, threads,
-              batch_size, max_pieces, times: dict) -> dict:
-    """Generate and label the train pairs of one input shard; returns its payload (no meta yet) and
-    adds to times["generate_seconds"] / ["label_seconds"]."""
+              batch_size, max_pieces, times: dict, object_filter: float | None, grasps: int) -> tuple[dict, int]:
+    """Generate, filter (`object_filter` not None: the first `grasps` clear of the object's surface
+    samples) and label the train pairs of one input shard; returns (its payload (no meta yet), the
+    number of grasps generated) and adds to `times`' generate / filter / label seconds."""
     from mjx_label import read_shard
 
     shard = read_shard(inp.path)
@@ -557,12 +607,22 @@ def _do_shard(inp: InputShard, sampler, params, batch: int, grippers: dict, seed
     for m, g in generated.items():
         if not np.all(np.isfinite(g)):
             raise OnPolicyError(f"{inp.path}: the generator gave non-finite grasps for object {m}")
+    count = sum(len(g) for g in generated.values())
+    gripper = grippers[inp.meta["gripper_name"]]
+    if object_filter is not None:
+        from gxjax import object_collision_free
+
+        start = time.perf_counter()
+        surfaces = np.asarray(shard["surface_points"], np.float32)
+        generated = {m: g[object_collision_free(g, surfaces[m], gripper, object_filter)][:grasps]
+                     for m, g in generated.items()}
+        times["filter_seconds"] += time.perf_counter() - start
     start = time.perf_counter()
     objects = [rebuild_object(inp, m) for m in inp.train]  # memoised by load_object
-    labels = label_pairs(grippers[inp.meta["gripper_name"]], objects, [generated[m] for m in inp.train], backend,
+    labels = label_pairs(gripper, objects, [generated[m] for m in inp.train], backend,
                          threads=threads, batch_size=batch_size, max_pieces=max_pieces)
     times["label_seconds"] += time.perf_counter() - start
-    return shard_payload(shard, generated, labels, np.stack([key_data(k) for k in keys]))
+    return shard_payload(shard, generated, labels, np.stack([key_data(k) for k in keys])), count
 
 
 def _summary(out: Path, records: dict, counts: dict, times: dict, run_meta: dict, labelled: dict, wall: float,
@@ -576,12 +636,14 @@ def _summary(out: Path, records: dict, counts: dict, times: dict, run_meta: dict
 
     per_family: dict[str, dict] = {}
     for rec in records.values():
-        f = per_family.setdefault(rec["family"], {"pairs": 0, "grasps": 0, "positives": 0, "initial_collisions": 0})
+        f = per_family.setdefault(rec["family"], {"pairs": 0, "grasps": 0, "generated": 0, "positives": 0,
+                                                  "initial_collisions": 0})
         for k in f:
             f[k] += rec[k]
     for f in per_family.values():
         f["positive_rate"] = f["positives"] / f["grasps"] if f["grasps"] else None
         f["collision_rate"] = f["initial_collisions"] / f["grasps"] if f["grasps"] else None
+        f["kept_rate"] = f["grasps"] / f["generated"] if f["generated"] else None  # 1 without the object filter
     total = sum(r["grasps"] for r in records.values())
     positives = sum(r["positives"] for r in records.values())
     device = jax.devices()[0]
@@ -599,7 +661,7 @@ def _summary(out: Path, records: dict, counts: dict, times: dict, run_meta: dict
         "per_family": per_family,
         "shards": counts,
         **{k: run_meta[k] for k in ("checkpoint_step", "workdir", "preset", "points", "grasps_per_pair", "seed",
-                                    "backend", "protocol_version")},
+                                    "backend", "protocol_version", "object_filter", "oversample")},
         "device": f"{device.platform}:{getattr(device, 'device_kind', '')}",
         "host": platform.node(),
         "argv": sys.argv,
@@ -614,7 +676,8 @@ def _summary(out: Path, records: dict, counts: dict, times: dict, run_meta: dict
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.onpolicy", description=__doc__.split("\n")[0])
     p.add_argument("--data", nargs="+", required=True, help="labeller output folder(s)")
-    p.add_argument("--workdir", required=True, help="training run folder (its latest checkpoint samples)")
+    p.add_argument("--workdir", required=True,
+                   help="training run folder (its latest checkpoint samples) or an exported model folder")
     p.add_argument("--preset", choices=("ci", "small", "full"), default="ci", help="the run's preset (default ci)")
     p.add_argument("--out", required=True, help="output folder of on-generator shards")
     p.add_argument("--grasps", type=int, default=2000, help="generated grasps per pair (default 2000, the paper's)")
@@ -624,6 +687,11 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--points", type=int, default=None, help="points per cloud (default: the preset's num_points)")
     p.add_argument("--threads", type=int, default=None, help="C rollout threads (default: all cores)")
     p.add_argument("--batch-size", type=int, default=None, help="MJX grasps per compiled call")
+    p.add_argument("--object-filter", type=float, default=None, metavar="MARGIN",
+                   help="keep only grasps whose open hand clears the object by MARGIN m (gxjax.sample's object "
+                        "filter; e.g. 0.001); default off")
+    p.add_argument("--oversample", type=int, default=4,
+                   help="with --object-filter: generate this many times --grasps per pair (default 4)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
 
@@ -634,7 +702,8 @@ def main(argv=None) -> dict:
         summary = label_onpolicy(args.data, args.workdir, args.out, preset=args.preset, grasps=args.grasps,
                                  backend=args.backend, seed=args.seed, points=args.points, threads=args.threads,
                                  batch_size=args.batch_size, progress=not args.no_progress,
-                                 config={"cli": vars(args)})
+                                 config={"cli": vars(args)}, object_filter=args.object_filter,
+                                 oversample=args.oversample)
     except OnPolicyError as e:
         raise SystemExit(f"error: {e}") from None
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "argv", "versions")}, indent=1,

@@ -160,6 +160,42 @@ def test_corrupted_shard_is_redone_exactly(data, run, first, counted, tmp_path):
     assert read_shard(victim)["sha256"] == digest  # deterministic in the seed: the same bits again
 
 
+def test_object_filter_from_an_exported_model(data, run, first, tmp_path):
+    """`--object-filter` from the run's export: the same raw draws as the run itself (half of the
+    `first` run's 8 per pair, oversampled 2x), of which each pair keeps the first 4 whose open hand
+    clears the object's surface samples, and the counts are recorded."""
+    from experiments import ship
+    from experiments.label import make_grippers
+    from gxjax import object_collision_free
+    from mjx_label import read_shard
+
+    exported = tmp_path / "exported"
+    ship.main(["--workdir", str(run), "--out", str(exported)])
+    out = tmp_path / "filtered"
+    summary = onpolicy.main(_argv([data[0]], exported, out, "--grasps", str(GRASPS // 2),
+                                  "--object-filter", "0.001", "--oversample", "2"))
+    gripper = make_grippers(1)[0]
+    kept = generated = 0
+    for path in sorted(out.glob("*.npz")):
+        shard, raw = read_shard(path), read_shard(first[0] / path.name)
+        assert shard["meta"]["object_filter"] == 0.001 and shard["meta"]["oversample"] == 2
+        assert shard["meta"]["workdir"] == str(exported.resolve()) and shard["meta"]["checkpoint_step"] == 2
+        for m in shard["meta"]["generated_objects"]:
+            draws = raw["poses"][raw["object_index"] == m]
+            free = object_collision_free(draws, raw["surface_points"][m], gripper, 0.001)
+            np.testing.assert_allclose(shard["poses"][shard["object_index"] == m], draws[free][:GRASPS // 2],
+                                       atol=1e-5)
+            kept += min(int(free.sum()), GRASPS // 2)
+            generated += len(draws)
+    assert summary["total_grasps"] == kept and generated == first[1]["total_grasps"]
+    family = summary["per_family"]["parallel_2f"]
+    assert family["generated"] == generated and family["kept_rate"] == pytest.approx(kept / generated)
+    assert 0 < kept < generated  # the filter dropped some and kept some: the check above compared both
+    assert summary["object_filter"] == 0.001 and summary["filter_seconds"] > 0
+    with pytest.raises(SystemExit, match="--object-filter must be a margin"):
+        onpolicy.main(_argv([data[0]], exported, tmp_path / "o", "--object-filter", "-1"))
+
+
 def test_clear_errors(data, run, tmp_path):
     labels, test_only = data
     (tmp_path / "empty").mkdir()
