@@ -49,13 +49,16 @@ class Args:
     """Total steps (default: the preset's)."""
     seed: int | None = None
     """Seed of parameters, data order and noise (default: the preset's)."""
+    learning_rate: float | None = None
+    """AdamW's learning rate (default: the preset's; a fine-tune may want less)."""
     onpolicy: tuple[Path, ...] = ()
     """Folders of on-generator labelled shards for the discriminator mix."""
     stop_at: int | None = None
     """Stop (with a checkpoint) at this step, e.g. at the end of a job's time slice."""
     init_from: Path | None = None
-    """Start from another training workdir's latest checkpoint (its parameters and kappas, a fresh
-    optimiser; the widths and --encoding must match)."""
+    """Start from another training workdir's latest checkpoint, or from an exported model folder
+    (`experiments.ship`, e.g. the shipped gxjax/weights/default): its parameters and kappas, a fresh
+    optimiser; the widths and --encoding must match."""
     init_from_step: int | None = None
     """The --init-from checkpoint step to start from (default: its latest)."""
     networks: tuple[Literal["generator", "discriminator"], ...] | None = None
@@ -99,14 +102,14 @@ class Args:
 
 
 def config_of(args: Args):
-    """The `TrainConfig` of the command line: the preset with --steps, --seed, --encoding,
+    """The `TrainConfig` of the command line: the preset with --steps, --seed, --learning-rate, --encoding,
     --translation-schedule, --recentre-gripper, --disc-local-bins, --grippers, --ema-decay,
     --networks, --checkpoint-every, --keep."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(args.preset)
     overrides = {k: v for k, v in (("steps", args.steps), ("seed", args.seed), ("checkpoint_every", args.checkpoint_every),
-                                   ("max_to_keep", args.keep)) if v is not None}
+                                   ("max_to_keep", args.keep), ("learning_rate", args.learning_rate)) if v is not None}
     model = cfg.model
     if args.encoding is not None:
         model = dataclasses.replace(model, gripper_encoding=args.encoding)

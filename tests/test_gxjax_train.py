@@ -249,6 +249,14 @@ def test_init_from_starts_at_the_source_parameters(shards, ci_run, tmp_path):
     assert float(state.kappa_gen) == pytest.approx(summary["kappa"])
     # the source's momenta are not carried over: a fresh AdamW state
     assert all(float(np.abs(x).max()) == 0 for x in _leaves(state.opt_state) if x.ndim)
+    # an exported model (what `gxjax.load()` ships) is a source too, with the same parameters
+    from experiments import ship
+
+    ship.main(["--workdir", str(source), "--out", str(tmp_path / "exported")])
+    exported, rec = train_mod.init_state_from(cfg, tmp_path / "exported")
+    assert rec["step"] == 6 and rec["kappa_gen"] == pytest.approx(summary["kappa"])
+    for a, b in zip(_leaves(exported.params), _leaves(state.params), strict=True):
+        np.testing.assert_array_equal(a, b)
 
     # one fine-tune step moves each parameter by at most AdamW's first step, lr * (1 + wd * |p|),
     # from the source's: it started there (a random start is ~0.1 away)
@@ -341,6 +349,9 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
     cosine = config_of(tyro.cli(Args, args=[*base, "--workdir", "x", "--translation-schedule", "cosine"]))
     assert cosine.model.diffusion.translation_schedule == "cosine"
     assert cosine.model.diffusion.num_steps == TrainConfig.ci().model.diffusion.num_steps
+    slow = config_of(tyro.cli(Args, args=[*base, "--workdir", "x", "--learning-rate", "1e-5"]))
+    assert slow.learning_rate == 1e-5 and dataclasses.replace(slow, learning_rate=TrainConfig.ci().learning_rate) \
+        == TrainConfig.ci()
     only = main([*base, "--workdir", str(tmp_path / "only"), "--grippers", REVOLUTE])
     record = json.loads((tmp_path / "only" / "config.json").read_text())
     assert record["train"]["data"]["grippers"] == [REVOLUTE] and only["init_from"] is None

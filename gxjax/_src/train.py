@@ -192,8 +192,9 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None,
     `fresh` get `init_state`'s fresh parameters instead (their shapes may differ from the source's).
 
     Returns (state, record): record {"workdir": resolved source, "step": its checkpoint step,
-    "kappa_gen", "kappa_disc"} (and "fresh" when not empty). Raises FileNotFoundError when `source`
-    is not a workdir with a checkpoint, ValueError (naming both networks' differing parameters) when
+    "kappa_gen", "kappa_disc"} (and "fresh" when not empty). `source` may be an exported model
+    folder (`gxjax.load` reads both). Raises FileNotFoundError when `source` is neither a workdir
+    with a checkpoint nor an exported model, ValueError (naming both networks' differing parameters) when
     the shapes of a network taken from it differ from `cfg.model`'s.
     """
     from gxjax._src.sample import load  # rebuilds the source's own ModelConfig from its config.json
@@ -419,7 +420,8 @@ def train(
     steps, which bounds a GPU run at the host's batch rate (BUILD_NOTES.md).
 
     `init_from`: another training workdir whose latest checkpoint (or `init_from_step`'s) starts this
-    run (module docstring, "Fine-tuning"); recorded in config.json, so a rerun may pass it again or
+    run, or an exported model folder (`gxjax.load`'s; the shipped default model too) (module
+    docstring, "Fine-tuning"); recorded in config.json, so a rerun may pass it again or
     leave it out. `init_fresh`: networks that start from fresh parameters instead of the source's
     (module docstring, "Training one network"); they must be among `cfg.networks`.
     With `cfg.eval_every` > 0 a fresh run also evaluates at step 0 (the starting point of a curve).
