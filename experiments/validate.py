@@ -67,10 +67,13 @@ REPORTED_TEST_OBJECTS = 10  # the test objects of the README's tables (`evaluate
 
 
 def checkpoint_steps(workdir) -> list[int]:
-    """The steps of `workdir`'s checkpoints, ascending; FileNotFoundError when it has none."""
+    """The steps of `workdir`'s checkpoints, ascending (an exported model folder: its one recorded
+    step, so the shipped model can be a candidate beside a new run); FileNotFoundError when it has none."""
     import orbax.checkpoint as ocp
 
     workdir = Path(workdir).resolve()
+    if (workdir / "model.json").is_file():
+        return [int(json.loads((workdir / "model.json").read_text())["step"])]
     if not (workdir / "checkpoints").is_dir():
         raise FileNotFoundError(f"{workdir} has no checkpoints/ folder: not a training workdir")
     manager = ocp.CheckpointManager(workdir / "checkpoints")
@@ -173,7 +176,8 @@ def model_and_steps(spec: str, steps):
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.validate", description=__doc__.split("\n")[0])
     p.add_argument("--model", action="append", required=True,
-                   help="a training workdir (repeat for several); DIR@5000 or DIR@3000,5000: only those steps of it")
+                   help="a training workdir or an exported model folder (repeat for several); DIR@5000 or "
+                        "DIR@3000,5000: only those steps of a workdir")
     p.add_argument("--steps", type=int, nargs="+", default=None,
                    help="only these steps of every --model without its own @STEPS (default: every checkpoint)")
     p.add_argument("--planner", choices=("moe", "diffusion", "obb"), default="moe")

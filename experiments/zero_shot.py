@@ -115,9 +115,17 @@ def gripper_by_name(name: str):
 
 def training_gripper_names(workdir) -> list[str]:
     """Sorted names of the grippers in the data of training workdir `workdir` (config.json's
-    data_dirs, then each folder's manifest*.json shard records)."""
+    data_dirs, then each folder's manifest*.json shard records), or of an exported model folder (the
+    data records `experiments.ship` wrote into model.json)."""
     workdir = Path(workdir)
     config = workdir / "config.json"
+    exported = workdir / "model.json"
+    if exported.exists() and not config.exists():
+        data = json.loads(exported.read_text()).get("info", {}).get("data") or []
+        names = {name for entry in data for name in entry.get("gripper_names") or []}
+        if not names:
+            raise ValueError(f"{workdir}/model.json records no training grippers: pass --dtr-gripper NAME")
+        return sorted(names)
     if not config.exists():
         raise ValueError(f"{workdir} has no config.json (an exported model?): pass --dtr-gripper NAME")
     names = set()

@@ -50,8 +50,10 @@ def test_save_model_round_trip_and_damage(model, tmp_path):
     g0 = gxjax.sample(model, _box_cloud(), DESCRIPTOR, key, num_grasps=16, topk=8)
     g1 = gxjax.sample(back, _box_cloud(), DESCRIPTOR, key, num_grasps=16, topk=8)
     np.testing.assert_allclose(np.asarray(g0.poses), np.asarray(g1.poses), atol=1e-6)
-    with pytest.raises(ValueError, match="exported model"):
-        gxjax.load(folder, step=1)
+    # its own step is accepted (a fine-tune run from an export passes its recorded source step), others not
+    assert gxjax.load(folder, step=model.step).step == model.step
+    with pytest.raises(ValueError, match="exported model of step 1"):
+        gxjax.load(folder, step=model.step + 1)
     params = folder / "params.msgpack"
     params.write_bytes(params.read_bytes()[:-10])
     with pytest.raises(ValueError, match="truncated"):

@@ -84,6 +84,14 @@ def test_validate_refuses_a_training_gripper_and_missing_steps(two_checkpoints, 
         validate.main([*base, "--steps", "7"])
     with pytest.raises(SystemExit, match="not a training workdir"):
         validate.main(["--model", str(tmp_path), "--out", str(tmp_path), *ARGS])
+    # an exported model is a candidate of its one step, and its recorded training grippers are refused too
+    from experiments import ship
+
+    exported = tmp_path / "exported"
+    ship.main(["--workdir", str(two_checkpoints), "--out", str(exported)])
+    assert validate.checkpoint_steps(exported) == [2]
+    with pytest.raises(SystemExit, match="trained on the validation gripper.*parallel_2f_0000"):
+        validate.main(["--model", str(exported), "--out", str(tmp_path), *ARGS, "--grippers", "procedural:0:1"])
 
 
 def test_validation_objects_follow_the_reported_test_objects():

@@ -129,9 +129,12 @@ def load(path=None, step: int | None = None) -> Model:
     """
     folder = SHIPPED if path is None else Path(path).resolve()
     if (folder / "model.json").exists():
-        if step is not None:
-            raise ValueError(f"{folder} is an exported model (one step); step= applies to training workdirs")
-        return _load_exported(folder)
+        model = _load_exported(folder)
+        # its own step is no choice (a fine-tune run records its source's step and passes it again)
+        if step is not None and step != model.step:
+            raise ValueError(f"{folder} is an exported model of step {model.step}; step={step} applies to training "
+                             "workdirs")
+        return model
     if path is None:
         raise FileNotFoundError(f"the shipped gxjax model is missing from {folder}: reinstall gxjax, or pass a "
                                 "training workdir (python -m experiments.train --workdir DIR)")
