@@ -257,6 +257,15 @@ def test_init_from_starts_at_the_source_parameters(shards, ci_run, tmp_path):
     assert rec["step"] == 6 and rec["kappa_gen"] == pytest.approx(summary["kappa"])
     for a, b in zip(_leaves(exported.params), _leaves(state.params), strict=True):
         np.testing.assert_array_equal(a, b)
+    # a source whose generator learnt another noise schedule, or reads the gripper in another frame,
+    # is refused with the flag to pass (the shapes match, so it would load and sample wrongly)
+    model = cfg.model
+    cosine = dataclasses.replace(model, diffusion=dataclasses.replace(model.diffusion, translation_schedule="cosine"))
+    with pytest.raises(ValueError, match="translation_schedule 'scaled_linear'.*--translation-schedule scaled_linear"):
+        train_mod.init_state_from(dataclasses.replace(cfg, model=cosine), tmp_path / "exported")
+    flipped = dataclasses.replace(model, recentre_gripper=not model.recentre_gripper)
+    with pytest.raises(ValueError, match=f"--recentre-gripper {model.recentre_gripper}"):
+        train_mod.init_state_from(dataclasses.replace(cfg, model=flipped), source)
 
     # one fine-tune step moves each parameter by at most AdamW's first step, lr * (1 + wd * |p|),
     # from the source's: it started there (a random start is ~0.1 away)

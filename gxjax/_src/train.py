@@ -201,6 +201,7 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None,
 
     source = Path(source).resolve()
     model = load(source, step)
+    _check_same_frames_and_schedule(source, model.config, cfg.model)
     kappa_gen, kappa_disc = float(model.params["kappa_gen"]), float(model.params["kappa_disc"])
     new = init_state(cfg, kappa_gen, kappa_disc).params if fresh else None
     params = {n: new[n] if n in fresh else model.params[n] for n in NETWORKS}
@@ -219,6 +220,27 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None,
                        ema_params=_fresh_average(cfg, params))
     record = {"workdir": str(source), "step": model.step, "kappa_gen": kappa_gen, "kappa_disc": kappa_disc}
     return state, {**record, "fresh": list(fresh)} if fresh else record
+
+
+# shape-free model settings that the source's parameters were trained under: its generator denoises
+# with its own noise schedule, and both networks read the gripper in its own frame
+_SOURCE_SETTINGS = {"translation_schedule": "--translation-schedule", "recentre_gripper": "--recentre-gripper"}
+
+
+def _check_same_frames_and_schedule(source: Path, have: models.ModelConfig, want: models.ModelConfig) -> None:
+    """ValueError naming the flag when `source`'s noise schedule or gripper frame differs from the
+    run's: the parameters would load (same shapes), and a generator kept from the source would then
+    sample with a schedule it never learnt (the shipped model's cosine one under the preset's
+    scaled_linear gave 0.05 validation mAUC instead of 0.185, seventeenth session)."""
+    values = {"translation_schedule": (have.diffusion.translation_schedule, want.diffusion.translation_schedule),
+              "recentre_gripper": (have.recentre_gripper, want.recentre_gripper)}
+    differ = [f"{name} {a!r} (this run: {b!r}; pass {_SOURCE_SETTINGS[name]} {a})"
+              for name, (a, b) in values.items() if a != b]
+    if differ:
+        raise ValueError(f"init_from {source} was trained with " + " and ".join(differ))
+    if have.diffusion != want.diffusion:  # the other schedule settings have no flag: another preset's
+        raise ValueError(f"init_from {source} was trained with diffusion {have.diffusion}, this run has "
+                         f"{want.diffusion}: use the source's preset")
 
 
 def _fresh_average(cfg: TrainConfig, params):
