@@ -12,7 +12,11 @@ only that many, and a scratch arm as long as the budget allows makes its final e
 
 --preset (and --encoding and --disc-local-bins, default the preset's) must give the sources'
 network shapes (sources from before the thirteenth session: --disc-local-bins 0); a mismatch
-is an error naming the source and the arm's workdir.
+is an error naming the source and the arm's workdir. --translation-schedule must be the sources'
+generator noise schedule (cosine for the shipped model and every run trained with
+`--translation-schedule cosine`); another one is refused. Before the seventeenth session it was
+not checked, so the eleventh session's fine-tuning ran its cosine-trained sources under the preset's
+scaled_linear schedule (BUILD_NOTES.md).
 
 Arms (same preset, seed and batches: they differ only in their starting parameters and, with
 --scratch-steps, in length):
@@ -103,17 +107,21 @@ def target(curves: dict, fraction: float = TARGET_FRACTION) -> dict:
 
 def arm_config(
     preset: str, gripper: str, steps: int, eval_every: int, seed: int, encoding: str | None = None,
-    disc_local_bins: int | None = None,
+    disc_local_bins: int | None = None, translation_schedule: str | None = None,
 ):
-    """The `TrainConfig` every arm shares: the preset (with `encoding` and `disc_local_bins`, default
-    the preset's) on `gripper`'s pairs only. The sources must have been trained with the same widths,
-    encoding and discriminator view."""
+    """The `TrainConfig` every arm shares: the preset (with `encoding`, `disc_local_bins` and
+    `translation_schedule`, default the preset's) on `gripper`'s pairs only. The sources must have
+    been trained with the same widths, encoding, discriminator view and noise schedule (the shipped
+    model: cosine; `train` refuses a source with another schedule)."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(preset)
     model = cfg.model if encoding is None else dataclasses.replace(cfg.model, gripper_encoding=encoding)
     if disc_local_bins is not None:
         model = dataclasses.replace(model, disc_local_bins=disc_local_bins)
+    if translation_schedule is not None:
+        model = dataclasses.replace(
+            model, diffusion=dataclasses.replace(model.diffusion, translation_schedule=translation_schedule))
     return dataclasses.replace(
         cfg,
         model=model,
@@ -221,6 +229,7 @@ def run(
     encoding: str | None = None,
     disc_local_bins: int | None = None,
     scratch_steps: int | None = None,
+    translation_schedule: str | None = None,
     source_steps: dict | None = None,
 ) -> dict:
     """Train (or resume) the three arms and write the outputs (module docstring); returns the record.
@@ -240,7 +249,7 @@ def run(
     for arm in ARMS:
         workdir = out / "arms" / arm
         cfg = arm_config(preset, gripper, scratch_steps if arm == "scratch" else steps, eval_every, seed, encoding,
-                         disc_local_bins)
+                         disc_local_bins, translation_schedule)
         summary = train(cfg, data, workdir, init_from=sources[arm], init_from_step=source_steps.get(arm),
                         progress=progress)
         curves[arm] = read_curve(workdir)
@@ -287,7 +296,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.finetune", description=__doc__.split("\n")[0])
     p.add_argument("--gripper", required=True, help="the new gripper's name in the data")
     p.add_argument("--data", nargs="+", required=True, help="labeller output folder(s)")
-    p.add_argument("--pretrained", required=True, help="training workdir of the cross-embodiment model")
+    p.add_argument("--pretrained", required=True,
+                   help="training workdir (or exported model, e.g. gxjax/weights/default) of the cross-embodiment model")
     p.add_argument("--single", required=True, help="training workdir of a single-gripper model")
     p.add_argument("--steps", type=int, required=True, help="steps of the pretrained and single arms")
     p.add_argument("--scratch-steps", type=int, default=None, help="steps of the scratch arm (default --steps)")
@@ -301,6 +311,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     )
     p.add_argument("--disc-local-bins", type=int, default=None,
                    help="the sources' discriminator view (default: the preset's; 0 for runs before the thirteenth session)")
+    p.add_argument("--translation-schedule", choices=("scaled_linear", "cosine"), default=None,
+                   help="the sources' generator noise schedule (default: the preset's; the shipped model's is cosine)")
     p.add_argument("--out", required=True)
     p.add_argument("--no-progress", action="store_true")
     return p.parse_args(argv)
@@ -322,6 +334,7 @@ def main(argv=None) -> dict:
         encoding=a.encoding,
         disc_local_bins=a.disc_local_bins,
         scratch_steps=a.scratch_steps,
+        translation_schedule=a.translation_schedule,
         source_steps={"pretrained": a.pretrained_step, "single": a.single_step},
     )
     print(Path(a.out, "finetune.md").read_text())

@@ -149,6 +149,12 @@ def test_arm_config_takes_the_sources_discriminator_view():
     old = finetune.parse_args(["--gripper", GRIPPER, "--data", "d", "--pretrained", "p", "--single", "s", "--steps", "2",
                                "--eval-every", "1", "--out", "o", "--disc-local-bins", "0"])
     assert finetune.arm_config("small", GRIPPER, 2, 1, SEED, disc_local_bins=old.disc_local_bins).model.disc_local_bins == 0
+    # so do sources whose generator learnt the cosine schedule (the shipped model's)
+    cosine = finetune.parse_args(["--gripper", GRIPPER, "--data", "d", "--pretrained", "p", "--single", "s", "--steps",
+                                  "2", "--eval-every", "1", "--out", "o", "--translation-schedule", "cosine"])
+    cfg = finetune.arm_config("small", GRIPPER, 2, 1, SEED, translation_schedule=cosine.translation_schedule)
+    assert cfg.model.diffusion.translation_schedule == "cosine"
+    assert finetune.arm_config("small", GRIPPER, 2, 1, SEED).model.diffusion.translation_schedule == "scaled_linear"
 
 
 def test_rerun_resumes_without_reading_the_source(setup):
