@@ -323,6 +323,11 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
         # an export folder is overwritten by the next `experiments.ship`, whose step may repeat (the
         # thirteenth session's model is step 3000 of a run, as any model could be): its bytes name it
         identity["export"] = hashlib.sha256(exported.read_bytes()).hexdigest()[:16]
+    else:
+        # a workdir removed and trained again at the same path repeats its (source, step) too, maybe
+        # with another config (seventeenth session: a run redone with the right noise schedule reused
+        # the first one's predictions): its parameters and network config name it
+        identity["content"] = _content_hash(model)
     if object_margin is not None:
         identity["object_margin"] = float(object_margin)
     if samples is not None:
@@ -335,6 +340,18 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
         # on, so the caches of earlier (base-frame) models stay valid
         identity["recentre_gripper"] = True
     return identity
+
+
+def _content_hash(model) -> str:
+    """16 hex digits of sha256 over a model's parameter leaves (bytes, in tree order) and its config."""
+    import dataclasses
+
+    import jax
+
+    digest = hashlib.sha256(json.dumps(dataclasses.asdict(model.config), sort_keys=True, default=str).encode())
+    for leaf in jax.tree_util.tree_leaves(model.params):
+        digest.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())
+    return digest.hexdigest()[:16]
 
 
 def object_filter_kwargs(object_margin: float | None) -> dict:

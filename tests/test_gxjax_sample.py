@@ -224,7 +224,18 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     from experiments.evaluate import model_identity
 
     assert len(model_identity(exported, "moe")["export"]) == 16
-    assert "export" not in model_identity(gxjax.load(ci_model_dir), "moe")
+    run = gxjax.load(ci_model_dir)
+    assert "export" not in model_identity(run, "moe")
+    # and a workdir trained again at the same path by its parameters and network config
+    import dataclasses
+
+    content = model_identity(run, "moe")["content"]
+    assert len(content) == 16 and model_identity(gxjax.load(ci_model_dir), "moe")["content"] == content
+    cosine = dataclasses.replace(run.config, diffusion=dataclasses.replace(run.config.diffusion,
+                                                                           translation_schedule="cosine"))
+    assert model_identity(dataclasses.replace(run, config=cosine), "moe")["content"] != content
+    moved = jax.tree_util.tree_map(lambda x: x + 1e-3, run.params)
+    assert model_identity(dataclasses.replace(run, params=moved), "moe")["content"] != content
     # a run from scratch has no lineage line; a second-stage discriminator run names its source
     assert info["init_from"] is None and "started from" not in (tmp_path / "shipped" / "MANIFEST.md").read_text()
     stage = {"init_from": {"workdir": "/runs/a", "step": 5000, "fresh": ["discriminator"]},
