@@ -12,12 +12,13 @@ a full cloud, no noise), samples `--grasps` grasps with the generator of the lat
 `--workdir` (object frame in, object frame out) and labels them with `mjx_label.label_batch`
 (open-gripper collisions recomputed, so colliding samples are negatives without simulation).
 `--workdir` may also be an exported model folder (`experiments.ship`; the shipped model is
-`gxjax/weights/default`), whose recorded step stands for the checkpoint step.
+`gxjax/weights/default`), whose recorded step stands for the checkpoint step and whose parameters'
+sha256 ("export_sha256" in the meta) tells a later export of the same step apart.
 
 Object filter (`--object-filter MARGIN`, ours): `gxjax.sample` drops every proposal whose open hand
 already holds cloud points (its object filter), so the discriminator only ever ranks grasps that
 clear the object, and among the generator's raw samples most of those on a large object collide
-(92% for the eighth session's onpolicy_large): negatives it learns nothing from. With the filter
+(91-93% in the shipped model's onpolicy_large): negatives it learns nothing from. With the filter
 each pair generates `--oversample` x `--grasps` grasps and keeps the first `--grasps` whose open
 hand clears the object's stored surface samples by MARGIN m (`gxjax.object_collision_free`); a pair
 keeps fewer when fewer pass (none, for an object the hand cannot approach at all). The shards
@@ -56,6 +57,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import hashlib
 import json
 import platform
 import sys
@@ -68,7 +70,8 @@ import numpy as np
 SOURCE = "on_generator"
 # meta keys that must equal this run's for an existing output shard to be kept
 _MATCH_KEYS = ("source", "format", "protocol_version", "checkpoint_step", "workdir", "preset", "points",
-               "grasps_per_pair", "seed", "backend", "shard_index", "input_sha256", "object_filter", "oversample")
+               "grasps_per_pair", "seed", "backend", "shard_index", "input_sha256", "object_filter", "oversample",
+               "export_sha256")
 
 
 class OnPolicyError(Exception):
@@ -514,6 +517,8 @@ def label_onpolicy(
                 "workdir": str(workdir), "preset": preset, "points": points, "grasps_per_pair": int(grasps),
                 "seed": int(seed), "backend": backend, "object_filter": object_filter,
                 "oversample": oversample if object_filter is not None else None}
+    if (workdir / "params.msgpack").is_file():  # an export: the next `ship` may write the same step again
+        run_meta["export_sha256"] = hashlib.sha256((workdir / "params.msgpack").read_bytes()).hexdigest()[:16]
 
     out.mkdir(parents=True, exist_ok=True)
     counts = {"inputs": len(inputs), "without_train_objects": len(inputs) - len(usable), "resumed": 0,

@@ -180,6 +180,7 @@ def test_object_filter_from_an_exported_model(data, run, first, tmp_path):
         shard, raw = read_shard(path), read_shard(first[0] / path.name)
         assert shard["meta"]["object_filter"] == 0.001 and shard["meta"]["oversample"] == 2
         assert shard["meta"]["workdir"] == str(exported.resolve()) and shard["meta"]["checkpoint_step"] == 2
+        assert len(shard["meta"]["export_sha256"]) == 16 and "export_sha256" not in raw["meta"]
         for m in shard["meta"]["generated_objects"]:
             draws = raw["poses"][raw["object_index"] == m]
             free = object_collision_free(draws, raw["surface_points"][m], gripper, 0.001)
