@@ -317,12 +317,14 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
     """The cache identity of a model method (`make_method`): the model's workdir, step and planner
     (and for an exported model the hash of its parameters), and each sampling option only when used,
     so that caches from before an option existed stay valid."""
+    from gxjax._src.sample import export_digest
+
     identity = {"model": model.source, "step": model.step, "planner": planner}
-    exported = Path(model.source) / "params.msgpack"
-    if exported.is_file():
+    digest = export_digest(model.source)
+    if digest is not None:
         # an export folder is overwritten by the next `experiments.ship`, whose step may repeat (the
         # thirteenth session's model is step 3000 of a run, as any model could be): its bytes name it
-        identity["export"] = hashlib.sha256(exported.read_bytes()).hexdigest()[:16]
+        identity["export"] = digest
     else:
         # a workdir removed and trained again at the same path repeats its (source, step) too, maybe
         # with another config (seventeenth session: a run redone with the right noise schedule reused

@@ -57,7 +57,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import hashlib
 import json
 import platform
 import sys
@@ -483,6 +482,7 @@ def label_onpolicy(
     """
     from tqdm import tqdm
 
+    from gxjax._src.sample import export_digest
     from mjx_label import Protocol, write_shard
     from mjx_label._src.protocol import resolve_backend
     from mjx_label._src.shards import SHARD_FORMAT
@@ -517,8 +517,9 @@ def label_onpolicy(
                 "workdir": str(workdir), "preset": preset, "points": points, "grasps_per_pair": int(grasps),
                 "seed": int(seed), "backend": backend, "object_filter": object_filter,
                 "oversample": oversample if object_filter is not None else None}
-    if (workdir / "params.msgpack").is_file():  # an export: the next `ship` may write the same step again
-        run_meta["export_sha256"] = hashlib.sha256((workdir / "params.msgpack").read_bytes()).hexdigest()[:16]
+    digest = export_digest(workdir)
+    if digest is not None:  # an export: the next `ship` may write the same step again
+        run_meta["export_sha256"] = digest
 
     out.mkdir(parents=True, exist_ok=True)
     counts = {"inputs": len(inputs), "without_train_objects": len(inputs) - len(usable), "resumed": 0,
@@ -535,20 +536,20 @@ def label_onpolicy(
         times["prepare_seconds"] = time.perf_counter() - start
         batch = max(len(i.train) for i in todo)  # one compile for the run (per surface sample count)
         samplers: dict[int, object] = {}
+        per_pair = grasps * (oversample if object_filter is not None else 1)  # before the object filter
 
         def sampler(surface_count: int):
             if surface_count not in samplers:
-                generated = grasps * (oversample if object_filter is not None else 1)
-                samplers[surface_count], seconds = make_sampler(cfg, params, batch, surface_count, points, generated)
+                samplers[surface_count], seconds = make_sampler(cfg, params, batch, surface_count, points, per_pair)
                 times["compile_seconds"] += seconds
             return samplers[surface_count]
 
         with tqdm(total=sum(len(i.train) for i in todo) * grasps, unit="grasp", unit_scale=True,
                   disable=not progress, desc="on-generator", dynamic_ncols=True) as bar:
             for inp in todo:
-                payload, generated = _do_shard(inp, sampler, params, batch, grippers, seed, backend, threads,
-                                               batch_size, max_pieces, times, object_filter, grasps)
-                payload["meta"] = {**output_meta(inp, run_meta), "generated_grasps": generated}
+                payload, generated_count = _do_shard(inp, sampler, params, batch, grippers, seed, backend, threads,
+                                                     batch_size, max_pieces, times, object_filter, grasps)
+                payload["meta"] = {**output_meta(inp, run_meta), "generated_grasps": generated_count}
                 start = time.perf_counter()
                 digest = write_shard(out / inp.file, payload)
                 times["write_seconds"] += time.perf_counter() - start

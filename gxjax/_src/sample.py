@@ -46,6 +46,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import hashlib
 import json
 from pathlib import Path
 from typing import NamedTuple
@@ -177,6 +178,14 @@ def save_model(model: Model, folder, info: dict | None = None) -> Path:
     (folder / "model.json.tmp").write_text(json.dumps(record, indent=1) + "\n")
     (folder / "model.json.tmp").replace(folder / "model.json")
     return folder
+
+
+def export_digest(folder) -> str | None:
+    """16 hex digits of the sha256 of an exported model's params.msgpack, None for a folder that is
+    not an export: the next `experiments.ship` into a folder may repeat the step it held, so caches
+    and resumable outputs name an export by its bytes."""
+    params = Path(folder) / "params.msgpack"
+    return hashlib.sha256(params.read_bytes()).hexdigest()[:16] if params.is_file() else None
 
 
 def _load_exported(folder: Path) -> Model:

@@ -222,20 +222,16 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None,
     return state, {**record, "fresh": list(fresh)} if fresh else record
 
 
-# shape-free model settings that the source's parameters were trained under: its generator denoises
-# with its own noise schedule, and both networks read the gripper in its own frame
-_SOURCE_SETTINGS = {"translation_schedule": "--translation-schedule", "recentre_gripper": "--recentre-gripper"}
-
-
 def _check_same_frames_and_schedule(source: Path, have: models.ModelConfig, want: models.ModelConfig) -> None:
     """ValueError naming the flag when `source`'s noise schedule or gripper frame differs from the
     run's: the parameters would load (same shapes), and a generator kept from the source would then
     sample with a schedule it never learnt (the shipped model's cosine one under the preset's
     scaled_linear gave 0.05 validation mAUC instead of 0.185, seventeenth session)."""
-    values = {"translation_schedule": (have.diffusion.translation_schedule, want.diffusion.translation_schedule),
-              "recentre_gripper": (have.recentre_gripper, want.recentre_gripper)}
-    differ = [f"{name} {a!r} (this run: {b!r}; pass {_SOURCE_SETTINGS[name]} {a})"
-              for name, (a, b) in values.items() if a != b]
+    # shape-free settings the source's parameters were trained under: (name, flag, source's, run's)
+    settings = (("translation_schedule", "--translation-schedule", have.diffusion.translation_schedule,
+                 want.diffusion.translation_schedule),
+                ("recentre_gripper", "--recentre-gripper", have.recentre_gripper, want.recentre_gripper))
+    differ = [f"{name} {a!r} (this run: {b!r}; pass {flag} {a})" for name, flag, a, b in settings if a != b]
     if differ:
         raise ValueError(f"init_from {source} was trained with " + " and ".join(differ))
     if have.diffusion != want.diffusion:  # the other schedule settings have no flag: another preset's
