@@ -1,7 +1,8 @@
 """Zero-shot transfer to novel grippers and objects: gxjax against single-gripper baselines (paper Tables 1, A1).
 
-  python -m experiments.zero_shot --model DIR --dtr DIR [--dtr-gripper NAME] --grippers procedural:25:5 \\
-      --objects 10 --gt-grasps 200 --pred-grasps 100 --out zs/ [--backend c|mjx|auto] [--seed 0]
+  python -m experiments.zero_shot --model DIR --dtr DIR [--dtr DIR2 ...] [--dtr-gripper NAME] \\
+      --grippers procedural:25:5 --objects 10 --gt-grasps 200 --pred-grasps 100 --out zs/ \\
+      [--backend c|mjx|auto] [--seed 0]
 
 Every method goes through `experiments.evaluate.evaluate` into the same <out>, so all of them are
 scored against one ground truth (labelled once, <out>/ground_truth) and each keeps its own
@@ -29,13 +30,22 @@ that same point, its base goes to p' = p - delta z with delta = depth_test - dep
 gripper with longer fingers (delta > 0) stands further off the object, shorter ones come closer.
 The orientation is unchanged.
 
+Several DTR runs (`--dtr` repeated: the same recipe, other seeds): two runs of one recipe differed
+by 0.010 mAUC overall and 0.016 in one category (BUILD_NOTES.md, seventeenth session), more than
+some of the margins the targets test, so one run is a noisy baseline. With N > 1 runs each is
+evaluated as its own methods dtr_1..dtr_N and rtg_1..rtg_N (own caches and records), and the dtr
+and rtg rows, ratios and targets use their mean: each pair's AUC averaged over the runs, then
+aggregated as any method's. The runs must share one training gripper (RTG's shift depends on it)
+and be distinct folders.
+
 DTR's training gripper: `--dtr-gripper NAME` (a real name or `{family}_{seed:04d}`), or else read
 from the DTR workdir: config.json names its data folders, whose manifests list the gripper of every
 shard; it must be exactly one gripper (a DTR trained on several is not a single-gripper baseline).
 
 Outputs in <out> (besides each method's own <tag>.json / .md / figures from `evaluate`; the figures
 are skipped with `--no-method-plots`):
-  zero_shot.json  {"config", "dtr_gripper": {name, family, depth}, "rtg_shift": {test gripper:
+  zero_shot.json  {"config", "dtr_gripper": {name, family, depth}, "dtr_runs": [DTR folders, in
+                  the order of dtr_1..], "rtg_shift": {test gripper:
                   delta m}, "methods": {tag: {"mAUC", "per_gripper": {gripper: mAUC},
                   "categories": {family | "all": mAUC}}}, "ratios": {"gxjax/rtg" | "gxjax/dtr":
                   {category: ratio}}, "targets": {"gxjax_vs_rtg", "gxjax_vs_dtr"}}; NaN as null
@@ -159,19 +169,34 @@ def dtr_gripper(workdir, name: str | None = None):
 # Methods
 
 
-def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe",
+def make_methods(model_dir, dtr_dirs, train_gripper, dtr_planner: str = "moe",
                  object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0) -> dict:
-    """{tag: (predict, identity)} of the five methods (module docstring); predict(gripper, obj, cloud,
+    """{tag: (predict, identity)} of the methods (module docstring); predict(gripper, obj, cloud,
     k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants.
-    `object_margin`: the object filter of the three model methods (None: off); `samples`: their
+    `dtr_dirs`: one DTR folder (tags dtr, rtg) or a list of them (one: the same; N > 1: tags
+    dtr_1..dtr_N, rtg_1..rtg_N, whose mean `main` reports as dtr and rtg).
+    `object_margin`: the object filter of the model methods (None: off); `samples`: their
     diffusion samples per pair (None: as many as they keep); `min_separation`: their spread-out
     top-k (m; 0: the plain top-k)."""
-    import gxjax
-
     _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe", object_margin=object_margin,
                                           samples=samples, min_separation=min_separation)
     _, obb_predict, obb_id = ev.make_method("obb")
     _, anti_predict, anti_id = ev.make_method("antipodal")
+    dtr_dirs = [dtr_dirs] if isinstance(dtr_dirs, (str, Path)) else list(dtr_dirs)
+    suffixes = [""] if len(dtr_dirs) == 1 else [f"_{i}" for i in range(1, len(dtr_dirs) + 1)]
+    dtr = {}
+    for suffix, folder in zip(suffixes, dtr_dirs):
+        dtr_predict, rtg_predict, dtr_id = _dtr_methods(folder, train_gripper, dtr_planner, object_margin, samples,
+                                                        min_separation)
+        dtr[f"dtr{suffix}"] = (dtr_predict, dtr_id)
+        dtr[f"rtg{suffix}"] = (rtg_predict, {**dtr_id, "rtg": "approach shift by depth difference"})
+    return {"gxjax": (gx_predict, gx_id), **dtr, "obb": (obb_predict, obb_id), "antipodal": (anti_predict, anti_id)}
+
+
+def _dtr_methods(dtr_dir, train_gripper, dtr_planner, object_margin, samples, min_separation):
+    """(dtr predict, rtg predict, identity) of one DTR folder (`make_methods`)."""
+    import gxjax
+
     dtr_model = gxjax.load(dtr_dir)
     dtr_id = ev.model_identity(dtr_model, dtr_planner, object_margin, samples, min_separation)
 
@@ -201,13 +226,33 @@ def make_methods(model_dir, dtr_dir, train_gripper, dtr_planner: str = "moe",
         return dtr_grasps(gripper, obj, cloud, k, key, rtg_delta(gripper, train_gripper))
 
     trained_on = {"dtr_gripper": train_gripper.name, "dtr_gripper_depth": float(train_gripper.depth)}
-    return {
-        "gxjax": (gx_predict, gx_id),
-        "dtr": (dtr_predict, {**dtr_id, **trained_on}),
-        "rtg": (rtg_predict, {**dtr_id, **trained_on, "rtg": "approach shift by depth difference"}),
-        "obb": (obb_predict, obb_id),
-        "antipodal": (anti_predict, anti_id),
-    }
+    return dtr_predict, rtg_predict, {**dtr_id, **trained_on}
+
+
+def mean_record(records: list[dict]) -> dict:
+    """The mean of several runs' `evaluate` records over the same pairs, as a record `compare` reads
+    ({"mAUC", "per_gripper": {gripper: {"auc"}}, "categories": {family | "all": {"auc"}}}): each
+    pair's AUC averaged over the runs (NaN, a pair without positives, stays NaN), then the mean over
+    a gripper's, a family's and all pairs, as `metrics.mean_auc` takes any method's."""
+    from gxjax._src import metrics
+
+    keys = [[(r["gripper"], r["object"]) for r in rec["pairs"]] for rec in records]
+    if any(k != keys[0] for k in keys[1:]):
+        raise ValueError("the DTR runs' records cover different (gripper, object) pairs")
+    auc = np.array([[math.nan if r["auc"] is None else r["auc"] for r in rec["pairs"]] for rec in records], float)
+    pair_auc = np.full(auc.shape[1], math.nan)
+    scored = ~np.isnan(auc).all(axis=0)
+    pair_auc[scored] = np.nanmean(auc[:, scored], axis=0)
+    pairs = records[0]["pairs"]
+
+    def mean_over(pick) -> dict:
+        return {"auc": metrics.mean_auc(a for a, r in zip(pair_auc, pairs) if pick(r))}
+
+    per_gripper = {g: mean_over(lambda r, g=g: r["gripper"] == g) for g in dict.fromkeys(r["gripper"] for r in pairs)}
+    families = dict.fromkeys(r["family"] for r in pairs)
+    categories = {f: mean_over(lambda r, f=f: r["family"] == f) for f in families}
+    categories["all"] = mean_over(lambda r: True)
+    return {"mAUC": categories["all"]["auc"], "per_gripper": per_gripper, "categories": categories}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -278,6 +323,14 @@ def compare(records: dict) -> dict:
     return {"methods": methods, "ratios": ratios, "targets": targets}
 
 
+def dtr_mean_note(dtr_dirs) -> str:
+    """The header's words on DTR runs ("" for one)."""
+    if len(dtr_dirs) == 1:
+        return ""
+    runs = ", ".join(f"dtr_{i} = {Path(d).name}" for i, d in enumerate(dtr_dirs, 1))
+    return f"; dtr and rtg are the mean of {len(dtr_dirs)} runs ({runs}), each pair's AUC averaged"
+
+
 def _cell(x) -> str:
     return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
 
@@ -341,7 +394,9 @@ def plot_bars(path: Path, methods: dict) -> None:
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.zero_shot", description=__doc__.split("\n")[0])
     p.add_argument("--model", required=True, help="the cross-embodiment gxjax workdir (or exported model)")
-    p.add_argument("--dtr", required=True, help="a workdir of the same architecture trained on one gripper")
+    p.add_argument("--dtr", required=True, action="append",
+                   help="a workdir of the same architecture trained on one gripper; repeat it for runs of one "
+                        "recipe with other seeds, whose mean is the baseline")
     p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
     p.add_argument("--dtr-planner", choices=("moe", "diffusion"), default="moe")
     ev.add_object_filter_arguments(p)
@@ -359,7 +414,20 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.object_margin = ev.object_margin_of(p, args)
     ev.check_min_separation(p, args.min_separation)
     ev.check_pred_samples(p, args)
+    folders = [Path(d).resolve() for d in args.dtr]
+    if len(set(folders)) < len(folders):
+        p.error(f"--dtr names one folder more than once ({', '.join(args.dtr)}): its runs would be over-weighted")
     return args
+
+
+def dtr_runs_gripper(dtr_dirs, name: str | None = None):
+    """The one gripper every DTR run was trained on (`dtr_gripper` of each); ValueError if they differ."""
+    grippers = [dtr_gripper(d, name) for d in dtr_dirs]
+    names = sorted({g.name for g in grippers})
+    if len(names) > 1:
+        raise ValueError(f"the DTR runs were trained on different grippers ({', '.join(names)}): RTG's shift and "
+                         "the mean need one")
+    return grippers[0]
 
 
 def main(argv=None) -> dict:
@@ -367,7 +435,7 @@ def main(argv=None) -> dict:
     from mjx_label._src.protocol import resolve_backend
 
     try:
-        train_gripper = dtr_gripper(args.dtr, args.dtr_gripper)
+        train_gripper = dtr_runs_gripper(args.dtr, args.dtr_gripper)
     except ValueError as e:
         raise SystemExit(f"zero_shot: {e}") from e
     backend = resolve_backend(args.backend)
@@ -396,6 +464,10 @@ def main(argv=None) -> dict:
             plots=not args.no_method_plots,
             view=args.view,
         )
+    if len(args.dtr) > 1:
+        runs = {tag: records.pop(tag) for tag in list(records) if re.fullmatch(r"(dtr|rtg)_\d+", tag)}
+        means = {b: mean_record([r for t, r in runs.items() if t.startswith(f"{b}_")]) for b in ("dtr", "rtg")}
+        records = {"gxjax": records.pop("gxjax"), **means, **records, **runs}
     result = {
         "config": {
             "cli": vars(args),
@@ -408,9 +480,10 @@ def main(argv=None) -> dict:
             "family": train_gripper.family,
             "depth": float(train_gripper.depth),
         },
+        "dtr_runs": [str(d) for d in args.dtr],
         "rtg_shift": {g.name: rtg_delta(g, train_gripper) for g in grippers},
         **compare(records),
-        "timing": {tag: r["timing"] for tag, r in records.items()},
+        "timing": {tag: r["timing"] for tag, r in records.items() if "timing" in r},
     }
     stem = "zero_shot" if args.view == "full" else f"zero_shot_{args.view}"
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
@@ -420,7 +493,8 @@ def main(argv=None) -> dict:
         f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
         f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, "
         f"{'full clouds' if args.view == 'full' else f'{args.view} views'}, seed {args.seed}, "
-        f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m); "
+        f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m)"
+        f"{dtr_mean_note(args.dtr)}; "
         f"gxjax, dtr and rtg: {sampling[2:]}."
     )
     (out / f"{stem}.md").write_text(markdown(result, header))

@@ -7,6 +7,7 @@ candidates, 8 predictions per pair). The ci model of conftest (trained on parall
 
 import json
 import math
+import shutil
 import types
 
 import numpy as np
@@ -211,3 +212,64 @@ def test_rerun_reuses_every_cache(run, monkeypatch):
         evaluate.json_safe(result["methods"])
     )
     assert {str(f): f.stat().st_mtime_ns for f in files} == before
+
+
+def test_mean_record_averages_each_pair_over_the_runs():
+    def record(aucs):
+        pairs = [
+            {"gripper": g, "family": f, "object": o, "auc": a}
+            for (g, f, o), a in zip(
+                [("p1", "parallel_2f", "o0"), ("p1", "parallel_2f", "o1"), ("r1", "revolute_3f", "o0")], aucs
+            )
+        ]
+        return {"pairs": pairs}
+
+    # the second pair has no positives (NaN in every run); it stays out of every mean
+    mean = zero_shot.mean_record([record([0.2, math.nan, 0.1]), record([0.4, math.nan, 0.3])])
+    assert mean["per_gripper"]["p1"]["auc"] == pytest.approx(0.3)
+    assert mean["per_gripper"]["r1"]["auc"] == pytest.approx(0.2)
+    assert mean["categories"]["parallel_2f"]["auc"] == pytest.approx(0.3)
+    assert mean["categories"]["all"]["auc"] == pytest.approx(0.25) == mean["mAUC"]
+    with pytest.raises(ValueError, match="different"):
+        zero_shot.mean_record([record([0.2, 0.1, 0.1]), {"pairs": record([0.2, 0.1, 0.1])["pairs"][:2]}])
+
+
+def test_several_dtr_runs_are_scored_apart_and_averaged(run, ci_model_dir, tmp_path, monkeypatch):
+    from experiments import ship
+
+    out, argv, _ = run
+    # a second DTR "run": the ci model exported, so a folder of its own (same parameters)
+    second = tmp_path / "dtr_exported"
+    ship.main(["--workdir", str(ci_model_dir), "--out", str(second)])
+    out2 = tmp_path / "zs2"
+    for sub in ("ground_truth", "predictions"):
+        shutil.copytree(out / sub, out2 / sub)
+    argv2 = [a if a != str(out) else str(out2) for a in argv]
+    argv2[argv2.index("--dtr") + 1 : argv2.index("--dtr") + 1] = [str(ci_model_dir), "--dtr"]
+    argv2[argv2.index("--dtr", argv2.index("--dtr") + 1) + 1] = str(second)
+    result = zero_shot.main(argv2)
+    saved = json.loads((out2 / "zero_shot.json").read_text())
+    assert saved["dtr_runs"] == [str(ci_model_dir), str(second)]
+    assert list(saved["methods"]) == ["gxjax", "dtr", "rtg", "obb", "antipodal", "dtr_1", "rtg_1", "dtr_2", "rtg_2"]
+    for tag in ("dtr_1", "rtg_1", "dtr_2", "rtg_2"):
+        assert (out2 / f"{tag}.json").exists() and list((out2 / "predictions" / tag).glob("*.npz"))
+    m = saved["methods"]
+    for base in ("dtr", "rtg"):
+        want = (m[f"{base}_1"]["categories"]["all"] + m[f"{base}_2"]["categories"]["all"]) / 2
+        assert m[base]["categories"]["all"] == pytest.approx(want)
+    # the targets are judged against the mean
+    dtr_all = m["dtr"]["categories"]["parallel_2f"]
+    assert saved["targets"]["gxjax_vs_dtr"]["per_category"]["parallel_2f"]["dtr"] == pytest.approx(dtr_all)
+    assert "mean of 2 runs" in (out2 / "zero_shot.md").read_text()
+    # the one run's own row equals the single-run table's dtr (same model, same keys)
+    assert m["dtr_1"]["categories"]["all"] == pytest.approx(json.loads((out / "zero_shot.json").read_text())["methods"]["dtr"]["categories"]["all"])
+    assert set(result["timing"]) == {"gxjax", "obb", "antipodal", "dtr_1", "rtg_1", "dtr_2", "rtg_2"}
+
+    # one folder twice is refused; runs on different grippers are refused
+    with pytest.raises(SystemExit):
+        zero_shot.parse_args(["--model", "m", "--dtr", str(ci_model_dir), "--dtr", str(ci_model_dir), "--out", "x"])
+    monkeypatch.setattr(
+        zero_shot, "dtr_gripper", lambda d, name=None: procgrip.generate("parallel_2f", 0 if d == "a" else 1)
+    )
+    with pytest.raises(ValueError, match="different grippers"):
+        zero_shot.dtr_runs_gripper(["a", "b"])
