@@ -68,8 +68,11 @@ fi
 
 # One model per translation noise schedule (SCHEDULES="cosine scaled_linear": gxjax.diffusion; default
 # cosine, none if set empty), each exported to $OUT/model_<schedule>
+# TRAIN_ARGS: more experiments.train arguments for these runs, e.g. "--init-from gxjax/weights/default
+# --networks generator" to train on from the shipped model's generator and keep its discriminator
 for sched in ${SCHEDULES-cosine}; do
-  train_and_ship "$sched" "$DATA" "$sched" "C-labelled procedural data (gx-5)"
+  # shellcheck disable=SC2086  # TRAIN_ARGS is a list of arguments
+  train_and_ship "$sched" "$DATA" "$sched" "C-labelled procedural data (gx-5)${TRAIN_ARGS:+, $TRAIN_ARGS}" ${TRAIN_ARGS:-}
 done
 
 # ONPOLICY_FROM=<schedule> SCHEDULES= (a later call on the same warm machine; the empty SCHEDULES
