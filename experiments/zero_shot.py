@@ -52,6 +52,7 @@ are skipped with `--no-method-plots`):
   zero_shot.md    per-gripper mAUC (rows methods, columns test grippers: Table A1), per-category
                   mAUC (Table 1), the ratios and one met/missed line per target
   zero_shot.png   grouped bars: one group per category (families present, then all), one bar per method
+                  (dtr and rtg, not their runs)
 
 Targets (issue 6), judged from the numbers:
   gxjax_vs_rtg   mAUC(gxjax, all) >= 1.25 mAUC(rtg, all): "on average" is the all-pairs mean, the
@@ -77,6 +78,7 @@ from experiments import evaluate as ev
 METHODS = ("gxjax", "dtr", "rtg", "obb", "antipodal")
 RTG_TARGET = 1.25  # gxjax / RTG, all pairs
 DTR_TARGET = 3.0  # gxjax / DTR, every category
+_RUN_TAG = re.compile(r"(dtr|rtg)_\d+")  # one of several DTR runs' methods (module docstring)
 _PROCEDURAL_NAME = re.compile(r"^(?P<family>[a-z0-9_]+)_(?P<seed>\d{4,})$")
 
 
@@ -465,7 +467,7 @@ def main(argv=None) -> dict:
             view=args.view,
         )
     if len(args.dtr) > 1:
-        runs = {tag: records.pop(tag) for tag in list(records) if re.fullmatch(r"(dtr|rtg)_\d+", tag)}
+        runs = {tag: records.pop(tag) for tag in list(records) if _RUN_TAG.fullmatch(tag)}
         means = {b: mean_record([r for t, r in runs.items() if t.startswith(f"{b}_")]) for b in ("dtr", "rtg")}
         records = {"gxjax": records.pop("gxjax"), **means, **records, **runs}
     result = {
@@ -498,7 +500,8 @@ def main(argv=None) -> dict:
         f"gxjax, dtr and rtg: {sampling[2:]}."
     )
     (out / f"{stem}.md").write_text(markdown(result, header))
-    plot_bars(out / f"{stem}.png", result["methods"])
+    # the runs' own bars would crowd the figure; their numbers are in the tables
+    plot_bars(out / f"{stem}.png", {t: m for t, m in result["methods"].items() if not _RUN_TAG.fullmatch(t)})
     print((out / f"{stem}.md").read_text())
     return result
 
