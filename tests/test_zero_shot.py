@@ -237,17 +237,15 @@ def test_mean_record_averages_each_pair_over_the_runs():
 def test_several_dtr_runs_are_scored_apart_and_averaged(run, ci_model_dir, tmp_path, monkeypatch):
     from experiments import ship
 
-    out, argv, _ = run
+    out, _, _ = run
     # a second DTR "run": the ci model exported, so a folder of its own (same parameters)
     second = tmp_path / "dtr_exported"
     ship.main(["--workdir", str(ci_model_dir), "--out", str(second)])
     out2 = tmp_path / "zs2"
-    for sub in ("ground_truth", "predictions"):
+    for sub in ("ground_truth", "predictions"):  # the single run's caches: only the runs' tags are new
         shutil.copytree(out / sub, out2 / sub)
-    argv2 = [a if a != str(out) else str(out2) for a in argv]
-    argv2[argv2.index("--dtr") + 1 : argv2.index("--dtr") + 1] = [str(ci_model_dir), "--dtr"]
-    argv2[argv2.index("--dtr", argv2.index("--dtr") + 1) + 1] = str(second)
-    result = zero_shot.main(argv2)
+    dtrs = ["--dtr", str(ci_model_dir), "--dtr", str(second)]
+    result = zero_shot.main(["--model", str(ci_model_dir), *dtrs, "--out", str(out2), *ARGS])
     saved = json.loads((out2 / "zero_shot.json").read_text())
     assert saved["dtr_runs"] == [str(ci_model_dir), str(second)]
     assert list(saved["methods"]) == ["gxjax", "dtr", "rtg", "obb", "antipodal", "dtr_1", "rtg_1", "dtr_2", "rtg_2"]
