@@ -37,7 +37,8 @@ Outputs in <out>:
   finetune.json  {"config", "arms": {arm: {"source", "curve": {"step", "translation_error",
                  "rotation_error", "recall_1cm"} (lists), "final": {...}, "first_step_to_scratch_final"}},
                  "target": {"scratch_final_translation_error", "scratch_steps", "max_steps" (a fifth of
-                 them), "pretrained_first_step", "met"}}
+                 them), "pretrained_first_step", "met", "met_at_start" (the source was there before
+                 any fine-tuning), "pretrained_translation_error": {"start", "end"}}}
   finetune.md    the table of final errors and recall per arm, and the target: the pretrained arm
                  reaches the scratch arm's final translation error in at most a fifth of its steps
   finetune.png   translation error, rotation error and recall over steps, one line per arm
@@ -93,7 +94,8 @@ def target(curves: dict, fraction: float = TARGET_FRACTION) -> dict:
     if not scratch["step"]:
         raise ValueError("the scratch arm has no evaluation: is there a test split for the gripper?")
     final, steps = scratch["translation_error"][-1], scratch["step"][-1]
-    first = first_step_at_most(curves["pretrained"], final)
+    pretrained = curves["pretrained"]
+    first = first_step_at_most(pretrained, final)
     limit = fraction * steps
     return {
         "scratch_final_translation_error": final,
@@ -102,6 +104,11 @@ def target(curves: dict, fraction: float = TARGET_FRACTION) -> dict:
         "max_steps": limit,
         "pretrained_first_step": first,
         "met": first is not None and first <= limit,
+        # met by the source itself, before fine-tuning: true of a strong zero-shot start, and then
+        # the target says nothing about how fast fine-tuning converges
+        "met_at_start": first is not None and bool(pretrained["step"]) and first == pretrained["step"][0],
+        "pretrained_translation_error": {"start": pretrained["translation_error"][0] if pretrained["step"] else None,
+                                         "end": pretrained["translation_error"][-1] if pretrained["step"] else None},
     }
 
 
@@ -185,6 +192,16 @@ def report(record: dict) -> str:
         ),
         "",
     ]
+    if t.get("met_at_start"):
+        err = t["pretrained_translation_error"]
+        lines += [
+            (
+                f"The pretrained arm was there before any fine-tuning, so the target holds by its zero-shot "
+                f"start alone; fine-tuning moved its translation error from {_fmt(err['start'])} to "
+                f"{_fmt(err['end'])} m."
+            ),
+            "",
+        ]
     return "\n".join(lines)
 
 

@@ -113,6 +113,7 @@ def test_outputs_and_curves(setup):
     assert t["pretrained_first_step"] == first and t["met"] == (first is not None and first <= 0.4)
     md = (out / "finetune.md").read_text()
     assert ("**MET**" in md) == t["met"] and ("**MISSED**" in md) != t["met"]
+    assert ("before any fine-tuning" in md) == t["met_at_start"]
     assert all(f"| {arm} |" in md for arm in finetune.ARMS)
     assert (out / "finetune.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # each arm's run kept the source's kappas (recorded), not its own data's
@@ -135,6 +136,9 @@ def test_target_verdict_from_curves():
     scratch = curve(steps, [0.3, 0.2, 0.1, 0.05, 0.04])
     fast = finetune.target({"scratch": scratch, "pretrained": curve(steps, [0.1, 0.05, 0.039, 0.03, 0.02])})
     assert fast["met"] and fast["pretrained_first_step"] == 20 and fast["max_steps"] == 20
+    assert not fast["met_at_start"] and fast["pretrained_translation_error"] == {"start": 0.1, "end": 0.02}
+    start = finetune.target({"scratch": scratch, "pretrained": curve(steps, [0.035, 0.04, 0.039, 0.03, 0.02])})
+    assert start["met"] and start["met_at_start"] and start["pretrained_first_step"] == 0
     slow = finetune.target({"scratch": scratch, "pretrained": curve(steps, [0.1, 0.05, 0.045, 0.04, 0.03])})
     assert not slow["met"] and slow["pretrained_first_step"] == 50
     never = finetune.target({"scratch": scratch, "pretrained": curve(steps, [0.5] * 5)})
