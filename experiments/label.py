@@ -4,8 +4,10 @@
 
 Grippers: N procedural grippers in the paper's mix, 40% parallel_2f, 40% revolute_2f, 20%
 revolute_3f (25 -> 10/10/5; other N by largest remainders), procgrip seeds 0.. in each family,
-then the real grippers named by `--real` (e.g. `--grippers 0 --real franka_panda` for a
-single-gripper baseline's data).
+then the procedural grippers named by `--named` (`{family}_{seed:04d}`, e.g. `--named
+revolute_3f_0040 revolute_3f_0041` to add hands of one family beyond the mix; pick seeds that no
+validation or test set uses), then the real grippers named by `--real` (e.g. `--grippers 0 --real
+franka_panda` for a single-gripper baseline's data).
 Objects: `--objects` objects of `--object-source` (default "procedural", indices 0..M-1).
 Backend: `auto` is MJX on a GPU (batched over all local devices), else the MuJoCo C backend
 (`mujoco.rollout`, threaded), which is far faster than MJX on a CPU. Re-running the same command
@@ -71,6 +73,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--grow-from", type=int, default=0, metavar="M",
                    help="label only the grippers of the --grippers mix that the M-gripper mix lacks: grows an "
                         "M-gripper dataset to N grippers in another --out (pass another --seed too)")
+    p.add_argument("--named", nargs="+", default=[], metavar="NAME",
+                   help="procedural grippers by name, {family}_{seed:04d} (e.g. revolute_3f_0040)")
     p.add_argument("--real", nargs="+", default=[], metavar="NAME",
                    help="also label these real grippers (procgrip.real_gripper_names()); --grippers 0 for only them")
     p.add_argument("--objects", type=int, default=20, help="objects, indices 0..M-1 of the source (default 20)")
@@ -101,8 +105,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     for name in ("objects", "grasps", "objects_per_shard"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
-    if args.grippers < 0 or (args.grippers == 0 and not args.real):
-        p.error("--grippers must be >= 1, or 0 with --real")
+    if args.grippers < 0 or (args.grippers == 0 and not args.real and not args.named):
+        p.error("--grippers must be >= 1, or 0 with --real or --named")
+    bad_names = [n for n in args.named if procedural_name(n) is None]
+    if bad_names:
+        p.error(f"--named: {bad_names} are not procedural gripper names {{family}}_{{seed:04d}} with family in "
+                f"{list(procgrip.family_names())}")
+    mix = {f"{family}_{seed:04d}" for family, seed in procedural_mix(args.grippers)}
+    twice = sorted(mix.intersection(args.named)) + sorted({n for n in args.named if args.named.count(n) > 1})
+    if twice:
+        p.error(f"--named: {sorted(set(twice))} would be labelled twice (already in the --grippers mix or named twice)")
     if not 0 <= args.grow_from < args.grippers and args.grow_from:
         p.error(f"--grow-from {args.grow_from} must be below --grippers {args.grippers}")
     problem = distributed.check(args.coordinator, args.num_processes, args.process_id, args.distributed)
@@ -130,7 +142,9 @@ def main(argv=None) -> dict:
         backend = resolve_backend(args.backend)
     except ValueError as e:
         raise SystemExit(f"error: --backend {args.backend}: {e}") from None
-    grippers = procedural_grippers(args.grippers, args.grow_from) + [procgrip.real_gripper(name) for name in args.real]
+    grippers = (procedural_grippers(args.grippers, args.grow_from)
+                + [procgrip.generate(*procedural_name(name)) for name in args.named]
+                + [procgrip.real_gripper(name) for name in args.real])
     objects = [mjx_label.load_object(args.object_source, i) for i in range(args.objects)]
     config = {"cli": vars(args), "backend_requested": args.backend, "object_source": args.object_source}
     summary = mjx_label.label_run(

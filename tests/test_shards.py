@@ -324,6 +324,22 @@ def test_cli_real_grippers(tmp_path):
             label.main(["--objects", "1", "--out", str(tmp_path / "bad"), *bad])
 
 
+def test_cli_named_procedural_grippers(tmp_path, capsys):
+    from experiments import label
+
+    out = tmp_path / "labels"
+    summary = label.main(["--grippers", "1", "--named", "revolute_3f_0040", "--objects", "1", "--grasps", "4",
+                          "--out", str(out), "--backend", "c", "--no-progress"])
+    assert summary["config"]["grippers"] == ["parallel_2f_0000", "revolute_3f_0040"]
+    assert len(list(out.glob("*revolute_3f_0040*.npz"))) == 1
+    for bad, why in ((["--named", "revolute_3f_40"], "not procedural gripper names"),
+                     (["--named", "parallel_2f_0000"], "labelled twice"),  # in the 1-gripper mix already
+                     (["--named", "revolute_3f_0041", "revolute_3f_0041"], "labelled twice")):
+        with pytest.raises(SystemExit):
+            label.parse_args(["--grippers", "1", *bad])
+        assert why in capsys.readouterr().err
+
+
 def test_cli_mix_and_backend_choice(tmp_path):
     from experiments import label
     from experiments.gripper_coverage import family_counts
