@@ -106,7 +106,7 @@ def target(curves: dict, fraction: float = TARGET_FRACTION) -> dict:
         "met": first is not None and first <= limit,
         # met by the source itself, before fine-tuning: true of a strong zero-shot start, and then
         # the target says nothing about how fast fine-tuning converges
-        "met_at_start": first is not None and bool(pretrained["step"]) and first == pretrained["step"][0],
+        "met_at_start": first is not None and first == pretrained["step"][0],  # a step found: the curve has one
         "pretrained_translation_error": {"start": pretrained["translation_error"][0] if pretrained["step"] else None,
                                          "end": pretrained["translation_error"][-1] if pretrained["step"] else None},
     }

@@ -111,10 +111,10 @@ def parse_args(argv=None) -> argparse.Namespace:
     if bad_names:
         p.error(f"--named: {bad_names} are not procedural gripper names {{family}}_{{seed:04d}} with family in "
                 f"{list(procgrip.family_names())}")
-    mix = {f"{family}_{seed:04d}" for family, seed in procedural_mix(args.grippers)}
-    twice = sorted(mix.intersection(args.named)) + sorted({n for n in args.named if args.named.count(n) > 1})
+    mix = set(procedural_mix(args.grippers))
+    twice = sorted({n for n in args.named if procedural_name(n) in mix or args.named.count(n) > 1})
     if twice:
-        p.error(f"--named: {sorted(set(twice))} would be labelled twice (already in the --grippers mix or named twice)")
+        p.error(f"--named: {twice} would be labelled twice (already in the --grippers mix or named twice)")
     if not 0 <= args.grow_from < args.grippers and args.grow_from:
         p.error(f"--grow-from {args.grow_from} must be below --grippers {args.grippers}")
     problem = distributed.check(args.coordinator, args.num_processes, args.process_id, args.distributed)

@@ -30,9 +30,9 @@ that same point, its base goes to p' = p - delta z with delta = depth_test - dep
 gripper with longer fingers (delta > 0) stands further off the object, shorter ones come closer.
 The orientation is unchanged.
 
-Several DTR runs (`--dtr` repeated: the same recipe, other seeds): two runs of one recipe differed
-by 0.010 mAUC overall and 0.016 in one category (BUILD_NOTES.md, seventeenth session), more than
-some of the margins the targets test, so one run is a noisy baseline. With N > 1 runs each is
+Several DTR runs (`--dtr` repeated: the same recipe, other seeds): three seeds of one recipe
+scored 0.077-0.083 mAUC overall and 0.065-0.080 in the parallel category (BUILD_NOTES.md,
+eighteenth session), so one run is a noisy baseline for a ratio target. With N > 1 runs each is
 evaluated as its own methods dtr_1..dtr_N and rtg_1..rtg_N (own caches and records), and the dtr
 and rtg rows, ratios and targets use their mean: each pair's AUC averaged over the runs, then
 aggregated as any method's. The runs must share one training gripper (RTG's shift depends on it)
@@ -245,16 +245,11 @@ def mean_record(records: list[dict]) -> dict:
     pair_auc = np.full(auc.shape[1], math.nan)
     scored = ~np.isnan(auc).all(axis=0)
     pair_auc[scored] = np.nanmean(auc[:, scored], axis=0)
-    pairs = records[0]["pairs"]
-
-    def mean_over(pick) -> dict:
-        return {"auc": metrics.mean_auc(a for a, r in zip(pair_auc, pairs) if pick(r))}
-
-    per_gripper = {g: mean_over(lambda r, g=g: r["gripper"] == g) for g in dict.fromkeys(r["gripper"] for r in pairs)}
-    families = dict.fromkeys(r["family"] for r in pairs)
-    categories = {f: mean_over(lambda r, f=f: r["family"] == f) for f in families}
-    categories["all"] = mean_over(lambda r: True)
-    return {"mAUC": categories["all"]["auc"], "per_gripper": per_gripper, "categories": categories}
+    # the aggregation `evaluate` applies to any method's pairs (names are not numbers: summarize skips them)
+    rows = [{"gripper": r["gripper"], "family": r["family"], "auc": a} for r, a in zip(records[0]["pairs"], pair_auc)]
+    per_gripper, _ = metrics.summarize(rows, key="gripper")
+    categories, _ = metrics.summarize(rows, key="family")
+    return {"mAUC": metrics.mean_auc(pair_auc), "per_gripper": per_gripper, "categories": categories}
 
 
 # ----------------------------------------------------------------------------------------------
