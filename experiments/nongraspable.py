@@ -1,7 +1,7 @@
 """Non-graspable check: does the discriminator score a cube wider than the gripper's opening below one that fits?
 
   python -m experiments.nongraspable --model DIR --out OUT [--families parallel_2f,revolute_2f,revolute_3f]
-      [--seed-offset 25] [--real franka_panda,...] [--grasps 64] [--points 2048] [--seed 0]
+      [--seed-offset 25] [--real franka_panda,...] [--grasps 64] [--points 2048] [--seed 0] [--repeats 5]
 
 Grippers: one procedural gripper per family in `--families`, procgrip seed `--seed-offset` (25: out of
 the training sets of `experiments.label.make_grippers`, as in `experiments.evaluate`), plus the
@@ -19,8 +19,14 @@ Scores: `gxjax.sample(model, cloud, gripper, key, num_grasps=--grasps, topk=--gr
 (object filter at `--object-margin`, or off with `--no-object-filter`: with it a wide cube keeps only
 the proposals whose open hand clears the cube; kept grasps spread `--min-separation` apart, as
 `gxjax.sample` does by default);
-each grasp's score is the discriminator's success probability in [0, 1]. Per cube: n (grasps
-returned), mean, max and share above 0.5 of the scores (NaN / null when n = 0).
+each grasp's score is the discriminator's success probability in [0, 1]. Each cube is drawn
+`--repeats` times (default 5), every draw with its own key and cloud, and the scores are pooled:
+a wide cube keeps only the 10-30 proposals that clear it, so one draw's mean moves by about 0.08
+with the key (the shipped model on franka_panda's wide cube: 0.28-0.56 over 11 keys, two of them
+above 0.5), and a verdict on one draw is the key's as much as the model's. Per cube: n (grasps
+returned, all draws), mean, max and share above 0.5 of the pooled scores (NaN / null when n = 0),
+and draw_means / draw_n, each draw's own mean (NaN for a draw without grasps) and count. `--repeats 1` is the single
+draw of the records before the nineteenth session.
 
 Rule (per gripper): pass when the wide cube's scores are clearly lower, i.e. mean(wide) < mean(fit)
 and mean(wide) < 0.5; a wide cube that gets no grasp at all (n = 0) while the fitting cube gets some
@@ -39,7 +45,8 @@ a fitting one 1-60 g; `--density` (kg/m^3) sets both, so a light wide cube tests
 
 Outputs in OUT: nongraspable.json {"config", "rule", "grippers": {name: {"family", "max_opening",
 "fit_side", "wide_side" (m), "fit": stats, "wide": stats, "pass"[, "sim": {"fit", "wide"}]}}, "pass"}
-(NaN as null) and nongraspable.md (one row per gripper and cube).
+(NaN as null; stats as above, draw_means and draw_n included) and nongraspable.md (one row per gripper and
+cube, with the range of the draws' means).
 """
 
 from __future__ import annotations
@@ -148,9 +155,11 @@ def check_gripper(
     object_margin: float | None = None,
     min_separation: float = 0.0,
     density: float | None = None,
+    repeats: int = 1,
 ) -> dict:
-    """The per-gripper record of nongraspable.json (both cubes sampled with independent keys; with
-    `simulate` the proposals are also labelled on the cubes, module docstring)."""
+    """The per-gripper record of nongraspable.json: each cube sampled `repeats` times with
+    independent keys and clouds, the scores pooled (module docstring); with `simulate` the pooled
+    proposals are also labelled on the cubes."""
     import jax
 
     import gxjax
@@ -165,26 +174,43 @@ def check_gripper(
         "wide_side": sides["wide"],
     }
     for i, (which, side) in enumerate(sides.items()):
-        g = gxjax.sample(
-            model,
-            cube_cloud(side, points, seed + i),
-            gripper,
-            jax.random.fold_in(key, i),
-            num_grasps=grasps,
-            topk=grasps,
-            planner=planner,
-            min_separation=min_separation,
-            **object_filter_kwargs(object_margin),
-        )
-        row[which] = score_stats(np.asarray(g.scores))
+        poses, scores, means = [], [], []
+        for r in range(repeats):
+            # draw r of cube i takes key and cloud seed i + 2r: draw 0 is the single draw of earlier records
+            g = gxjax.sample(
+                model,
+                cube_cloud(side, points, seed + i + 2 * r),
+                gripper,
+                jax.random.fold_in(key, i + 2 * r),
+                num_grasps=grasps,
+                topk=grasps,
+                planner=planner,
+                min_separation=min_separation,
+                **object_filter_kwargs(object_margin),
+            )
+            poses.append(np.asarray(g.poses, np.float64).reshape(-1, 4, 4))
+            scores.append(np.asarray(g.scores, np.float64).ravel())
+            means.append(score_stats(scores[-1])["mean"])
+        scores_by_draw = scores
+        poses, scores = np.concatenate(poses), np.concatenate(scores)
+        row[which] = score_stats(scores) | {"draw_means": means, "draw_n": [len(x) for x in scores_by_draw]}
         if simulate:
-            row.setdefault("sim", {})[which] = simulated_stats(gripper, side, g.poses, g.scores, threads, density)
+            row.setdefault("sim", {})[which] = simulated_stats(gripper, side, poses, scores, threads, density)
     row["pass"] = verdict(row["fit"], row["wide"])
     return row
 
 
 def _cell(x) -> str:
     return "nan" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.3f}"
+
+
+def _draw_range(means) -> str:
+    """'lo-hi' of the draws' means (NaN draws left out), one value for one draw, 'nan' for none."""
+    finite = [m for m in means if m is not None and not math.isnan(m)]
+    if not finite:
+        return "nan"
+    lo, hi = min(finite), max(finite)
+    return _cell(lo) if len(finite) == 1 else f"{_cell(lo)}-{_cell(hi)}"
 
 
 def markdown(record: dict) -> str:
@@ -197,15 +223,15 @@ def markdown(record: dict) -> str:
     simulated = any("sim" in r for r in record["grippers"].values())
     extra = " simulated success | held among > 0.5 | mass (kg) |" if simulated else ""
     lines += [
-        "| gripper | family | cube | side (m) | n | mean | max | share > 0.5 | pass |" + extra,
-        "|---|---|---|---:|---:|---:|---:|---:|---|" + ("---:|---:|---:|" if simulated else ""),
+        "| gripper | family | cube | side (m) | n | mean | draw means | max | share > 0.5 | pass |" + extra,
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---|" + ("---:|---:|---:|" if simulated else ""),
     ]
     for name, r in record["grippers"].items():
         for which in ("fit", "wide"):
             s = r[which]
             row = (
                 f"| {name} | {r['family']} | {which} | {r[which + '_side']:.4f} | {s['n']} | {_cell(s['mean'])} "
-                f"| {_cell(s['max'])} | {_cell(s['share_above_0.5'])} | {'yes' if r['pass'] else 'no'} |"
+                f"| {_draw_range(s.get('draw_means', []))} | {_cell(s['max'])} | {_cell(s['share_above_0.5'])} | {'yes' if r['pass'] else 'no'} |"
             )
             if simulated:
                 m = r["sim"][which]
@@ -231,6 +257,8 @@ def parse_args(argv=None) -> argparse.Namespace:
         "--fit-fraction", type=float, default=0.5, help="fitting side / open box x extent (in (0, 1))"
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--repeats", type=int, default=5,
+                   help="independent draws per cube (key and cloud), their scores pooled (module docstring)")
     from experiments.evaluate import (
         add_min_separation_argument,
         add_object_filter_arguments,
@@ -246,8 +274,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="--simulate's cube density, kg/m^3 (default: the mesh import's); a low one makes the wide "
                         "cube as light as the fitting one, so only its size is tested")
     args = p.parse_args(argv)
-    if args.grasps < 1 or args.points < 1:
-        p.error("--grasps and --points must be >= 1")
+    if args.grasps < 1 or args.points < 1 or args.repeats < 1:
+        p.error("--grasps, --points and --repeats must be >= 1")
     if not args.wide_factor > 1.0:
         p.error("--wide-factor must be > 1 (the wide cube must exceed the opening)")
     if not 0.0 < args.fit_fraction < 1.0:
@@ -300,6 +328,7 @@ def main(argv=None) -> dict:
             args.object_margin,
             args.min_separation,
             args.density,
+            args.repeats,
         )
         for i, g in enumerate(grippers)
     }

@@ -46,6 +46,7 @@ def test_bad_arguments_are_refused(tmp_path):
         ["--real", "no_such_hand"],
         ["--simulate", "--density", "0"],
         ["--density", "10"],  # only with --simulate
+        ["--repeats", "0"],
     ):
         with pytest.raises(SystemExit):
             ng.parse_args(["--model", "m", "--out", str(tmp_path), *bad])
@@ -69,6 +70,8 @@ def test_command_reports_in_range_and_follows_the_rule(ci_model_dir, tmp_path):
             "--simulate",
             "--threads",
             "1",
+            "--repeats",
+            "2",
         ]
     )
     saved = json.loads((tmp_path / "nongraspable.json").read_text())
@@ -79,8 +82,10 @@ def test_command_reports_in_range_and_follows_the_rule(ci_model_dir, tmp_path):
     assert r["wide_side"] > ng.max_opening(g) > r["fit_side"] > 0
     for which in ("fit", "wide"):
         s = r[which]
-        assert 1 <= s["n"] <= 8
+        assert 1 <= s["n"] <= 16 and len(s["draw_means"]) == 2 and sum(s["draw_n"]) == s["n"]
         assert 0.0 <= s["mean"] <= s["max"] <= 1.0 and 0.0 <= s["share_above_0.5"] <= 1.0
+        drawn = [(n, m) for n, m in zip(s["draw_n"], s["draw_means"]) if n]
+        assert s["mean"] == pytest.approx(sum(n * m for n, m in drawn) / s["n"])  # the draws' scores pooled
     expected = r["wide"]["mean"] < r["fit"]["mean"] and r["wide"]["mean"] < 0.5
     assert r["pass"] == expected and saved["pass"] == expected
     for which in ("fit", "wide"):
@@ -92,6 +97,18 @@ def test_command_reports_in_range_and_follows_the_rule(ci_model_dir, tmp_path):
     md = (tmp_path / "nongraspable.md").read_text()
     assert "parallel_2f_0028" in md and md.count("| wide |") == 1 and md.count("| fit |") == 1
     assert "simulated success" in md
+
+
+def test_first_draw_is_the_single_draw(ci_model_dir, tmp_path):
+    """--repeats adds draws after the one a single-draw run makes, so earlier records stay reproducible."""
+    common = ["--model", str(ci_model_dir), "--families", "revolute_2f", "--grasps", "6", "--points", "256"]
+    one = ng.main([*common, "--out", str(tmp_path / "one"), "--repeats", "1"])
+    three = ng.main([*common, "--out", str(tmp_path / "three"), "--repeats", "3"])
+    for which in ("fit", "wide"):
+        a, b = one["grippers"]["revolute_2f_0025"][which], three["grippers"]["revolute_2f_0025"][which]
+        assert a["draw_n"] == b["draw_n"][:1] and a["n"] == a["draw_n"][0]
+        np.testing.assert_equal(a["draw_means"], b["draw_means"][:1])
+        assert len(b["draw_means"]) == 3
 
 
 def test_simulation_holds_the_fitting_cube_not_the_wide_one():
