@@ -51,6 +51,9 @@ class Args:
     """Seed of parameters, data order and noise (default: the preset's)."""
     learning_rate: float | None = None
     """AdamW's learning rate (default: the preset's; a fine-tune may want less)."""
+    learning_rate_end: float | None = None
+    """Decay the rate (cosine) to this value at the last step (default: a constant rate, as the
+    paper; TrainConfig.learning_rate_end). Such a run resumes only with the same --steps."""
     onpolicy: tuple[Path, ...] = ()
     """Folders of on-generator labelled shards for the discriminator mix."""
     stop_at: int | None = None
@@ -102,14 +105,15 @@ class Args:
 
 
 def config_of(args: Args):
-    """The `TrainConfig` of the command line: the preset with --steps, --seed, --learning-rate, --encoding,
+    """The `TrainConfig` of the command line: the preset with --steps, --seed, --learning-rate[-end], --encoding,
     --translation-schedule, --recentre-gripper, --disc-local-bins, --grippers, --ema-decay,
     --networks, --checkpoint-every, --keep."""
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(args.preset)
     overrides = {k: v for k, v in (("steps", args.steps), ("seed", args.seed), ("checkpoint_every", args.checkpoint_every),
-                                   ("max_to_keep", args.keep), ("learning_rate", args.learning_rate)) if v is not None}
+                                   ("max_to_keep", args.keep), ("learning_rate", args.learning_rate),
+                                   ("learning_rate_end", args.learning_rate_end)) if v is not None}
     model = cfg.model
     if args.encoding is not None:
         model = dataclasses.replace(model, gripper_encoding=args.encoding)

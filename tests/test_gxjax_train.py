@@ -208,6 +208,53 @@ def test_a_workdir_from_before_the_average_loads_resumes_and_refuses_the_average
         train(_cfg(steps=8), shards, old, progress=False)
 
 
+def test_decaying_learning_rate_restores_and_holds_its_horizon(shards, tmp_path):
+    """--learning-rate-end: cosine from the rate to the end value at the last step; a checkpoint of
+    such a run restores with its optimiser's update count (what the schedule reads); the horizon is
+    the step count, so a resume with other steps is refused while a constant-rate run may extend.
+    (Without a train step: its compile would cost ~20 s; the update itself is optax's.)"""
+    import orbax.checkpoint as ocp
+
+    cfg = _cfg(steps=3, learning_rate_end=1e-4)
+    rate = train_mod.learning_rate(cfg)
+    assert float(rate(0)) == pytest.approx(1e-3) and float(rate(3)) == pytest.approx(1e-4)
+    assert float(rate(0)) > float(rate(1)) > float(rate(2)) > float(rate(3))
+    assert train_mod.learning_rate(_cfg()) == _cfg().learning_rate
+    with pytest.raises(ValueError, match="learning_rate_end"):
+        _cfg(learning_rate_end=2e-3)  # above the starting rate
+
+    # a workdir as a scheduled run leaves it: its config record and a checkpoint after 3 updates
+    # (zeros of init_state's shapes: computing an initialisation costs ~20 s of compile)
+    abstract = jax.eval_shape(lambda: train_mod.init_state(cfg, 1.0, 1.0))
+    state = jax.tree_util.tree_map(lambda a: np.zeros(a.shape, a.dtype), abstract)
+
+    @jax.jit
+    def three_updates(state):
+        opt_state = state.opt_state
+        for _ in range(3):
+            _, opt_state = train_mod.optimizer(cfg).update(state.params, opt_state, state.params)
+        return opt_state
+
+    state = dataclasses.replace(state, step=jax.numpy.int32(3), opt_state=three_updates(state))
+    workdir = tmp_path / "decay"
+    (workdir / "checkpoints").mkdir(parents=True)
+    (workdir / "config.json").write_text(json.dumps(train_mod._config_record(cfg, [shards], 1.0, 1.0)))
+    manager = ocp.CheckpointManager(workdir / "checkpoints")
+    manager.save(3, args=ocp.args.StandardSave(state))
+    manager.wait_until_finished()
+    manager.close()
+    restored, step = train_mod.restore(workdir)
+    assert step == 3
+    assert 3 in [int(x) for x in jax.tree_util.tree_leaves(restored.opt_state) if np.ndim(x) == 0]
+    # (what train compares before it resumes; train itself would first build a state, ~20 s)
+    scheduled = json.loads((workdir / "config.json").read_text())
+    other_steps = train_mod._config_record(_cfg(steps=5, learning_rate_end=1e-4), [shards], 1.0, 1.0)
+    assert train_mod._run_differences(scheduled, other_steps) == ["steps"]
+    record = train_mod._config_record(_cfg(), [shards], 1.0, 1.0)
+    longer = train_mod._config_record(_cfg(steps=60), [shards], 1.0, 1.0)
+    assert train_mod._run_differences(record, longer) == []
+
+
 def test_average_precision():
     assert average_precision(np.array([0.9, 0.8, 0.1]), np.array([1, 1, 0])) == 1.0
     assert average_precision(np.array([0.1, 0.8, 0.9]), np.array([1, 0, 0])) == pytest.approx(1 / 3)
@@ -361,6 +408,8 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
     slow = config_of(tyro.cli(Args, args=[*base, "--workdir", "x", "--learning-rate", "1e-5"]))
     assert slow.learning_rate == 1e-5 and dataclasses.replace(slow, learning_rate=TrainConfig.ci().learning_rate) \
         == TrainConfig.ci()
+    decay = config_of(tyro.cli(Args, args=[*base, "--workdir", "x", "--learning-rate-end", "1e-5"]))
+    assert decay.learning_rate_end == 1e-5 and decay.learning_rate == TrainConfig.ci().learning_rate
     only = main([*base, "--workdir", str(tmp_path / "only"), "--grippers", REVOLUTE])
     record = json.loads((tmp_path / "only" / "config.json").read_text())
     assert record["train"]["data"]["grippers"] == [REVOLUTE] and only["init_from"] is None

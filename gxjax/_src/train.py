@@ -96,6 +96,13 @@ class TrainConfig:
       model, data: the networks and the batches (`ModelConfig`, `DataConfig`).
       steps: total training steps (one generator and one discriminator update each).
       learning_rate, weight_decay: AdamW (GraspGen-X's defaults: 5e-5, 0.05; no schedule).
+      learning_rate_end: None (GraspGen-X's constant rate) or the rate a cosine decay from
+        `learning_rate` reaches at `steps` (counted by the optimiser from the run's own step 0, so a
+        fine-tune from another run decays over its own steps). At a constant rate the averaged
+        parameters of checkpoints 500 steps apart differed by 0.026 validation mAUC (BUILD_NOTES.md,
+        nineteenth session), so a run that ends at a constant rate ends wherever the updates' noise
+        left it; a decayed rate ends with small updates. The horizon is `steps`, so such a run
+        resumes only with the same `steps`.
       grad_clip: global-norm clip of the gradients (None: off; the official recipe has none).
       seed: parameters, data order and noise.
       log_every, checkpoint_every, eval_every: in steps (eval_every 0: only at the end; > 0: also at
@@ -112,6 +119,7 @@ class TrainConfig:
     data: DataConfig = dataclasses.field(default_factory=DataConfig.full)
     steps: int = 780_000
     learning_rate: float = 5e-5
+    learning_rate_end: float | None = None
     weight_decay: float = 0.05
     grad_clip: float | None = None
     seed: int = 0
@@ -130,6 +138,9 @@ class TrainConfig:
                 raise ValueError(f"TrainConfig.{name} must be >= 1, got {getattr(self, name)}")
         if self.eval_every < 0 or not self.learning_rate > 0:
             raise ValueError("TrainConfig.eval_every must be >= 0 and learning_rate > 0")
+        if self.learning_rate_end is not None and not 0.0 <= self.learning_rate_end <= self.learning_rate:
+            raise ValueError(f"TrainConfig.learning_rate_end must be in [0, learning_rate {self.learning_rate}] "
+                             f"or None, got {self.learning_rate_end}")
         if self.ema_decay is not None and not 0.0 < self.ema_decay < 1.0:
             raise ValueError(f"TrainConfig.ema_decay must be in (0, 1) or None, got {self.ema_decay}")
         if not self.networks or any(n not in NETWORKS for n in self.networks) or len(set(self.networks)) < len(
@@ -249,8 +260,16 @@ def _decayed(params):
     return jax.tree_util.tree_map(lambda x: jnp.ndim(x) > 1, params)
 
 
+def learning_rate(cfg: TrainConfig):
+    """AdamW's rate: the float `cfg.learning_rate`, or with `cfg.learning_rate_end` an optax schedule
+    of the optimiser's update count (cosine from learning_rate to learning_rate_end at cfg.steps)."""
+    if cfg.learning_rate_end is None:
+        return cfg.learning_rate
+    return optax.cosine_decay_schedule(cfg.learning_rate, cfg.steps, alpha=cfg.learning_rate_end / cfg.learning_rate)
+
+
 def optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
-    adamw = optax.adamw(cfg.learning_rate, weight_decay=cfg.weight_decay, mask=_decayed)
+    adamw = optax.adamw(learning_rate(cfg), weight_decay=cfg.weight_decay, mask=_decayed)
     chain = optax.chain(optax.clip_by_global_norm(cfg.grad_clip), adamw) if cfg.grad_clip else adamw
     if set(cfg.networks) == set(NETWORKS):  # the optimiser state of every run before `networks`
         return chain
@@ -387,15 +406,17 @@ def _with_later_fields(train_record: dict) -> dict:
     trained, the paper's discriminator (no local view)."""
     model = {"recentre_gripper": False, "disc_local_bins": 0, "disc_local_extent": 2.0, "disc_local_dim": 128,
              **train_record["model"]}
-    return {"ema_decay": None, "networks": list(NETWORKS), **train_record, "model": model}
+    return {"ema_decay": None, "networks": list(NETWORKS), "learning_rate_end": None, **train_record, "model": model}
 
 
 def _run_differences(saved: dict, now: dict) -> list[str]:
     """What differs between a workdir's recorded run (`saved`, its config.json) and this call's
     (`now`, `_config_record`): train config fields (model fields as "model.<name>"; the step count
-    may differ), "data_dirs" and "onpolicy_dirs". Empty for the same run."""
+    may differ, unless the learning rate decays over it), "data_dirs" and "onpolicy_dirs". Empty for
+    the same run."""
     was, new = _with_later_fields(saved["train"]), now["train"]
-    differ = sorted(k for k in was.keys() | new.keys() if k not in ("steps", "model") and was.get(k) != new.get(k))
+    free = ("model",) if new.get("learning_rate_end") is not None else ("steps", "model")
+    differ = sorted(k for k in was.keys() | new.keys() if k not in free and was.get(k) != new.get(k))
     differ += [f"model.{k}" for k in sorted(was["model"].keys() | new["model"].keys())
                if was["model"].get(k) != new["model"].get(k)]
     # (runs recorded before on-generator folders were recorded are taken at their word)
@@ -407,7 +428,10 @@ def _step_config(cfg: TrainConfig) -> TrainConfig:
     """`cfg` with every field `train_step` does not read set to the ci preset's: runs that differ only
     in length, logging, data selection or evaluation (fine-tuning arms, gripper-subset ablations, a
     resumed run) then share one jit cache entry, i.e. one compile per process."""
+    scheduled = cfg.learning_rate_end is not None  # the schedule's horizon is in the step function
     return dataclasses.replace(TrainConfig.ci(), model=cfg.model, learning_rate=cfg.learning_rate,
+                               learning_rate_end=cfg.learning_rate_end,
+                               steps=cfg.steps if scheduled else TrainConfig.ci().steps,
                                weight_decay=cfg.weight_decay, grad_clip=cfg.grad_clip, seed=cfg.seed,
                                ema_decay=cfg.ema_decay, networks=cfg.networks)
 
@@ -604,6 +628,8 @@ def train(
                         raise FloatingPointError(f"non-finite metrics at step {done}: {metrics}")
                     elapsed = time.perf_counter() - window_start
                     last = {"step": done, **metrics, "steps_per_second": window_steps / max(elapsed, 1e-9)}
+                    if cfg.learning_rate_end is not None:  # the rate this step's update used
+                        last["learning_rate"] = float(learning_rate(cfg)(step))
                     log(last)
                     bar.set_postfix({name: f"{metrics[key]:.3f}" for name, key in (
                         ("loss_g", "loss_generator"), ("loss_d", "loss_discriminator")) if key in metrics})
@@ -723,14 +749,18 @@ def _restore_into(manager, step: int, abstract: TrainState) -> TrainState:
 def checkpoint_config(record: dict, model: models.ModelConfig | None = None) -> TrainConfig:
     """A `TrainConfig` whose `init_state` has the structure of the checkpoints of the run recorded in
     `record` (a workdir's config.json): its networks (or `model`), its optimiser chain (`grad_clip`)
-    and whether it keeps a parameter average. The other fields are the ci preset's."""
+    and whether it keeps a parameter average or a learning-rate schedule. The other fields are the
+    ci preset's."""
     from gxjax._src.sample import _model_config
 
     train_record = record["train"]
     return dataclasses.replace(
         TrainConfig.ci(), model=model if model is not None else _model_config(train_record["model"]),
         grad_clip=train_record.get("grad_clip"), ema_decay=train_record.get("ema_decay"),
-        networks=tuple(train_record.get("networks", NETWORKS)))
+        networks=tuple(train_record.get("networks", NETWORKS)),
+        # a scheduled rate adds the optimiser's update count to the state
+        learning_rate=train_record.get("learning_rate", TrainConfig.ci().learning_rate),
+        learning_rate_end=train_record.get("learning_rate_end"))
 
 
 def restore(workdir, step: int | None = None, model: models.ModelConfig | None = None) -> tuple[TrainState, int]:
