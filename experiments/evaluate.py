@@ -2,6 +2,7 @@
 
   python -m experiments.evaluate --model DIR|obb|antipodal --grippers procedural:25:5 --objects 10 \\
       --gt-grasps 200 --pred-grasps 100 [--pred-samples 400] --out eval/ [--backend c|mjx|auto] [--seed 0]
+      [--sample-seed S]
 
 Test set (REFERENCE.md "Evaluation"):
   grippers  `--grippers procedural:OFFSET:N`: N procedural grippers in the training mix (40% parallel_2f,
@@ -49,7 +50,12 @@ a rerun reuses every cache whose metadata matches (no relabelling).
 
 Keys: the pair (gi, oi) samples its ground truth with `run.pair_key(seed, gi, oi)` (label_run's own
 rule) and its predictions with `fold_in(pair_key(seed, gi, oi), 1)`; the object cloud is the same
-for every method. Everything is deterministic given `--seed`.
+for every method. Everything is deterministic given `--seed`. `--sample-seed S` (S other than
+--seed) draws the predictions with `fold_in(pair_key(S, gi, oi), 1)` instead, on the same clouds and
+ground truth, into outputs and caches tagged "<tag>_sample<S>": how much of a score is the method's
+sampling luck. A model's mAUC moves by about 0.01 overall and 0.01-0.03 per category between
+checkpoints that differ by little (BUILD_NOTES.md, nineteenth session); sample seeds measure that
+spread for one model.
 
 Outputs in <out> (tag = "antipodal", "obb", "obb-ranked" or "model-<planner>", or `--tag`):
   ground_truth/            label_run shards, manifest.json, summary.json
@@ -533,18 +539,25 @@ def plot_gallery(path: Path, gripper, panels: list[tuple[str, np.ndarray, np.nda
 
 def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_grasps: int, seed: int = 0,
              backend: str = "c", threads=None, progress: bool = False, config: dict | None = None,
-             identity: dict | None = None, plots: bool = True, view: str = "full") -> dict:
+             identity: dict | None = None, plots: bool = True, view: str = "full",
+             sample_seed: int | None = None) -> dict:
     """The whole harness (module docstring); returns the <tag>.json record (plus "timing": seconds
     for the ground truth and the predictions, and how many prediction caches were reused).
     plots=False skips the <tag>_pc_*.png and <tag>_gallery_*.png figures (a caller that draws its
     own, as experiments.zero_shot can). view: the cloud the methods see (`view_cloud`); any view
     but "full" writes its outputs and caches as "<tag>_<view>" (one --out holds both, one ground
-    truth)."""
+    truth). sample_seed: the predictions' key seed (module docstring, "Keys"; None or `seed`: the
+    default), outputs and caches as "<tag>_sample<S>"."""
     out = Path(out)
     clouds = [view_cloud(obj, view, seed, oi)[0] for oi, obj in enumerate(objects)]
     if view != "full":
         tag = f"{tag}_{view}"
         identity = {**(identity or {}), "view": view}
+    if sample_seed is not None and int(sample_seed) != int(seed):
+        tag = f"{tag}_sample{int(sample_seed)}"
+        identity = {**(identity or {}), "sample_seed": int(sample_seed)}
+    else:
+        sample_seed = seed
     t0 = time.perf_counter()
     positives = ground_truth(out / "ground_truth", grippers, objects, gt_grasps, seed, backend, threads, progress)
     t_gt = time.perf_counter() - t0
@@ -561,7 +574,7 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
                     **(identity or {})}
             path = out / "predictions" / tag / f"g{gi:04d}_{g.name}_o{oi:05d}.npz"
             poses, scores, success, hit = labelled_predictions(
-                path, meta, predict, g, obj, cloud, pred_grasps, _pair_key(seed, gi, oi), backend, threads)
+                path, meta, predict, g, obj, cloud, pred_grasps, _pair_key(sample_seed, gi, oi), backend, threads)
             reused += hit
             row, curve = pair_metrics(poses, scores, success, positives.get((gi, oi), np.zeros((0, 4, 4))),
                                       is_symmetric(g))
@@ -580,6 +593,7 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     record = {
         "config": {"method": tag, "grippers": [g.name for g in grippers], "objects": [o.name for o in objects],
                    "gt_grasps": int(gt_grasps), "pred_grasps": int(pred_grasps), "seed": int(seed),
+                   "sample_seed": int(sample_seed),
                    "backend": backend, "protocol_version": protocol_version, "view": view,
                    "view_points": [len(c) for c in clouds], **(config or {})},
         "mAUC": mauc,
@@ -627,6 +641,12 @@ def check_min_separation(p: argparse.ArgumentParser, value: float) -> None:
         check_separation(value)
     except ValueError as e:
         p.error(f"--min-separation: {e}")
+
+
+def add_sample_seed_argument(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--sample-seed", type=int, default=None,
+                   help="the predictions' key seed, on the same clouds and ground truth (default: --seed); "
+                        "outputs tagged <tag>_sample<S>")
 
 
 def add_pred_samples_argument(p: argparse.ArgumentParser) -> None:
@@ -687,6 +707,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     add_test_set_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
+    add_sample_seed_argument(p)
     p.add_argument("--tag", default=None, help="name of the outputs (default from the method)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
@@ -713,7 +734,7 @@ def main(argv=None) -> dict:
     tag = args.tag or tag
     record = evaluate(args.out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                       backend, args.threads, progress=not args.no_progress, config={"cli": vars(args), **identity},
-                      identity=identity, view=args.view)
+                      identity=identity, view=args.view, sample_seed=args.sample_seed)
     print(Path(args.out, f"{record['config']['method']}.md").read_text())
     return record
 

@@ -45,6 +45,8 @@ Outputs in <out>: ground_truth/, predictions/<tag>/ and <tag>.json / .md (`evalu
                    null for the best}], "best": tag, "best_model", "best_step", "best_object_margin",
                    "best_min_separation"}; NaN as null
   validation.md    one row per candidate (per-category and overall mAUC), the best one in bold
+(`--view camera` and `--sample-seed S` write validation_camera / validation[_camera]_sample<S>, beside
+the default run in the same <out>: same ground truth, predictions tagged as `evaluate` tags them)
 A rerun reuses every cache, so adding checkpoints as a run goes on costs only the new ones.
 """
 
@@ -137,7 +139,8 @@ def markdown(result: dict) -> str:
          f"{cfg['object_source']} objects (test-split ranks {cfg['object_skip']}-{cfg['object_skip'] + len(cfg['objects']) - 1}), "
          f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, "
          f"{'full clouds' if cfg.get('view', 'full') == 'full' else cfg['view'] + ' views'}, seed {cfg['seed']}, "
-         f"backend {cfg['backend']}."),
+         + ("" if cfg.get("sample_seed") in (None, cfg["seed"]) else f"sample seed {cfg['sample_seed']}, ")
+         + f"backend {cfg['backend']}."),
         "",
         "| candidate | " + " | ".join(families) + " | all | minus best (90%, grippers resampled) |",
         "| --- |" + " ---: |" * (len(families) + 2),
@@ -195,6 +198,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help=f"held-out objects skipped first (default {REPORTED_TEST_OBJECTS}: the reported test objects)")
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
+    ev.add_sample_seed_argument(p)
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     ev.check_test_set_arguments(p, args)
@@ -250,7 +254,7 @@ def main(argv=None) -> dict:
         record = ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
                              backend, args.threads, progress=not args.no_progress,
                              config={"cli": vars(args), **identity}, identity=identity, plots=False,
-                             view=args.view)
+                             view=args.view, sample_seed=args.sample_seed)
         candidates.append({"tag": tag, "model": str(workdir), "step": step, "object_margin": margin,
                            "min_separation": separation, "mAUC": record["mAUC"],
                            "categories": {k: v["auc"] for k, v in record["categories"].items()} |
@@ -263,7 +267,7 @@ def main(argv=None) -> dict:
         "config": {"cli": vars(args), "backend": backend, "grippers": [g.name for g in grippers],
                    "objects": [o.name for o in objects], "object_source": args.object_source,
                    "object_skip": args.object_skip, "gt_grasps": args.gt_grasps, "pred_grasps": args.pred_grasps,
-                   "seed": args.seed, "view": args.view},
+                   "seed": args.seed, "sample_seed": args.sample_seed, "view": args.view},
         "candidates": candidates,
         "best": best["tag"],
         "best_model": best["model"],
@@ -272,6 +276,8 @@ def main(argv=None) -> dict:
         "best_min_separation": best["min_separation"],
     }
     stem = "validation" if args.view == "full" else f"validation_{args.view}"
+    if args.sample_seed is not None and args.sample_seed != args.seed:
+        stem += f"_sample{args.sample_seed}"
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     (out / f"{stem}.md").write_text(markdown(result))
     print((out / f"{stem}.md").read_text())

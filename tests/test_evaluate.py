@@ -153,3 +153,23 @@ def test_camera_view_runs_beside_the_full_clouds(run, monkeypatch):
     assert record["config"]["view"] == "camera" and (out / "obb_camera.json").exists()
     assert seen == record["config"]["view_points"] and max(seen) < 2048
     assert _cache_mtimes(out) == before and json.loads((out / "obb.json").read_text())["config"]["view"] == "full"
+
+
+def test_sample_seed_draws_other_predictions_on_the_same_ground_truth(run, monkeypatch):
+    """--sample-seed: the method's key changes and nothing else; outputs and caches are tagged apart,
+    the ground truth and the default caches are left alone, and a rerun reuses the new caches."""
+    out, records = run
+    before = _cache_mtimes(out)
+    record = evaluate.main(["--model", "antipodal", "--out", str(out), "--sample-seed", "1", *ARGS])
+    assert record["config"]["method"] == "antipodal_sample1" and record["config"]["sample_seed"] == 1
+    assert (out / "antipodal_sample1.json").exists() and len(list((out / "predictions" / "antipodal_sample1").glob("*.npz"))) == 2
+    assert _cache_mtimes(out).items() >= before.items()  # nothing relabelled or rewritten
+    assert [r["positives"] for r in record["pairs"]] == [r["positives"] for r in records["antipodal"]["pairs"]]
+    new = [np.load(f)["poses"] for f in sorted((out / "predictions" / "antipodal_sample1").glob("*.npz"))]
+    old = [np.load(f)["poses"] for f in sorted((out / "predictions" / "antipodal").glob("*.npz"))]
+    assert not any(a.shape == b.shape and np.allclose(a, b) for a, b in zip(new, old))
+    monkeypatch.setattr(mjx_label, "label_batch", lambda *a, **k: pytest.fail("a rerun must not simulate"))
+    again = evaluate.main(["--model", "antipodal", "--out", str(out), "--sample-seed", "1", *ARGS])
+    assert again["timing"]["predictions_reused"] == 2
+    same = evaluate.main(["--model", "antipodal", "--out", str(out), "--sample-seed", "0", *ARGS])
+    assert same["config"]["method"] == "antipodal" and same["timing"]["predictions_reused"] == 2
