@@ -2,7 +2,7 @@
 
   python -m experiments.zero_shot --model DIR --dtr DIR [--dtr DIR2 ...] [--dtr-gripper NAME] \\
       --grippers procedural:25:5 --objects 10 --gt-grasps 200 --pred-grasps 100 --out zs/ \\
-      [--backend c|mjx|auto] [--seed 0]
+      [--backend c|mjx|auto] [--seed 0] [--sample-seed S]
 
 Every method goes through `experiments.evaluate.evaluate` into the same <out>, so all of them are
 scored against one ground truth (labelled once, <out>/ground_truth) and each keeps its own
@@ -53,6 +53,8 @@ are skipped with `--no-method-plots`):
                   mAUC (Table 1), the ratios and one met/missed line per target
   zero_shot.png   grouped bars: one group per category (families present, then all), one bar per method
                   (dtr and rtg, not their runs)
+  `--sample-seed S` draws every method's predictions with another key on the same clouds and ground
+  truth (`evaluate`, "Keys"): zero_shot_sample<S>.json / .md / .png, from <tag>_sample<S> records.
 
 Targets (issue 6), judged from the numbers:
   gxjax_vs_rtg   mAUC(gxjax, all) >= 1.25 mAUC(rtg, all): "on average" is the all-pairs mean, the
@@ -402,6 +404,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     ev.add_test_set_arguments(p)
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
+    ev.add_sample_seed_argument(p)
     p.add_argument(
         "--no-method-plots", action="store_true", help="skip each method's own pc / gallery figures"
     )
@@ -460,6 +463,7 @@ def main(argv=None) -> dict:
             identity=identity,
             plots=not args.no_method_plots,
             view=args.view,
+            sample_seed=args.sample_seed,
         )
     if len(args.dtr) > 1:
         runs = {tag: records.pop(tag) for tag in list(records) if _RUN_TAG.fullmatch(tag)}
@@ -483,6 +487,9 @@ def main(argv=None) -> dict:
         "timing": {tag: r["timing"] for tag, r in records.items() if "timing" in r},
     }
     stem = "zero_shot" if args.view == "full" else f"zero_shot_{args.view}"
+    resampled = args.sample_seed is not None and args.sample_seed != args.seed
+    if resampled:
+        stem += f"_sample{args.sample_seed}"
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     sampling = ev.sampling_note({"model": None, "samples": args.pred_samples, "object_margin": args.object_margin,
                                  **({"min_separation": args.min_separation} if args.min_separation > 0 else {})})
@@ -490,7 +497,8 @@ def main(argv=None) -> dict:
         f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
         f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, "
         f"{'full clouds' if args.view == 'full' else f'{args.view} views'}, seed {args.seed}, "
-        f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m)"
+        + (f"sample seed {args.sample_seed}, " if resampled else "")
+        + f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m)"
         f"{dtr_mean_note(args.dtr)}; "
         f"gxjax, dtr and rtg: {sampling[2:]}."
     )

@@ -271,3 +271,17 @@ def test_several_dtr_runs_are_scored_apart_and_averaged(run, ci_model_dir, tmp_p
     )
     with pytest.raises(ValueError, match="different grippers"):
         zero_shot.dtr_runs_gripper(["a", "b"])
+
+
+def test_sample_seed_rescores_every_method_beside_the_default(run, monkeypatch):
+    """--sample-seed: the same table from other draws (same ground truth), written beside the default."""
+    out, argv, result = run
+    before = (out / "zero_shot.json").read_text()
+    monkeypatch.setattr("mjx_label._src.run.label_batch", lambda *a, **k: pytest.fail("no ground truth relabelled"))
+    again = zero_shot.main([*argv, "--sample-seed", "3"])
+    assert (out / "zero_shot.json").read_text() == before
+    assert (out / "zero_shot_sample3.md").read_text().count("sample seed 3") == 1
+    assert (out / "zero_shot_sample3.png").exists() and (out / "gxjax_sample3.json").exists()
+    assert set(again["methods"]) == set(result["methods"])
+    moved = [again["methods"][m]["mAUC"] != result["methods"][m]["mAUC"] for m in ("gxjax", "dtr", "rtg", "antipodal")]
+    assert any(moved)  # other draws (obb's fixed order does not sample)
