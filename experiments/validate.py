@@ -2,6 +2,7 @@
 
   python -m experiments.validate --model RUN [--model RUN2 ...] [--steps 6000 8000] --out val/ \\
       [--grippers procedural:30:10] [--objects 6] [--object-skip 10] [--gt-grasps 200] [--pred-grasps 100]
+      [--sample-seeds 0 1 2]
   python -m experiments.ship --workdir RUN --step <best_step of val/validation.json>
 
 Why: two checkpoints of one run, 2,000 steps apart, scored 0.103 and 0.092 zero-shot mAUC on the
@@ -33,6 +34,15 @@ Rule: the best candidate has the highest validation mAUC over all pairs (the "al
 goes to the later step of the later-listed workdir. Its step is `best_step`, its workdir
 `best_model`.
 
+Sample seeds (`--sample-seeds S ...`, default `--seed` alone): each candidate is evaluated once per
+seed (`evaluate --sample-seed`: other diffusion noise and cloud subsample on the same clouds and
+ground truth) and each pair's AUC is averaged over the seeds before anything else (the mean of
+`zero_shot.mean_record`). Why: with one seed the draw decides as much as the model. Four candidates
+(the shipped model and three generator fine-tunes of it) scored 0.184-0.196 at seed 0, 0.158-0.164
+at seed 1 and 0.152-0.175 at seed 2, and a candidate 0.010 ahead at seed 0 was 0.024 behind at seed
+2 with an interval over grippers that excluded 0 both times (BUILD_NOTES.md, nineteenth session):
+the interval resamples grippers, not draws. Per candidate, "per_sample_seed" holds each seed's mAUC.
+
 How sure: for every other candidate, the mean over pairs of (its AUC - the best's AUC) with a 90%
 bootstrap interval that resamples validation grippers (all of a gripper's pairs together: the
 tenth session found checkpoint differences to be gripper-specific, two checkpoints ranking one way
@@ -45,8 +55,9 @@ Outputs in <out>: ground_truth/, predictions/<tag>/ and <tag>.json / .md (`evalu
                    null for the best}], "best": tag, "best_model", "best_step", "best_object_margin",
                    "best_min_separation"}; NaN as null
   validation.md    one row per candidate (per-category and overall mAUC), the best one in bold
-(`--view camera` and `--sample-seed S` write validation_camera / validation[_camera]_sample<S>, beside
-the default run in the same <out>: same ground truth, predictions tagged as `evaluate` tags them)
+(`--view camera` and `--sample-seeds` other than --seed write validation_camera /
+validation[_camera]_sample<S1-S2-...>, beside the default run in the same <out>: same ground truth,
+predictions tagged as `evaluate` tags them)
 A rerun reuses every cache, so adding checkpoints as a run goes on costs only the new ones.
 """
 
@@ -59,7 +70,7 @@ import re
 from pathlib import Path
 
 from experiments import evaluate as ev
-from experiments.zero_shot import training_gripper_names
+from experiments.zero_shot import mean_record, training_gripper_names
 
 # 60 pairs: checkpoints of one run differ by ~0.01 mAUC (ninth session), so the set is as large as
 # a CPU can score per checkpoint in a few minutes
@@ -130,6 +141,8 @@ def _cell(x) -> str:
 
 def markdown(result: dict) -> str:
     cfg = result["config"]
+    seeds = cfg.get("sample_seeds") or [cfg["seed"]]
+    several = len(seeds) > 1
     families = [f for f in ("parallel_2f", "revolute_2f", "revolute_3f")
                 if any(f in c["categories"] for c in result["candidates"])]
     lines = [
@@ -139,18 +152,20 @@ def markdown(result: dict) -> str:
          f"{cfg['object_source']} objects (test-split ranks {cfg['object_skip']}-{cfg['object_skip'] + len(cfg['objects']) - 1}), "
          f"{cfg['gt_grasps']} GT candidates and {cfg['pred_grasps']} predictions per pair, "
          f"{'full clouds' if cfg.get('view', 'full') == 'full' else cfg['view'] + ' views'}, seed {cfg['seed']}, "
-         + ("" if cfg.get("sample_seed") in (None, cfg["seed"]) else f"sample seed {cfg['sample_seed']}, ")
+         + ("" if seeds == [cfg["seed"]] else f"sample seeds {', '.join(map(str, seeds))} (each pair's AUC averaged), ")
          + f"backend {cfg['backend']}."),
         "",
-        "| candidate | " + " | ".join(families) + " | all | minus best (90%, grippers resampled) |",
-        "| --- |" + " ---: |" * (len(families) + 2),
+        "| candidate | " + " | ".join(families) + " | all | minus best (90%, grippers resampled) |"
+        + (" all per sample seed |" if several else ""),
+        "| --- |" + " ---: |" * (len(families) + 2 + several),
     ]
     for c in result["candidates"]:
         cells = [_cell(c["categories"].get(f)) for f in [*families, "all"]]
         name = f"**{c['tag']}**" if c["tag"] == result["best"] else c["tag"]
         v = c.get("vs_best")
         vs = "" if v is None else f"{v['mean']:+.3f} [{v['low']:+.3f}, {v['high']:+.3f}]"
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {vs} |")
+        per_seed = " / ".join(_cell(x) for x in c.get("per_sample_seed", {}).values())
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {vs} |" + (f" {per_seed} |" if several else ""))
     lines += ["", (f"Best (highest all-pairs mAUC): **{result['best']}** "
                    f"(`python -m experiments.ship --workdir {result['best_model']} --step {result['best_step']}`)"), ""]
     return "\n".join(lines)
@@ -198,12 +213,16 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help=f"held-out objects skipped first (default {REPORTED_TEST_OBJECTS}: the reported test objects)")
     p.add_argument("--out", required=True)
     p.add_argument("--seed", type=int, default=0)
-    ev.add_sample_seed_argument(p)
+    p.add_argument("--sample-seeds", type=int, nargs="+", default=None,
+                   help="the predictions' key seeds, each pair's AUC averaged over them (default: --seed; module docstring)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     ev.check_test_set_arguments(p, args)
     if args.object_skip < 0:
         p.error("--object-skip must be >= 0")
+    args.sample_seeds = [args.seed] if args.sample_seeds is None else args.sample_seeds
+    if len(set(args.sample_seeds)) < len(args.sample_seeds):
+        p.error(f"--sample-seeds names a seed twice ({args.sample_seeds}): it would be over-weighted")
     margins = args.object_margin
     if margins is None:
         margins = [] if args.no_object_filter else [ev.OBJECT_MARGIN]
@@ -251,14 +270,16 @@ def main(argv=None) -> dict:
         _, predict, identity = ev.make_method("model", model_dir=workdir, planner=args.planner, step=step,
                                               object_margin=margin, samples=args.pred_samples,
                                               min_separation=separation)
-        record = ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
-                             backend, args.threads, progress=not args.no_progress,
-                             config={"cli": vars(args), **identity}, identity=identity, plots=False,
-                             view=args.view, sample_seed=args.sample_seed)
+        records = [ev.evaluate(out, grippers, objects, predict, tag, args.gt_grasps, args.pred_grasps, args.seed,
+                               backend, args.threads, progress=not args.no_progress,
+                               config={"cli": vars(args), **identity}, identity=identity, plots=False,
+                               view=args.view, sample_seed=s) for s in args.sample_seeds]
+        record = records[0] if len(records) == 1 else mean_record(records)
         candidates.append({"tag": tag, "model": str(workdir), "step": step, "object_margin": margin,
                            "min_separation": separation, "mAUC": record["mAUC"],
                            "categories": {k: v["auc"] for k, v in record["categories"].items()} |
-                                         {"all": record["mAUC"]}})
+                                         {"all": record["mAUC"]},
+                           "per_sample_seed": {str(s): r["mAUC"] for s, r in zip(args.sample_seeds, records)}})
         pairs[tag] = record["pairs"]
     best = best_candidate(candidates)
     for c in candidates:
@@ -267,7 +288,7 @@ def main(argv=None) -> dict:
         "config": {"cli": vars(args), "backend": backend, "grippers": [g.name for g in grippers],
                    "objects": [o.name for o in objects], "object_source": args.object_source,
                    "object_skip": args.object_skip, "gt_grasps": args.gt_grasps, "pred_grasps": args.pred_grasps,
-                   "seed": args.seed, "sample_seed": args.sample_seed, "view": args.view},
+                   "seed": args.seed, "sample_seeds": args.sample_seeds, "view": args.view},
         "candidates": candidates,
         "best": best["tag"],
         "best_model": best["model"],
@@ -276,8 +297,8 @@ def main(argv=None) -> dict:
         "best_min_separation": best["min_separation"],
     }
     stem = "validation" if args.view == "full" else f"validation_{args.view}"
-    if args.sample_seed is not None and args.sample_seed != args.seed:
-        stem += f"_sample{args.sample_seed}"
+    if args.sample_seeds != [args.seed]:
+        stem += "_sample" + "-".join(map(str, args.sample_seeds))
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     (out / f"{stem}.md").write_text(markdown(result))
     print((out / f"{stem}.md").read_text())

@@ -234,15 +234,16 @@ def _dtr_methods(dtr_dir, train_gripper, dtr_planner, object_margin, samples, mi
 
 
 def mean_record(records: list[dict]) -> dict:
-    """The mean of several runs' `evaluate` records over the same pairs, as a record `compare` reads
-    ({"mAUC", "per_gripper": {gripper: {"auc"}}, "categories": {family | "all": {"auc"}}}): each
-    pair's AUC averaged over the runs (NaN, a pair without positives, stays NaN), then the mean over
-    a gripper's, a family's and all pairs, as `metrics.mean_auc` takes any method's."""
+    """The mean of several runs' (or sample seeds') `evaluate` records over the same pairs, as a
+    record `compare` reads ({"mAUC", "per_gripper": {gripper: {"auc"}}, "categories": {family |
+    "all": {"auc"}}, "pairs": [{"gripper", "family", "object", "auc"}]}): each pair's AUC averaged
+    over the records (NaN, a pair without positives, stays NaN), then the mean over a gripper's, a
+    family's and all pairs, as `metrics.mean_auc` takes any method's."""
     from gxjax._src import metrics
 
     keys = [[(r["gripper"], r["object"]) for r in rec["pairs"]] for rec in records]
     if any(k != keys[0] for k in keys[1:]):
-        raise ValueError("the DTR runs' records cover different (gripper, object) pairs")
+        raise ValueError("the records to average cover different (gripper, object) pairs")
     auc = np.array([[math.nan if r["auc"] is None else r["auc"] for r in rec["pairs"]] for rec in records], float)
     pair_auc = np.full(auc.shape[1], math.nan)
     scored = ~np.isnan(auc).all(axis=0)
@@ -251,7 +252,9 @@ def mean_record(records: list[dict]) -> dict:
     rows = [{"gripper": r["gripper"], "family": r["family"], "auc": a} for r, a in zip(records[0]["pairs"], pair_auc)]
     per_gripper, _ = metrics.summarize(rows, key="gripper")
     categories, _ = metrics.summarize(rows, key="family")
-    return {"mAUC": metrics.mean_auc(pair_auc), "per_gripper": per_gripper, "categories": categories}
+    pairs = [{**row, "object": r["object"], "auc": None if math.isnan(row["auc"]) else float(row["auc"])}
+             for row, r in zip(rows, records[0]["pairs"])]
+    return {"mAUC": metrics.mean_auc(pair_auc), "per_gripper": per_gripper, "categories": categories, "pairs": pairs}
 
 
 # ----------------------------------------------------------------------------------------------

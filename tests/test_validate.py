@@ -75,6 +75,20 @@ def test_validate_scores_every_checkpoint_and_picks_the_best(two_checkpoints, tm
     with pytest.raises(SystemExit):
         validate.parse_args(["--model", "m", "--out", "o", "--pred-samples", "4", *ARGS])  # fewer than kept
 
+    # several sample seeds: each pair's AUC is the mean over the seeds' draws (seed 0's are the
+    # cached ones above), the per-seed mAUCs are kept, and the default outputs stay as they were
+    before = (out / "validation.json").read_text()
+    seeds = validate.main(["--model", f"{two_checkpoints}@2", "--out", str(out), "--sample-seeds", "0", "5", *ARGS])
+    c = seeds["candidates"][0]
+    one = json.loads((out / f"{c['tag']}.json").read_text())
+    five = json.loads((out / f"{c['tag']}_sample5.json").read_text())
+    assert c["per_sample_seed"] == {"0": pytest.approx(one["mAUC"]), "5": pytest.approx(five["mAUC"])}
+    assert c["categories"]["all"] == pytest.approx((one["mAUC"] + five["mAUC"]) / 2)  # one gripper, both objects scored
+    assert (out / "validation.json").read_text() == before and (out / "validation_sample0-5.md").exists()
+    assert "sample seeds 0, 5" in (out / "validation_sample0-5.md").read_text()
+    with pytest.raises(SystemExit):
+        validate.parse_args(["--model", "m", "--out", "o", "--sample-seeds", "1", "1", *ARGS])
+
 
 def test_validate_refuses_a_training_gripper_and_missing_steps(two_checkpoints, tmp_path):
     base = ["--model", str(two_checkpoints), "--out", str(tmp_path), *ARGS]
