@@ -53,9 +53,9 @@ rule) and its predictions with `fold_in(pair_key(seed, gi, oi), 1)`; the object 
 for every method. Everything is deterministic given `--seed`. `--sample-seed S` (S other than
 --seed) draws the predictions with `fold_in(pair_key(S, gi, oi), 1)` instead, on the same clouds and
 ground truth, into outputs and caches tagged "<tag>_sample<S>": how much of a score is the method's
-sampling luck. A model's mAUC moves by about 0.01 overall and 0.01-0.03 per category between
-checkpoints that differ by little (BUILD_NOTES.md, nineteenth session); sample seeds measure that
-spread for one model.
+sampling luck. The shipped model on the 60 validation pairs: 0.186, 0.164 and 0.175 mAUC at sample
+seeds 0, 1, 2 (3-finger: 0.125, 0.092, 0.123); on the 130 zero-shot test pairs 0.269 and 0.270
+(BUILD_NOTES.md, nineteenth session).
 
 Outputs in <out> (tag = "antipodal", "obb", "obb-ranked" or "model-<planner>", or `--tag`):
   ground_truth/            label_run shards, manifest.json, summary.json
