@@ -39,9 +39,9 @@ seed (`evaluate --sample-seed`: other diffusion noise and cloud subsample on the
 ground truth) and each pair's AUC is averaged over the seeds before anything else (the mean of
 `zero_shot.mean_record`). Why: with one seed the draw decides as much as the model. Four candidates
 (the shipped model and three generator fine-tunes of it) scored 0.184-0.196 at seed 0, 0.158-0.164
-at seed 1 and 0.152-0.175 at seed 2, and a candidate 0.010 ahead at seed 0 was 0.024 behind at seed
-2 with an interval over grippers that excluded 0 both times (BUILD_NOTES.md, nineteenth session):
-the interval resamples grippers, not draws. Per candidate, "per_sample_seed" holds each seed's mAUC.
+at seed 1 and 0.152-0.175 at seed 2, and a candidate 0.010 ahead at seed 0 (interval up to +0.000)
+was 0.024 behind at seed 2 (interval [-0.036, -0.012]; BUILD_NOTES.md, nineteenth session): the
+interval resamples grippers, not draws. Per candidate, "per_sample_seed" holds each seed's mAUC.
 
 How sure: for every other candidate, the mean over pairs of (its AUC - the best's AUC) with a 90%
 bootstrap interval that resamples validation grippers (all of a gripper's pairs together: the
