@@ -98,11 +98,10 @@ class TrainConfig:
       learning_rate, weight_decay: AdamW (GraspGen-X's defaults: 5e-5, 0.05; no schedule).
       learning_rate_end: None (GraspGen-X's constant rate) or the rate a cosine decay from
         `learning_rate` reaches at `steps` (counted by the optimiser from the run's own step 0, so a
-        fine-tune from another run decays over its own steps). At a constant rate the averaged
-        parameters of checkpoints 500 steps apart differed by 0.026 validation mAUC (BUILD_NOTES.md,
-        nineteenth session), so a run that ends at a constant rate ends wherever the updates' noise
-        left it; a decayed rate ends with small updates. The horizon is `steps`, so such a run
-        resumes only with the same `steps`.
+        fine-tune from another run decays over its own steps), so the run ends with small updates.
+        Measured once (BUILD_NOTES.md, nineteenth session): a 3,000-step generator fine-tune from
+        1e-4 to 1e-6 scored as the constant-rate one did on validation (0.172 against 0.170, three
+        draws each). The horizon is `steps`, so such a run resumes only with the same `steps`.
       grad_clip: global-norm clip of the gradients (None: off; the official recipe has none).
       seed: parameters, data order and noise.
       log_every, checkpoint_every, eval_every: in steps (eval_every 0: only at the end; > 0: also at
