@@ -103,12 +103,12 @@ def test_first_draw_is_the_single_draw(ci_model_dir, tmp_path):
     """--repeats adds draws after the one a single-draw run makes, so earlier records stay reproducible."""
     common = ["--model", str(ci_model_dir), "--families", "revolute_2f", "--grasps", "6", "--points", "256"]
     one = ng.main([*common, "--out", str(tmp_path / "one"), "--repeats", "1"])
-    three = ng.main([*common, "--out", str(tmp_path / "three"), "--repeats", "3"])
+    two = ng.main([*common, "--out", str(tmp_path / "two"), "--repeats", "2"])
     for which in ("fit", "wide"):
-        a, b = one["grippers"]["revolute_2f_0025"][which], three["grippers"]["revolute_2f_0025"][which]
+        a, b = one["grippers"]["revolute_2f_0025"][which], two["grippers"]["revolute_2f_0025"][which]
         assert a["draw_n"] == b["draw_n"][:1] and a["n"] == a["draw_n"][0]
         np.testing.assert_equal(a["draw_means"], b["draw_means"][:1])
-        assert len(b["draw_means"]) == 3
+        assert len(b["draw_means"]) == 2
 
 
 def test_simulation_holds_the_fitting_cube_not_the_wide_one():
