@@ -101,11 +101,13 @@ def test_command_reports_in_range_and_follows_the_rule(ci_model_dir, tmp_path):
 
 def test_first_draw_is_the_single_draw(ci_model_dir, tmp_path):
     """--repeats adds draws after the one a single-draw run makes, so earlier records stay reproducible."""
-    common = ["--model", str(ci_model_dir), "--families", "revolute_2f", "--grasps", "6", "--points", "256"]
+    # (the gripper and sizes of the end-to-end test above: its compiled sampler is reused)
+    common = ["--model", str(ci_model_dir), "--families", "parallel_2f", "--seed-offset", "28", "--grasps", "8",
+              "--points", "512"]
     one = ng.main([*common, "--out", str(tmp_path / "one"), "--repeats", "1"])
     two = ng.main([*common, "--out", str(tmp_path / "two"), "--repeats", "2"])
     for which in ("fit", "wide"):
-        a, b = one["grippers"]["revolute_2f_0025"][which], two["grippers"]["revolute_2f_0025"][which]
+        a, b = one["grippers"]["parallel_2f_0028"][which], two["grippers"]["parallel_2f_0028"][which]
         assert a["draw_n"] == b["draw_n"][:1] and a["n"] == a["draw_n"][0]
         np.testing.assert_equal(a["draw_means"], b["draw_means"][:1])
         assert len(b["draw_means"]) == 2
