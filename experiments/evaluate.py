@@ -553,8 +553,9 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     if view != "full":
         tag = f"{tag}_{view}"
         identity = {**(identity or {}), "view": view}
-    if sample_seed is not None and int(sample_seed) != int(seed):
-        tag = f"{tag}_sample{int(sample_seed)}"
+    suffix = sample_suffix(seed, [sample_seed])
+    if suffix:
+        tag += suffix
         identity = {**(identity or {}), "sample_seed": int(sample_seed)}
     else:
         sample_seed = seed
@@ -641,6 +642,13 @@ def check_min_separation(p: argparse.ArgumentParser, value: float) -> None:
         check_separation(value)
     except ValueError as e:
         p.error(f"--min-separation: {e}")
+
+
+def sample_suffix(seed: int, sample_seeds) -> str:
+    """"" when the predictions are drawn at `seed` (`sample_seeds` is [seed] or [None]), else
+    "_sample<S1>[-<S2>...]": the name suffix of outputs and caches drawn at other sample seeds."""
+    seeds = [seed if s is None else int(s) for s in sample_seeds]
+    return "" if seeds == [int(seed)] else "_sample" + "-".join(map(str, seeds))
 
 
 def add_sample_seed_argument(p: argparse.ArgumentParser) -> None:

@@ -21,12 +21,12 @@ the proposals whose open hand clears the cube; kept grasps spread `--min-separat
 `gxjax.sample` does by default);
 each grasp's score is the discriminator's success probability in [0, 1]. Each cube is drawn
 `--repeats` times (default 5), every draw with its own key and cloud, and the scores are pooled:
-a wide cube keeps only the 10-30 proposals that clear it, so one draw's mean moves by about 0.08
-with the key (the shipped model on franka_panda's wide cube: 0.28-0.56 over 11 keys, two of them
-above 0.5), and a verdict on one draw is the key's as much as the model's. Per cube: n (grasps
-returned, all draws), mean, max and share above 0.5 of the pooled scores (NaN / null when n = 0),
-and draw_means / draw_n, each draw's own mean (NaN for a draw without grasps) and count. `--repeats 1` is the single
-draw of the records before the nineteenth session.
+a wide cube often keeps only the 5-30 proposals that clear it, so one draw's mean moves by about
+0.08 with the key (the shipped model on franka_panda's wide cube: 0.28-0.56 over 11 keys, two of
+them above 0.5), and a verdict on one draw is the key's as much as the model's. Per cube: n
+(grasps returned, all draws), mean, max and share above 0.5 of the pooled scores (NaN / null when
+n = 0), and draw_means / draw_n, each draw's own mean (NaN for a draw without grasps) and count.
+`--repeats 1` is the single draw of the records before the nineteenth session.
 
 Rule (per gripper): pass when the wide cube's scores are clearly lower, i.e. mean(wide) < mean(fit)
 and mean(wide) < 0.5; a wide cube that gets no grasp at all (n = 0) while the fitting cube gets some
@@ -174,7 +174,7 @@ def check_gripper(
         "wide_side": sides["wide"],
     }
     for i, (which, side) in enumerate(sides.items()):
-        poses, scores, means = [], [], []
+        draw_poses, draw_scores = [], []
         for r in range(repeats):
             # draw r of cube i takes key and cloud seed i + 2r: draw 0 is the single draw of earlier records
             g = gxjax.sample(
@@ -188,12 +188,11 @@ def check_gripper(
                 min_separation=min_separation,
                 **object_filter_kwargs(object_margin),
             )
-            poses.append(np.asarray(g.poses, np.float64).reshape(-1, 4, 4))
-            scores.append(np.asarray(g.scores, np.float64).ravel())
-            means.append(score_stats(scores[-1])["mean"])
-        scores_by_draw = scores
-        poses, scores = np.concatenate(poses), np.concatenate(scores)
-        row[which] = score_stats(scores) | {"draw_means": means, "draw_n": [len(x) for x in scores_by_draw]}
+            draw_poses.append(np.asarray(g.poses, np.float64).reshape(-1, 4, 4))
+            draw_scores.append(np.asarray(g.scores, np.float64).ravel())
+        poses, scores = np.concatenate(draw_poses), np.concatenate(draw_scores)
+        row[which] = score_stats(scores) | {"draw_means": [score_stats(s)["mean"] for s in draw_scores],
+                                            "draw_n": [len(s) for s in draw_scores]}
         if simulate:
             row.setdefault("sim", {})[which] = simulated_stats(gripper, side, poses, scores, threads, density)
     row["pass"] = verdict(row["fit"], row["wide"])

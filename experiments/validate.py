@@ -297,8 +297,7 @@ def main(argv=None) -> dict:
         "best_min_separation": best["min_separation"],
     }
     stem = "validation" if args.view == "full" else f"validation_{args.view}"
-    if args.sample_seeds != [args.seed]:
-        stem += "_sample" + "-".join(map(str, args.sample_seeds))
+    stem += ev.sample_suffix(args.seed, args.sample_seeds)
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     (out / f"{stem}.md").write_text(markdown(result))
     print((out / f"{stem}.md").read_text())

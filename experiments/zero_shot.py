@@ -490,9 +490,9 @@ def main(argv=None) -> dict:
         "timing": {tag: r["timing"] for tag, r in records.items() if "timing" in r},
     }
     stem = "zero_shot" if args.view == "full" else f"zero_shot_{args.view}"
-    resampled = args.sample_seed is not None and args.sample_seed != args.seed
-    if resampled:
-        stem += f"_sample{args.sample_seed}"
+    suffix = ev.sample_suffix(args.seed, [args.sample_seed])
+    resampled = bool(suffix)
+    stem += suffix
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     sampling = ev.sampling_note({"model": None, "samples": args.pred_samples, "object_margin": args.object_margin,
                                  **({"min_separation": args.min_separation} if args.min_separation > 0 else {})})
