@@ -83,6 +83,11 @@ Per-pair metrics (`gxjax._src.metrics`; the rows' means are the tables' cells):
               180-degree turn about Z for two-finger families
   recall_1cm  share of GT positives with a prediction within 1 cm
   success_rate  simulated success rate of all predictions; predictions, positives: counts
+  score_auroc how well the scores sort the pair's own predictions: the chance that a successful one
+              outscores a failed one (0.5: no better than chance; NaN when all share one outcome)
+  auc_outcome_ranked
+              the AUC of the same predictions ranked successes first: what a perfect ranker would
+              reach with these proposals, so auc_outcome_ranked - auc is the ranker's share of the gap
 """
 
 from __future__ import annotations
@@ -468,6 +473,10 @@ def pair_metrics(poses, scores, success, gt_positives, symmetric: bool) -> tuple
         "rot_err": median(rot),
         "recall_1cm": metrics.recall(poses, gt, radius=RECALL_RADIUS, symmetric=symmetric),
         "success_rate": float(success.mean()) if k else math.nan,
+        "score_auroc": metrics.score_auroc(scores, success) if k else math.nan,
+        "auc_outcome_ranked": metrics.precision_coverage(
+            poses, metrics.outcome_first_scores(scores, success), success, gt, radius=COVERAGE_RADIUS,
+            symmetric=symmetric)["auc"],
         "predictions": k,
         "positives": len(gt),
     }

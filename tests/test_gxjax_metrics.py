@@ -13,10 +13,12 @@ from gxjax._src.metrics import (
     geodesic_angle,
     mean_auc,
     nearest_errors,
+    outcome_first_scores,
     precision_coverage,
     rank,
     recall,
     rotation_error,
+    score_auroc,
     summarize,
     topk_success,
 )
@@ -157,6 +159,50 @@ def test_topk_success():
     assert topk_success(scores, success, 100) == pytest.approx(0.15)
     assert topk_success(scores[:4], success[:4], 10) == 1.0  # fewer than k: all K count
     assert math.isnan(topk_success(np.zeros(0), np.zeros(0, bool), 10))
+
+
+def test_score_auroc_hand_cases_and_ties():
+    # successes scored 0.9, 0.5; failures 0.7, 0.1: of the 4 (success, failure) pairs, 3 are won
+    assert score_auroc([0.9, 0.7, 0.5, 0.1], [1, 0, 1, 0]) == pytest.approx(0.75)
+    assert score_auroc([0.1, 0.2, 0.8], [0, 0, 1]) == 1.0
+    assert score_auroc([0.8, 0.2, 0.1], [0, 0, 1]) == 0.0
+    # a tie between a success and a failure counts half; NaN scores rank below every number
+    assert score_auroc([0.5, 0.5], [1, 0]) == pytest.approx(0.5)
+    assert score_auroc([np.nan, 0.3], [0, 1]) == 1.0
+    for success in ([1, 1], [0, 0], []):
+        assert math.isnan(score_auroc(np.zeros(len(success)), success))
+    with pytest.raises(ValueError, match="must match"):
+        score_auroc([0.1, 0.2], [1])
+
+
+def test_score_auroc_matches_pairwise_count_on_random_scores():
+    rng = np.random.default_rng(3)
+    scores = rng.integers(0, 5, 40).astype(float)  # many ties
+    success = rng.random(40) < 0.4
+    pos, neg = scores[success], scores[~success]
+    wins = (pos[:, None] > neg[None]).sum() + 0.5 * (pos[:, None] == neg[None]).sum()
+    assert score_auroc(scores, success) == pytest.approx(wins / (len(pos) * len(neg)))
+
+
+def test_outcome_first_scores_give_the_ranking_ceiling():
+    rng = np.random.default_rng(4)
+    gt = random_poses(rng, 30)
+    pred = random_poses(rng, 25)
+    success = rng.random(25) < 0.5
+    scores = rng.random(25)
+    ranked = outcome_first_scores(scores, success)
+    order = rank(ranked)
+    # successes first, each group in the original score order
+    assert success[order[:success.sum()]].all() and not success[order[success.sum():]].any()
+    for group in (success, ~success):
+        kept = [i for i in order if group[i]]
+        assert kept == list(np.flatnonzero(group)[np.argsort(-scores[group], kind="stable")])
+    ceiling = precision_coverage(pred, ranked, success, gt, radius=0.05)["auc"]
+    actual = precision_coverage(pred, scores, success, gt, radius=0.05)["auc"]
+    assert ceiling >= actual
+    # a ranker already perfect is its own ceiling
+    perfect = success + scores * 1e-3
+    assert precision_coverage(pred, perfect, success, gt, radius=0.05)["auc"] == pytest.approx(ceiling)
 
 
 def test_geodesic_matches_se3_and_closed_form():

@@ -20,6 +20,9 @@ Definitions (shared/REFERENCE.md, "Evaluation"):
   (0, precision(1)). It is not normalised by the final coverage: a method that covers half the
   positives at precision 1 scores 0.5, so the area rewards both precision and coverage.
 - mAUC: mean of the per-(object, gripper) AUCs, pairs without ground-truth positives left out.
+- Ranking diagnostics (ours, not the paper's): the AUROC of a method's scores over its own
+  predictions' outcomes, and the AUC those predictions would reach ranked successes first. Their
+  gap to the AUC says how much is the ranker's and how much the proposals'.
 """
 
 from __future__ import annotations
@@ -209,6 +212,60 @@ def mean_auc(aucs: Iterable[float]) -> float:
     a = np.asarray(list(aucs), dtype=np.float64)
     a = a[~np.isnan(a)]
     return float(a.mean()) if len(a) else math.nan
+
+
+def score_auroc(pred_scores, pred_success) -> float:
+    """How well the scores sort a method's own predictions: AUROC of scores against outcomes.
+
+    The chance that a random successful prediction outscores a random failed one (ties count
+    half), so 0.5 is a ranker that knows nothing and 1 one that puts every success first. It
+    separates the ranker from the proposals: the AUC rewards both, this only the ordering.
+
+    Args:
+      pred_scores: (K,) scores, higher is better; NaN scores rank below every number.
+      pred_success: (K,) bool outcomes.
+
+    Returns:
+      The AUROC in [0, 1]; NaN when the predictions are all successes, all failures, or none.
+    """
+    success = np.asarray(pred_success).astype(bool)
+    s = np.asarray(pred_scores, dtype=np.float64)
+    if success.shape != s.shape or success.ndim != 1:
+        raise ValueError(f"pred_scores {s.shape} and pred_success {success.shape} must match, (K,)")
+    n_pos, n_neg = int(success.sum()), int((~success).sum())
+    if n_pos == 0 or n_neg == 0:
+        return math.nan
+    s = np.where(np.isnan(s), -np.inf, s)
+    # Mann-Whitney U from mid-ranks, so tied scores split their credit
+    order = np.argsort(s, kind="stable")
+    ranks = np.empty(len(s))
+    ranks[order] = np.arange(1, len(s) + 1)
+    _, inverse = np.unique(s, return_inverse=True)
+    mid = np.bincount(inverse, weights=ranks) / np.bincount(inverse)
+    ranks = mid[inverse]
+    return float((ranks[success].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
+
+
+def outcome_first_scores(pred_scores, pred_success) -> np.ndarray:
+    """Scores that rank the successful predictions first, each group in its own score order.
+
+    Ranking a method's predictions by these gives the AUC a perfect ranker would reach with the
+    same proposals: the ceiling of what a better discriminator alone could add.
+
+    Args:
+      pred_scores: (K,) scores (the module's ranking rule).
+      pred_success: (K,) bool outcomes.
+
+    Returns:
+      (K,) float64: outcome (1 or 0) plus a value in (0, 1] that falls with the rank by score.
+    """
+    success = np.asarray(pred_success).astype(bool)
+    if success.shape != np.shape(pred_scores) or success.ndim != 1:
+        raise ValueError(f"pred_scores {np.shape(pred_scores)} and pred_success {success.shape} must match, (K,)")
+    K = len(success)
+    position = np.empty(K, np.int64)
+    position[rank(pred_scores)] = np.arange(K)
+    return success + (K - position) / (K + 1.0)
 
 
 def topk_success(pred_scores, pred_success, k: int) -> float:
