@@ -491,7 +491,6 @@ def main(argv=None) -> dict:
     }
     stem = "zero_shot" if args.view == "full" else f"zero_shot_{args.view}"
     suffix = ev.sample_suffix(args.seed, [args.sample_seed])
-    resampled = bool(suffix)
     stem += suffix
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
     sampling = ev.sampling_note({"model": None, "samples": args.pred_samples, "object_margin": args.object_margin,
@@ -500,7 +499,7 @@ def main(argv=None) -> dict:
         f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
         f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, "
         f"{'full clouds' if args.view == 'full' else f'{args.view} views'}, seed {args.seed}, "
-        + (f"sample seed {args.sample_seed}, " if resampled else "")
+        + (f"sample seed {args.sample_seed}, " if suffix else "")
         + f"backend {backend}; DTR trained on {train_gripper.name} (depth {train_gripper.depth:.4f} m)"
         f"{dtr_mean_note(args.dtr)}; "
         f"gxjax, dtr and rtg: {sampling[2:]}."

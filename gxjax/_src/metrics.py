@@ -214,6 +214,14 @@ def mean_auc(aucs: Iterable[float]) -> float:
     return float(a.mean()) if len(a) else math.nan
 
 
+def _outcomes(pred_scores, pred_success) -> np.ndarray:
+    """`pred_success` as a (K,) bool array, checked against the (K,) `pred_scores` it goes with."""
+    success = np.asarray(pred_success).astype(bool)
+    if success.shape != np.shape(pred_scores) or success.ndim != 1:
+        raise ValueError(f"pred_scores {np.shape(pred_scores)} and pred_success {success.shape} must match, (K,)")
+    return success
+
+
 def score_auroc(pred_scores, pred_success) -> float:
     """How well the scores sort a method's own predictions: AUROC of scores against outcomes.
 
@@ -228,21 +236,14 @@ def score_auroc(pred_scores, pred_success) -> float:
     Returns:
       The AUROC in [0, 1]; NaN when the predictions are all successes, all failures, or none.
     """
-    success = np.asarray(pred_success).astype(bool)
-    s = np.asarray(pred_scores, dtype=np.float64)
-    if success.shape != s.shape or success.ndim != 1:
-        raise ValueError(f"pred_scores {s.shape} and pred_success {success.shape} must match, (K,)")
+    success = _outcomes(pred_scores, pred_success)
     n_pos, n_neg = int(success.sum()), int((~success).sum())
     if n_pos == 0 or n_neg == 0:
         return math.nan
-    s = np.where(np.isnan(s), -np.inf, s)
-    # Mann-Whitney U from mid-ranks, so tied scores split their credit
-    order = np.argsort(s, kind="stable")
-    ranks = np.empty(len(s))
-    ranks[order] = np.arange(1, len(s) + 1)
-    _, inverse = np.unique(s, return_inverse=True)
-    mid = np.bincount(inverse, weights=ranks) / np.bincount(inverse)
-    ranks = mid[inverse]
+    s = np.asarray(pred_scores, dtype=np.float64)
+    # Mann-Whitney U from mid-ranks (1-based, ascending), so tied scores split their credit
+    _, inverse, counts = np.unique(np.where(np.isnan(s), -np.inf, s), return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(counts) - (counts - 1) / 2)[inverse]
     return float((ranks[success].sum() - n_pos * (n_pos + 1) / 2) / (n_pos * n_neg))
 
 
@@ -259,9 +260,7 @@ def outcome_first_scores(pred_scores, pred_success) -> np.ndarray:
     Returns:
       (K,) float64: outcome (1 or 0) plus a value in (0, 1] that falls with the rank by score.
     """
-    success = np.asarray(pred_success).astype(bool)
-    if success.shape != np.shape(pred_scores) or success.ndim != 1:
-        raise ValueError(f"pred_scores {np.shape(pred_scores)} and pred_success {success.shape} must match, (K,)")
+    success = _outcomes(pred_scores, pred_success)
     K = len(success)
     position = np.empty(K, np.int64)
     position[rank(pred_scores)] = np.arange(K)
@@ -280,9 +279,7 @@ def topk_success(pred_scores, pred_success, k: int) -> float:
     Returns:
       Successes among the top min(k, K) divided by min(k, K); NaN when K = 0.
     """
-    success = np.asarray(pred_success).astype(bool)
-    if success.shape != np.shape(pred_scores) or success.ndim != 1:
-        raise ValueError(f"pred_scores {np.shape(pred_scores)} and pred_success {success.shape} must match, (K,)")
+    success = _outcomes(pred_scores, pred_success)
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     top = rank(pred_scores)[:k]
