@@ -1,7 +1,7 @@
 """Evaluate a grasp method on held-out grippers and objects, every prediction labelled in simulation.
 
   python -m experiments.evaluate --model DIR|obb|antipodal --grippers procedural:25:5 --objects 10 \\
-      --gt-grasps 200 --pred-grasps 100 [--pred-samples 400] --out eval/ [--backend c|mjx|auto] [--seed 0]
+      --gt-grasps 200 --pred-grasps 100 [--pred-samples 1000] --out eval/ [--backend c|mjx|auto] [--seed 0]
       [--sample-seed S]
 
 Test set (REFERENCE.md "Evaluation"):
@@ -29,7 +29,7 @@ another method evaluated into the same <out>) reuses the shards and only labels 
 Methods (predictions per pair, on the object's 2048 surface samples in the object frame):
   DIR        `gxjax.sample(model, cloud, gripper, key, num_grasps=S, topk=K, planner=--planner,
              object_margin=--object-margin, min_separation=--min-separation)` with K = --pred-grasps
-             and S = --pred-samples (default 4 K): the discriminator's scores rank the grasps; the
+             and S = --pred-samples (default 10 K): the discriminator's scores rank the grasps; the
              object filter is on unless `--no-object-filter` (then the plain mixture of experts).
              The filter needs S > K to refill the top-K (eleventh session: at S = K it keeps ~60%
              and mAUC falls). The kept grasps are spread out (`gxjax.sample`'s default 2 cm between
@@ -112,9 +112,10 @@ from gxjax._src.sample import MIN_SEPARATION, OBJECT_MARGIN
 from gxjax._src.sample import _check_separation as check_separation
 
 OBB_YAWS = 36
-# diffusion samples per kept prediction by default: with the object filter on, 4x validated at
-# +0.021 mAUC over the same samples without it, and sampling as many as are kept leaves ~60% (BUILD_NOTES.md)
-SAMPLES_PER_KEPT = 4
+# diffusion samples per kept prediction by default: 10x validated +0.018 mAUC above 4x (90% interval
+# +0.010 to +0.029, 13 of 14 grippers up) and level with 20x (twenty-first session); sampling only as
+# many as are kept leaves the object filter ~60% of them (BUILD_NOTES.md)
+SAMPLES_PER_KEPT = 10
 TOP_GALLERY = 5
 COVERAGE_RADIUS = 0.02  # m, REFERENCE.md
 RECALL_RADIUS = 0.01  # m, REFERENCE.md

@@ -22,6 +22,11 @@ parallel grippers. With a partial cloud only the seen points can collide. A raw 
 geometry: the filter is off for it (`object_collision=True` then raises). `object_collision=False`
 gives the plain mixture of experts of the official release.
 
+Samples (`num_grasps`, 1,000 by default against the official 200): the object filter and the
+spread both skip candidates, and more candidates leave the discriminator more to choose from; on
+the validation set 1,000 samples for a top-100 scored 0.171 mAUC against 0.153 with 400 (BUILD_NOTES.md,
+twenty-first session), and 2,000 no more than 1,000.
+
 Spread (`min_separation`, ours, 2 cm by default): the top-k is taken greedily in score order,
 skipping a candidate whose base origin lies nearer than `min_separation` to one already kept
 (`experts.spread_top_k`); when that leaves fewer than `topk`, the best skipped ones fill the rest.
@@ -73,6 +78,9 @@ TARGET_RADIUS = 0.005  # m: scene points this close to the target cloud belong t
 OBJECT_MARGIN = 0.001  # m: the object filter's tolerated penetration (cloud noise, labeller contact margin)
 OCCUPANCY_SIZE = 128  # voxels per axis of the object filter's gripper grid (~1 mm for a 13 cm hand)
 MIN_SEPARATION = 0.02  # m between kept grasps' base origins (chosen on the validation set, twelfth session)
+# diffusion samples per call: with topk 100, 1,000 validated +0.018 mAUC above 400 and level with 2,000
+# (twenty-first session); the official release samples 200
+DEFAULT_SAMPLES = 1000
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -289,7 +297,7 @@ def sample(
     points,
     gripper,
     key,
-    num_grasps: int = 200,
+    num_grasps: int = DEFAULT_SAMPLES,
     topk: int = 100,
     threshold: float | None = None,
     planner: str = "moe",
@@ -475,7 +483,7 @@ def sample_batch(
     points,
     grippers,
     key,
-    num_grasps: int = 200,
+    num_grasps: int = DEFAULT_SAMPLES,
     topk: int = 100,
     threshold: float | None = None,
     planner: str = "moe",
