@@ -110,8 +110,9 @@ def test_outputs_hold_every_method_in_range(run):
         assert (out / name).exists(), name
     assert (out / "zero_shot.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert not list(out.glob("*_gallery_*.png"))  # --no-method-plots
-    # the defaults: each model method keeps the top 8 of 4 x 8 diffusion samples, object filter on
-    assert "the top of 32 diffusion samples, object filter 1 mm" in (out / "zero_shot.md").read_text()
+    # the defaults: each model method keeps the top 8 of SAMPLES_PER_KEPT x 8 diffusion samples, object filter on
+    want = f"the top of {evaluate.SAMPLES_PER_KEPT * 8} diffusion samples, object filter 1 mm"
+    assert want in (out / "zero_shot.md").read_text()
     assert "object filter 1 mm" in (out / "gxjax.md").read_text() and "object filter" not in (out / "obb.md").read_text()
     saved = json.loads((out / "zero_shot.json").read_text())
     assert list(saved["methods"]) == list(zero_shot.METHODS)
