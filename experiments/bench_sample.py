@@ -63,9 +63,9 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
         t1 = time.perf_counter()
         out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
                                jax.numpy.asarray(one.descriptor), jax.numpy.int32(one.family), one.key,
-                               one.occupancy, jax.numpy.float32(sample_mod.MIN_SEPARATION),
-                               jax.numpy.float32(sample_mod._envelope(None, one.family)), num_grasps=n, topk=n,
-                               planner=planner, gravity=(0.0, 0.0, -1.0))
+                               one.occupancy, jax.numpy.float32(sample_mod.MIN_SEPARATION), num_grasps=n,
+                               topk=n, planner=planner,
+                               gravity=(0.0, 0.0, -1.0))
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)

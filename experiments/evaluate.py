@@ -320,18 +320,15 @@ def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe"
         g = gxjax.sample(model, cloud, gripper, key, num_grasps=k if samples is None else samples, topk=k,
                          planner=planner, min_separation=min_separation, **object_filter_kwargs(object_margin))
         return np.asarray(g.poses, np.float64), np.asarray(g.scores, np.float64), None
-    from gxjax._src.sample import ENVELOPE_WEIGHTS
-
     return ("obb-ranked" if name == "obb" else f"model-{planner}"), predict, model_identity(
-        model, planner, object_margin, samples, min_separation, ENVELOPE_WEIGHTS)
+        model, planner, object_margin, samples, min_separation)
 
 
 def model_identity(model, planner: str, object_margin: float | None = None, samples: int | None = None,
-                   min_separation: float = 0.0, envelope_weights=None) -> dict:
+                   min_separation: float = 0.0) -> dict:
     """The cache identity of a model method (`make_method`): the model's workdir, step and planner
     (and for an exported model the hash of its parameters), and each sampling option only when used,
-    so that caches from before an option existed stay valid. `envelope_weights`: the per-family
-    envelope weights `gxjax.sample` adds (`ENVELOPE_WEIGHTS`; named when any is not 0)."""
+    so that caches from before an option existed stay valid."""
     from gxjax._src.sample import export_digest
 
     identity = {"model": model.source, "step": model.step, "planner": planner}
@@ -351,8 +348,6 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
         identity["samples"] = int(samples)
     if min_separation > 0:
         identity["min_separation"] = float(min_separation)
-    if envelope_weights is not None and any(envelope_weights):
-        identity["envelope_weights"] = [float(w) for w in envelope_weights]
     if model.config.recentre_gripper:
         # the box frame changes the grasps of one (source, step): an export of a base-frame run with
         # it switched on (`ship --recentre-gripper`) must not reuse that run's caches; only named when

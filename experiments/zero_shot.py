@@ -208,12 +208,11 @@ def _dtr_methods(dtr_dir, train_gripper, dtr_planner, object_margin, samples, mi
         # used as is: the test gripper is hidden from the model; only the labeller, the object filter
         # and the spread see it: the filter must test the hand that will grasp and the spread must
         # space the bases it will move to, so both run here on the (retargeted) proposals, where
-        # gxjax.sample would use DTR's own hand; its ranking is the discriminator's alone (no envelope
-        # term: the baseline as trained)
+        # gxjax.sample would use DTR's own hand
         n = k if samples is None else samples
         plain = object_margin is None and min_separation == 0
         g = gxjax.sample(dtr_model, cloud, train_gripper, key, num_grasps=n, topk=k if plain else ALL_CANDIDATES,
-                         planner=dtr_planner, object_collision=False, min_separation=0.0, envelope_weight=0.0)
+                         planner=dtr_planner, object_collision=False, min_separation=0.0)
         poses = rtg_shift(np.asarray(g.poses, np.float64).reshape(-1, 4, 4), delta)
         scores = np.asarray(g.scores, np.float64)
         if plain:

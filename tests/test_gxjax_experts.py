@@ -305,21 +305,3 @@ def test_spread_top_k_public_pads_and_refuses_bad_input():
     for bad in ({"k": 0}, {"min_separation": -0.01}, {"min_separation": float("nan")}):
         with pytest.raises(ValueError):
             gxjax.spread_top_k(poses, scores, **{"k": 5, **bad})
-
-
-def test_share_in_box_counts_the_points_inside_each_grasps_box():
-    """The envelope term's share: points inside the box in each grasp's frame, for a turned and
-    moved grasp, and the same points seen by an identity grasp."""
-    extents, centre = np.array([0.04, 0.02, 0.06]), np.array([0.01, 0.0, 0.05])
-    rng = np.random.default_rng(0)
-    inside = centre + rng.uniform(-0.45, 0.45, (30, 3)) * extents
-    outside = centre + rng.choice([-1, 1], (10, 3)) * rng.uniform(0.55, 1.0, (10, 3)) * extents
-    local = np.concatenate([inside, outside])
-    pose = np.eye(4)
-    pose[:3, :3] = rot_z(0.7) @ np.array([[1.0, 0, 0], [0, 0, -1], [0, 1, 0]])
-    pose[:3, 3] = (0.2, -0.1, 0.3)
-    world = local @ pose[:3, :3].T + pose[:3, 3]
-    share = experts.share_in_box(jnp.asarray(np.stack([pose, np.eye(4)]), jnp.float32), jnp.asarray(world, jnp.float32),
-                                 jnp.asarray(extents, jnp.float32), jnp.asarray(centre, jnp.float32))
-    want_identity = np.mean(np.all(np.abs(world - centre) <= extents / 2, axis=1))
-    np.testing.assert_allclose(np.asarray(share), [0.75, want_identity], atol=1e-6)

@@ -126,37 +126,6 @@ def test_spread_keeps_the_greedy_spread_of_all_candidates(model):
         gxjax.sample(model, cloud, DESCRIPTOR, key, min_separation=-0.01)
 
 
-def test_envelope_weight_adds_its_share_to_each_logit(model):
-    """With an envelope weight w every candidate's logit rises by w times the share of the
-    (resampled) cloud inside its half-open box, and the weight is data: no compile per value."""
-    from scipy.special import logit
-
-    from gxjax._src import experts
-
-    cloud, key = _box_cloud(), jax.random.key(4)
-    plain = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400, min_separation=0.0,
-                         envelope_weight=0.0)
-    before = sample_mod._core._cache_size()
-    weighted = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400, min_separation=0.0,
-                            envelope_weight=3.0)
-    assert sample_mod._core._cache_size() == before and len(weighted) == len(plain)
-    resampled = sample_mod._prepare(model, cloud, DESCRIPTOR, key).cloud
-    share = np.asarray(experts.share_in_box(weighted.poses, resampled, DESCRIPTOR[6:9], DESCRIPTOR[9:12]))
-    assert 0 < share.max() <= 1 and share.min() < share.max()  # the term orders the candidates
-    poses_plain, poses_weighted = np.asarray(plain.poses).reshape(len(plain), -1), np.asarray(weighted.poses)
-    match = [int(np.argmin(np.abs(poses_plain - q.ravel()).sum(axis=1))) for q in poses_weighted]
-    np.testing.assert_allclose(np.asarray(plain.poses)[match], poses_weighted, atol=1e-6)
-    np.testing.assert_allclose(logit(np.asarray(weighted.scores, np.float64)),
-                               logit(np.asarray(plain.scores, np.float64))[match] + 3.0 * share, atol=2e-3)
-    # None takes the family's default (a raw descriptor counts as parallel)
-    default = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400, min_separation=0.0)
-    explicit = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400, min_separation=0.0,
-                            envelope_weight=sample_mod.ENVELOPE_WEIGHTS[0])
-    np.testing.assert_array_equal(np.asarray(default.scores), np.asarray(explicit.scores))
-    with pytest.raises(ValueError, match="envelope_weight"):
-        gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, envelope_weight=float("nan"))
-
-
 def test_bad_input_is_refused(model):
     with pytest.raises(ValueError, match="empty"):
         gxjax.sample(model, np.zeros((0, 3)), DESCRIPTOR, 0)
@@ -267,9 +236,6 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     assert model_identity(dataclasses.replace(run, config=cosine), "moe")["content"] != content
     moved = jax.tree_util.tree_map(lambda x: x + 1e-3, run.params)
     assert model_identity(dataclasses.replace(run, params=moved), "moe")["content"] != content
-    # the envelope weights name the caches only when some family's is not 0 (older caches stay valid)
-    assert "envelope_weights" not in model_identity(run, "moe", envelope_weights=(0.0, 0.0, 0.0))
-    assert model_identity(run, "moe", envelope_weights=(0.0, 0.0, 2.0))["envelope_weights"] == [0.0, 0.0, 2.0]
     # a run from scratch has no lineage line; a second-stage discriminator run names its source
     assert info["init_from"] is None and "started from" not in (tmp_path / "shipped" / "MANIFEST.md").read_text()
     stage = {"init_from": {"workdir": "/runs/a", "step": 5000, "fresh": ["discriminator"]},

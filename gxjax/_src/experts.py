@@ -299,16 +299,6 @@ def object_collision_free(
     return jnp.sum(inside, axis=-1) < min_points
 
 
-def share_in_box(grasps: jax.Array, points: jax.Array, extents: jax.Array, centre: jax.Array) -> jax.Array:
-    """(K,) the share of `points` (P, 3) inside the axis-aligned box (`extents` (3,), `centre` (3,),
-    metres, gripper base frame) of each grasp `grasps` (K, 4, 4) `T_frame_grasp`: with the
-    descriptor's half-open box, how much of the object the half-closed hand encloses (the envelope
-    term of `gxjax.sample`)."""
-    grasps = jnp.asarray(grasps, jnp.float32)
-    local = jnp.einsum("kji,kpj->kpi", grasps[:, :3, :3], points[None] - grasps[:, None, :3, 3])  # R^T (p - t)
-    return jnp.mean(jnp.all(jnp.abs(local - centre) <= extents / 2, axis=-1), axis=-1)
-
-
 def spread_top_k(positions: jax.Array, logits: jax.Array, k: int, min_separation: jax.Array) -> jax.Array:
     """Indices of k high-scoring candidates at least `min_separation` apart, best first.
 

@@ -81,8 +81,6 @@ MIN_SEPARATION = 0.02  # m between kept grasps' base origins (chosen on the vali
 # diffusion samples per call: with topk 100, 1,000 validated +0.018 mAUC above 400 and level with 2,000
 # (twenty-first session); the official release samples 200
 DEFAULT_SAMPLES = 1000
-# the envelope term's weight per family (FAMILIES order; module docstring): logit units per unit share
-ENVELOPE_WEIGHTS = (0.0, 0.0, 0.0)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -262,8 +260,8 @@ def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndar
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core(params, cfg, points, descriptor, family, key, occupancy, min_separation, envelope, *, num_grasps, topk,
-          planner, gravity):
+def _core(params, cfg, points, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk, planner,
+          gravity):
     """points (P, 3), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,), voxel (3,),
     on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
     candidates inside the grid are dropped. The switch is data, not static (a `lax.cond`): one
@@ -285,9 +283,6 @@ def _core(params, cfg, points, descriptor, family, key, occupancy, min_separatio
         source.append(jnp.ones(box.shape[0], jnp.int32))
     poses = jnp.concatenate(candidates)
     logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
-    logits = logits + jax.lax.cond(envelope != 0,
-                                   lambda: envelope * experts.share_in_box(poses, points, descriptor[6:9], descriptor[9:12]),
-                                   lambda: jnp.zeros(poses.shape[0], jnp.float32))
     grid, lower, voxel, on = occupancy
     free = jax.lax.cond(on, lambda: experts.object_collision_free(poses, points, grid, lower, voxel),
                         lambda: jnp.ones(poses.shape[0], bool))
@@ -313,7 +308,6 @@ def sample(
     object_collision: bool | None = None,
     object_margin: float = OBJECT_MARGIN,
     min_separation: float = MIN_SEPARATION,
-    envelope_weight: float | None = None,
 ) -> Grasps:
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
@@ -326,17 +320,14 @@ def sample(
     m (module docstring); None: on for a Gripper, off for a raw descriptor.
     min_separation: m, the kept grasps' base-frame origins are at least this far apart where the
     candidates allow (module docstring); 0 keeps the plain top-k by score.
-    envelope_weight: added to each candidate's logit per unit share of the cloud inside its
-    half-open box (module docstring); None: the gripper family's `ENVELOPE_WEIGHTS`, 0: the
-    discriminator alone.
     Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
     """
     _check_call(planner, num_grasps, topk, min_separation)
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     poses, logits, expert = _core(
         model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
-        one.key, one.occupancy, jnp.float32(min_separation), jnp.float32(_envelope(envelope_weight, one.family)),
-        num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+        one.key, one.occupancy, jnp.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk),
+        planner=planner, gravity=tuple(float(g) for g in gravity),
     )
     collision_free = None
     if scene_points is not None:
@@ -351,15 +342,6 @@ def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float)
     if num_grasps < 1 or topk < 1:
         raise ValueError("num_grasps and topk must be >= 1")
     _check_separation(min_separation)
-
-
-def _envelope(weight: float | None, family: int) -> float:
-    """The envelope term's weight for a family index: `weight`, or the family's default for None."""
-    if weight is None:
-        return ENVELOPE_WEIGHTS[family]
-    if not np.isfinite(weight):
-        raise ValueError(f"envelope_weight must be finite, got {weight}")
-    return float(weight)
 
 
 def _check_separation(min_separation: float) -> None:
@@ -487,13 +469,13 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, min_separation, envelope, *, num_grasps,
-                topk, planner, gravity):
-    def one(p, d, f, k, o, e):
-        return _core(params, cfg, p, d, f, k, o, min_separation, e, num_grasps=num_grasps, topk=topk, planner=planner,
+def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, min_separation, *, num_grasps, topk,
+                planner, gravity):
+    def one(p, d, f, k, o):
+        return _core(params, cfg, p, d, f, k, o, min_separation, num_grasps=num_grasps, topk=topk, planner=planner,
                      gravity=gravity)
 
-    return jax.vmap(one)(points, descriptor, family, keys, occupancy, envelope)
+    return jax.vmap(one)(points, descriptor, family, keys, occupancy)
 
 
 def sample_batch(
@@ -512,7 +494,6 @@ def sample_batch(
     object_collision: bool | None = None,
     object_margin: float = OBJECT_MARGIN,
     min_separation: float = MIN_SEPARATION,
-    envelope_weight: float | None = None,
 ) -> list[Grasps]:
     """`sample` for B (cloud, gripper) pairs in one jitted, vmapped call.
 
@@ -523,8 +504,7 @@ def sample_batch(
     own cloud is removed from it as its target), or a sequence of B clouds, or None;
     gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own);
     object_collision, object_margin: as in `sample`, per pair (None: on for the pairs with a Gripper);
-    min_separation: as in `sample`, one value for every pair; envelope_weight: as in `sample`, one
-    value for every pair (None: each pair's family default).
+    min_separation: as in `sample`, one value for every pair.
     Returns B `Grasps`.
     """
     _check_call(planner, num_grasps, topk, min_separation)
@@ -547,7 +527,6 @@ def sample_batch(
         jnp.stack([p.key for p in prepared]),
         tuple(jnp.stack(parts) for parts in zip(*(p.occupancy for p in prepared))),  # B grids of 2 MB, on the device
         jnp.float32(min_separation),
-        jnp.asarray([_envelope(envelope_weight, p.family) for p in prepared], jnp.float32),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
     )
     out = []
