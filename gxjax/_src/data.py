@@ -259,12 +259,17 @@ def mix_counts(total: int, fractions, available) -> np.ndarray:
     return counts
 
 
-def _grasps_see_points(grasps: np.ndarray, points: np.ndarray, descriptor: np.ndarray) -> np.ndarray:
-    """(N,) bool: grasp n's open box (descriptor[0:3] extents, [3:6] centre, base frame) holds a point."""
+def _points_in_box(grasps: np.ndarray, points: np.ndarray, extents: np.ndarray, centre: np.ndarray) -> np.ndarray:
+    """(N, P) bool: point p lies in grasp n's box (`extents` (3,), `centre` (3,), m, base frame);
+    grasps (N, 4, 4) and points (P, 3) in one frame."""
     rot, trans = grasps[:, :3, :3], grasps[:, :3, 3]
     local = np.matmul(points[None, :, :] - trans[:, None, :], rot)  # R^T (p - t); 3-4x einsum's speed
-    inside = np.all(np.abs(local - descriptor[3:6]) <= descriptor[0:3] / 2, axis=-1)
-    return inside.any(axis=-1)
+    return np.all(np.abs(local - centre) <= extents / 2, axis=-1)
+
+
+def _grasps_see_points(grasps: np.ndarray, points: np.ndarray, descriptor: np.ndarray) -> np.ndarray:
+    """(N,) bool: grasp n's open box (descriptor[0:3] extents, [3:6] centre, base frame) holds a point."""
+    return _points_in_box(grasps, points, descriptor[0:3], descriptor[3:6]).any(axis=-1)
 
 
 def _free_space_poses(rng: np.random.Generator, n: int, centre: np.ndarray, radius: float) -> np.ndarray:

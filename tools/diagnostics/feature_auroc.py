@@ -19,7 +19,9 @@ from collections import defaultdict
 from pathlib import Path
 
 import numpy as np
+from scipy.special import logit as to_logit
 
+from gxjax._src.data import _points_in_box
 from gxjax._src.metrics import score_auroc
 
 WEIGHTS = (1.0, 2.0, 6.0)
@@ -27,8 +29,7 @@ WEIGHTS = (1.0, 2.0, 6.0)
 
 def share_inside(poses: np.ndarray, points: np.ndarray, extents: np.ndarray, centre: np.ndarray) -> np.ndarray:
     """(G,) share of `points` (P, 3) inside the box (extents, centre; base frame) of each pose (G, 4, 4)."""
-    local = np.einsum("gji,gpj->gpi", poses[:, :3, :3], points[None] - poses[:, None, :3, 3])  # R^T (p - t)
-    return np.all(np.abs(local - centre) <= extents / 2, axis=-1).mean(axis=1)
+    return _points_in_box(poses, points, extents, centre).mean(axis=1)
 
 
 def main() -> None:
@@ -51,7 +52,7 @@ def main() -> None:
             feats = {"score": scores, "share in half box": half,
                      "share in open box": share_inside(poses, points, desc[0:3], desc[3:6])}
             # the cached scores are probabilities: back to logits
-            logit = np.log(np.clip(scores, 1e-7, 1 - 1e-7) / np.clip(1 - scores, 1e-7, 1))
+            logit = to_logit(np.clip(scores, 1e-7, 1 - 1e-7))
             feats.update({f"logit + {w:g} x half share": logit + w * half for w in WEIGHTS})
             for name, values in feats.items():
                 auroc = score_auroc(np.asarray(values, float), success)
