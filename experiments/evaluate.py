@@ -108,14 +108,10 @@ import procgrip
 from experiments.gripper_coverage import family_counts
 from experiments.label import procedural_name
 from gxjax._src import metrics
-from gxjax._src.sample import MIN_SEPARATION, OBJECT_MARGIN
+from gxjax._src.sample import MIN_SEPARATION, OBJECT_MARGIN, SAMPLES_PER_KEPT
 from gxjax._src.sample import _check_separation as check_separation
 
 OBB_YAWS = 36
-# diffusion samples per kept prediction by default: 10x validated +0.018 mAUC above 4x (90% interval
-# +0.010 to +0.029, 13 of 14 grippers up) and level with 20x (twenty-first session); sampling only as
-# many as are kept leaves the object filter ~60% of them (BUILD_NOTES.md)
-SAMPLES_PER_KEPT = 10
 TOP_GALLERY = 5
 COVERAGE_RADIUS = 0.02  # m, REFERENCE.md
 RECALL_RADIUS = 0.01  # m, REFERENCE.md
@@ -676,7 +672,7 @@ def add_pred_samples_argument(p: argparse.ArgumentParser) -> None:
 
 def check_pred_samples(p: argparse.ArgumentParser, args: argparse.Namespace) -> None:
     """Resolves the --pred-samples default and refuses fewer samples than grasps kept."""
-    if args.pred_samples is None:
+    if args.pred_samples is None:  # gxjax.sample's own ratio of samples to kept grasps
         args.pred_samples = SAMPLES_PER_KEPT * args.pred_grasps
     if args.pred_samples < args.pred_grasps:
         p.error(f"--pred-samples ({args.pred_samples}) must be >= --pred-grasps ({args.pred_grasps})")

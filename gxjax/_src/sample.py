@@ -25,7 +25,7 @@ gives the plain mixture of experts of the official release.
 Samples (`num_grasps`, 1,000 by default against the official 200): the object filter and the
 spread both skip candidates, and more candidates leave the discriminator more to choose from; on
 the validation set 1,000 samples for a top-100 scored 0.171 mAUC against 0.153 with 400 (BUILD_NOTES.md,
-twenty-first session), and 2,000 no more than 1,000.
+twenty-first session), and 2,000 no more than 1,000 (`SAMPLES_PER_KEPT` samples per kept grasp).
 
 Spread (`min_separation`, ours, 2 cm by default): the top-k is taken greedily in score order,
 skipping a candidate whose base origin lies nearer than `min_separation` to one already kept
@@ -78,9 +78,11 @@ TARGET_RADIUS = 0.005  # m: scene points this close to the target cloud belong t
 OBJECT_MARGIN = 0.001  # m: the object filter's tolerated penetration (cloud noise, labeller contact margin)
 OCCUPANCY_SIZE = 128  # voxels per axis of the object filter's gripper grid (~1 mm for a 13 cm hand)
 MIN_SEPARATION = 0.02  # m between kept grasps' base origins (chosen on the validation set, twelfth session)
-# diffusion samples per call: with topk 100, 1,000 validated +0.018 mAUC above 400 and level with 2,000
-# (twenty-first session); the official release samples 200
-DEFAULT_SAMPLES = 1000
+DEFAULT_TOPK = 100  # grasps kept (the official default)
+# diffusion samples per kept grasp (module docstring, "Samples"; chosen on the validation set, twenty-first
+# session); the evaluation commands default to the same ratio
+SAMPLES_PER_KEPT = 10
+DEFAULT_SAMPLES = SAMPLES_PER_KEPT * DEFAULT_TOPK
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -298,7 +300,7 @@ def sample(
     gripper,
     key,
     num_grasps: int = DEFAULT_SAMPLES,
-    topk: int = 100,
+    topk: int = DEFAULT_TOPK,
     threshold: float | None = None,
     planner: str = "moe",
     gravity=(0.0, 0.0, -1.0),
@@ -484,7 +486,7 @@ def sample_batch(
     grippers,
     key,
     num_grasps: int = DEFAULT_SAMPLES,
-    topk: int = 100,
+    topk: int = DEFAULT_TOPK,
     threshold: float | None = None,
     planner: str = "moe",
     gravity=(0.0, 0.0, -1.0),
