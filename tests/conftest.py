@@ -16,6 +16,13 @@ if "GXJAX_TEST_XLA_CACHE" not in os.environ:
     os.environ["GXJAX_TEST_XLA_CACHE_OWNER"] = str(os.getpid())
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.environ["GXJAX_TEST_XLA_CACHE"])
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.5")
+# XLA CPU without LLVM's optimisation passes: almost every jitted program here runs a few times on
+# tiny shapes, so compiling is most of its cost, and this cuts the suite's compile-bound tests by a
+# quarter to a half (BUILD_NOTES, twenty-second session). Subprocesses that set XLA_FLAGS append to
+# it; the MJX scenarios (test_mjx_backend.py) replace it, since their rollouts are run-bound and take
+# 1.7x as long unoptimised.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_backend_optimization_level=0").strip()
 
 import numpy as np
 import pytest

@@ -429,7 +429,7 @@ def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path, free_
     cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
            str(workdir), "--steps", "3", "--stop-at", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{free_port}",
            "--num-processes", "2"]
-    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS="--xla_force_host_platform_device_count=2")
+    env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2")
     procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for i in range(2)]
     results = [p.communicate(timeout=600) for p in procs]

@@ -78,6 +78,7 @@ def test_convex_template_rejects_bad_pieces():
 def mjx(tmp_path_factory):
     """The results of `mjx_scenarios.main` (one compile on two fake CPU devices) and its folder."""
     out = tmp_path_factory.mktemp("mjx")
+    # (XLA_FLAGS replaced, not appended to: conftest's unoptimised XLA would slow the rollouts 1.7x)
     env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
     run = subprocess.run([sys.executable, mjx_scenarios.__file__, str(out)], env=env, capture_output=True,
                          text=True, timeout=900, check=False)
