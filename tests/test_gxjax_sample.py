@@ -148,6 +148,20 @@ def test_outliers_are_removed():
     assert out.shape == (512, 3) and np.abs(out).max() < 0.05
 
 
+def test_outlier_statistic_on_the_device_matches_the_host_tree():
+    """An accelerator runs the filter's neighbour search as a dense top-k (padded to a power of two);
+    it must keep exactly the points the host's k-d tree keeps, duplicates and outliers included."""
+    cloud = _box_cloud(n=1500)
+    cloud = np.concatenate([cloud, cloud[:40], [[1.0, 1.0, 1.0], [-1.0, 0.5, 0.2], [0.3, 0.0, 0.0]]])
+    host = sample_mod.neighbour_distance(cloud, on_device=False)
+    device = sample_mod.neighbour_distance(cloud, on_device=True)  # 1,543 points: padded to 2,048
+    assert device.shape == host.shape == (len(cloud),)
+    np.testing.assert_allclose(device, host, atol=1e-6)
+    limit = sample_mod.OUTLIER_DISTANCE
+    np.testing.assert_array_equal(device < limit, host < limit)
+    assert (host >= limit).sum() == 3  # the three far points, and only they
+
+
 def test_scene_filter_drops_grasps_inside_clutter(model):
     import procgrip
 

@@ -4,7 +4,8 @@ The pipeline (REFERENCE.md "Inference"), host side then one jitted call:
 1. input checks (numpy): a (N, 3) finite cloud of at least `MIN_POINTS` points in metres (a cloud
    wider than `MAX_EXTENT` m is taken for millimetres and refused), a 12-d descriptor;
 2. outlier removal: points whose mean L1 distance to their 20 nearest neighbours is 1.4 cm or more
-   are dropped (the official filter), unless that would leave fewer than `MIN_POINTS`;
+   are dropped (the official filter), unless that would leave fewer than `MIN_POINTS` (the neighbour
+   search runs on an accelerator when JAX has one, `neighbour_distance`);
 3. resampling to the model's fixed point count P (with replacement when fewer): a new N never
    recompiles, and the draw is a function of the key, so results are deterministic;
 4. jitted: the diffusion expert (`models.generate`, `num_grasps` samples) and, with planner "moe",
@@ -69,6 +70,11 @@ MIN_POINTS = 32
 MAX_EXTENT = 5.0  # m: a cloud wider than this is almost surely in millimetres
 OUTLIER_NEIGHBOURS = 20
 OUTLIER_DISTANCE = 0.014  # m, mean L1 distance to the nearest neighbours (the official filter)
+# Clouds up to this many points get the outlier filter's neighbour search on an accelerator, when
+# JAX has one: scipy's k-d tree took most of the ~8.5 ms of host work in a 16 ms call on the H100
+# host (BUILD_NOTES.md, twenty-second session). Larger clouds, and every cloud on a CPU backend
+# (where a dense top-k is ~100x slower than the tree), stay on the host.
+DEVICE_FILTER_MAX_POINTS = 16384
 EXPERTS = ("diffusion", "obb")
 PLANNERS = ("moe", "diffusion", "obb")
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
@@ -250,15 +256,43 @@ def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndar
     extent = float(np.max(np.ptp(p, axis=0)))
     if extent > MAX_EXTENT:
         raise ValueError(f"the point cloud spans {extent:.1f} units: it looks like millimetres; pass metres")
-    from scipy.spatial import cKDTree
-
-    k = min(OUTLIER_NEIGHBOURS + 1, len(p))
-    dist, _ = cKDTree(p).query(p, k=k, p=1, workers=-1)  # threaded: the bulk of the host-side time
-    keep = dist[:, 1:].mean(axis=1) < OUTLIER_DISTANCE
+    on_device = jax.default_backend() != "cpu" and len(p) <= DEVICE_FILTER_MAX_POINTS
+    keep = neighbour_distance(p, on_device) < OUTLIER_DISTANCE
     if keep.sum() >= MIN_POINTS:
         p = p[keep]
     idx = rng.choice(len(p), size=num_points, replace=len(p) < num_points)
     return p[idx].astype(np.float32)
+
+
+def neighbour_distance(points: np.ndarray, on_device: bool) -> np.ndarray:
+    """(N,) mean L1 distance (m) of each point of `points` (N, 3) m, N > OUTLIER_NEIGHBOURS, to its
+    OUTLIER_NEIGHBOURS nearest others (by L1): the outlier filter's statistic. On the host a k-d tree
+    (float64); `on_device` a dense search on JAX's default device (float32, the cloud padded to a
+    power of two so that a new N rarely compiles): the same neighbours, the means equal to ~1e-7 m."""
+    if not on_device:
+        from scipy.spatial import cKDTree
+
+        dist, _ = cKDTree(points).query(points, k=OUTLIER_NEIGHBOURS + 1, p=1, workers=-1)
+        return dist[:, 1:].mean(axis=1)
+    n = len(points)
+    size = max(1024, 1 << (n - 1).bit_length())
+    padded = np.zeros((size, 3), np.float32)
+    padded[:n] = points
+    return np.asarray(_dense_neighbour_distance(jnp.asarray(padded), jnp.int32(n)))[:n].astype(np.float64)
+
+
+@jax.jit
+def _dense_neighbour_distance(points, count):
+    """points (M, 3) of which the first `count` are the cloud -> (M,) `neighbour_distance` (rows past
+    `count` meaningless). Rows in blocks of 1,024, so the distance matrix is 1,024 x M at a time."""
+    valid = jnp.arange(points.shape[0]) < count
+
+    def block(rows):
+        dist = jnp.where(valid[None], jnp.abs(rows[:, None, :] - points[None]).sum(-1), jnp.inf)
+        nearest = -jax.lax.top_k(-dist, OUTLIER_NEIGHBOURS + 1)[0]
+        return nearest[:, 1:].mean(-1)  # the first is the point itself (or a duplicate), at 0
+
+    return jax.lax.map(block, points.reshape(-1, 1024, 3)).reshape(-1)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
