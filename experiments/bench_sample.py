@@ -13,14 +13,16 @@ at random (kappa 4). The cloud is a 3000-point box surface. Median of --repeats 
 warm-up call per configuration; results to <out>/bench_sample.json and a Markdown table.
 
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):
-host preparation (checks, outlier filter, resampling: numpy/scipy), the jitted core (experts,
+host preparation (checks, outlier filter, resampling: numpy/scipy, the filter's search on an accelerator when there is one), the jitted core (experts,
 discriminator, top-k; to `block_until_ready`) and the host-side result filter, so a latency above
 target says which stage to work on. The core is split further (`core_parts_seconds`): the
 generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
 moe candidate count, the generator's conditioning alone (its PointNet++ pass and gripper MLP,
 computed once per call before the reverse chain), the spread-out top-k alone on the real moe
 candidates (`gxjax.sample`'s default `min_separation`), and the encoder's first
-farthest-point-sampling level alone at a few loop unrolls.
+farthest-point-sampling level alone at a few loop unrolls. The host preparation is split too
+(`host_parts_seconds`: the key's seed, the outlier filter's neighbour search on the device and on
+the host, the whole of `prepare_points`).
 """
 
 from __future__ import annotations
@@ -130,6 +132,31 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
     return parts
 
 
+def host_parts(model, cloud, repeats: int) -> dict:
+    """Median seconds of the host preparation's parts on the same inputs: the key's seed for the
+    resampling (a device op and a copy back), the outlier statistic (`sample.neighbour_distance`)
+    on the device and on the host's k-d tree, and the checks, filter and resampling together
+    (`sample.prepare_points`, which takes the device's search when JAX has an accelerator)."""
+
+    def median(fn) -> float:
+        fn(0)
+        times = []
+        for r in range(repeats):
+            t0 = time.perf_counter()
+            fn(r + 1)
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times))
+
+    points = np.asarray(cloud, np.float64)
+    return {
+        "key_seed": median(lambda r: np.asarray(jax.random.key_data(jax.random.fold_in(jax.random.key(r), 1)))),
+        "neighbours_device": median(lambda r: sample_mod.neighbour_distance(points, on_device=True)),
+        "neighbours_host": median(lambda r: sample_mod.neighbour_distance(points, on_device=False)),
+        "prepare_points": median(lambda r: sample_mod.prepare_points(points, model.num_points,
+                                                                     np.random.default_rng(r))),
+    }
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments.bench_sample", description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=None, help="a training workdir (default: random weights)")
@@ -170,6 +197,7 @@ def main(argv: list[str] | None = None) -> int:
             if name == "moe+object":
                 rows[-1]["object_grid_seconds"] = grid_seconds
                 rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats, hand)
+                rows[-1]["host_parts_seconds"] = host_parts(model, cloud, args.repeats)
             print(json.dumps(rows[-1]), flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_sample.json").write_text(json.dumps({"host": platform.node(), "results": rows}, indent=1) + "\n")
