@@ -420,15 +420,17 @@ def test_cli_encoding_grippers_and_init_from(shards, ci_run, tmp_path):
         main([*base, "--workdir", str(tmp_path / "bad"), "--encoding", "nope"])
 
 
-def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path, free_port):
+def test_two_processes_train_one_run_that_resumes_on_one(shards, ci_run, tmp_path, free_port):
     """A real two-process jax.distributed run on this host (gloo collectives on CPU), each process
-    with two fake devices (so it splits its own batch too): one workdir, all four devices in the
-    mesh, a checkpoint that a single process on one device resumes. (One run for both kinds of
-    sharding: each costs a train-step compile of its own, ~20 s of XLA CPU.)"""
+    with two fake devices (so it splits its own batch too), started from another run (each process
+    restores the source on its own device, which once failed on values spanning both processes):
+    one workdir, all four devices in the mesh, a checkpoint that a single process on one device
+    resumes. (One run for both kinds of sharding: each costs a train-step compile of its own, ~20 s
+    of XLA CPU; starting from a source also skips the processes' network init compile.)"""
     workdir = tmp_path / "two_procs"
     cmd = [sys.executable, "-m", "experiments.train", "--preset", "ci", "--data", str(shards), "--workdir",
            str(workdir), "--steps", "3", "--stop-at", "2", "--no-progress", "--distributed", "--coordinator", f"localhost:{free_port}",
-           "--num-processes", "2"]
+           "--num-processes", "2", "--init-from", str(ci_run[0])]
     env = dict(os.environ, JAX_PLATFORMS="cpu", XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2")
     procs = [subprocess.Popen(cmd + ["--process-id", str(i)], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                               text=True) for i in range(2)]
@@ -437,6 +439,7 @@ def test_two_processes_train_one_run_that_resumes_on_one(shards, tmp_path, free_
         assert p.returncode == 0, err[-3000:]
     summary = json.loads((workdir / "summary.json").read_text())
     assert summary["devices"] == 4 and summary["final_step"] == 2
+    assert summary["init_from"]["workdir"] == str(ci_run[0].resolve()) and summary["init_from"]["step"] == 6
     assert np.isfinite(summary["last_metrics"]["loss_generator"])
     resumed = train(_cfg(steps=3), shards, workdir, progress=False)
     assert resumed["start_step"] == 2 and resumed["final_step"] == 3 and resumed["devices"] == 1

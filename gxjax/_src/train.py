@@ -224,7 +224,9 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None,
         raise ValueError(f"init_from {source} (encoding {model.config.gripper_encoding!r}) has other parameter "
                          f"shapes than this run's model (encoding {cfg.model.gripper_encoding!r}): {shown}"
                          f"{' ...' if len(diff) > 6 else ''}. Use the source's --preset and --encoding")
-    params = jax.tree_util.tree_map(lambda x: jnp.asarray(x, jnp.float32), params)
+    # host arrays: `train` puts the state on the mesh, and under jax.distributed a copy from the
+    # device the source was restored on to the whole mesh counts as a cross-host transfer
+    params = jax.tree_util.tree_map(lambda x: np.asarray(x, np.float32), params)
     state = TrainState(step=jnp.int32(0), params=params, opt_state=optimizer(cfg).init(params),
                        kappa_gen=jnp.float32(kappa_gen), kappa_disc=jnp.float32(kappa_disc),
                        ema_params=_fresh_average(cfg, params))
@@ -774,6 +776,10 @@ def restore(workdir, step: int | None = None, model: models.ModelConfig | None =
     record = json.loads((workdir / "config.json").read_text())
     cfg = checkpoint_config(record, model)
     abstract = jax.eval_shape(lambda: init_state(cfg, record["kappa_gen"], record["kappa_disc"]))
+    # on this process's first device: under jax.distributed a restore without a sharding spans every
+    # process's devices, and reading a value (`--init-from`'s kappas) then fails on each process
+    local = jax.sharding.SingleDeviceSharding(jax.local_devices()[0])
+    abstract = jax.tree_util.tree_map(lambda a: jax.ShapeDtypeStruct(a.shape, a.dtype, sharding=local), abstract)
     manager = ocp.CheckpointManager(workdir / "checkpoints")
     try:
         step = manager.latest_step() if step is None else step
