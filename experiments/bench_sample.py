@@ -13,9 +13,10 @@ at random (kappa 4). The cloud is a 3000-point box surface. Median of --repeats 
 warm-up call per configuration; results to <out>/bench_sample.json and a Markdown table.
 
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):
-host preparation (checks, outlier filter, resampling: numpy/scipy, the filter's search on an accelerator when there is one), the jitted core (experts,
-discriminator, top-k; to `block_until_ready`) and the host-side result filter, so a latency above
-target says which stage to work on. The core is split further (`core_parts_seconds`): the
+host preparation (checks, outlier filter, resampling: numpy/scipy, the filter's neighbour search on
+an accelerator when there is one), the jitted core (experts, discriminator, top-k; to
+`block_until_ready`) and the host-side result filter, so a latency above target says which stage
+to work on. The core is split further (`core_parts_seconds`): the
 generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
 moe candidate count, the generator's conditioning alone (its PointNet++ pass and gripper MLP,
 computed once per call before the reverse chain), the spread-out top-k alone on the real moe

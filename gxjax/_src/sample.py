@@ -71,9 +71,10 @@ MAX_EXTENT = 5.0  # m: a cloud wider than this is almost surely in millimetres
 OUTLIER_NEIGHBOURS = 20
 OUTLIER_DISTANCE = 0.014  # m, mean L1 distance to the nearest neighbours (the official filter)
 # Clouds up to this many points get the outlier filter's neighbour search on an accelerator, when
-# JAX has one: scipy's k-d tree took most of the ~8.5 ms of host work in a 16 ms call on the H100
-# host (BUILD_NOTES.md, twenty-second session). Larger clouds, and every cloud on a CPU backend
-# (where a dense top-k is ~100x slower than the tree), stay on the host.
+# JAX has one: the host's work was ~8.5 ms of a 16 ms call on the H100 host, and on a CPU the k-d
+# tree is nearly all of it (BUILD_NOTES.md, twenty-second session; the GPU gain itself is not yet
+# measured apart). Larger clouds, and every cloud on a CPU backend (where a dense top-k is ~100x
+# slower than the tree), stay on the host.
 DEVICE_FILTER_MAX_POINTS = 16384
 EXPERTS = ("diffusion", "obb")
 PLANNERS = ("moe", "diffusion", "obb")
@@ -268,7 +269,7 @@ def neighbour_distance(points: np.ndarray, on_device: bool) -> np.ndarray:
     """(N,) mean L1 distance (m) of each point of `points` (N, 3) m, N > OUTLIER_NEIGHBOURS, to its
     OUTLIER_NEIGHBOURS nearest others (by L1): the outlier filter's statistic. On the host a k-d tree
     (float64); `on_device` a dense search on JAX's default device (float32, the cloud padded to a
-    power of two so that a new N rarely compiles): the same neighbours, the means equal to ~1e-7 m."""
+    power of two so that a new N rarely compiles): the same neighbours, the means equal to 1e-6 m."""
     if not on_device:
         from scipy.spatial import cKDTree
 
