@@ -138,23 +138,14 @@ def host_parts(model, cloud, repeats: int) -> dict:
     resampling (a device op and a copy back), the outlier statistic (`sample.neighbour_distance`)
     on the device and on the host's k-d tree, and the checks, filter and resampling together
     (`sample.prepare_points`, which takes the device's search when JAX has an accelerator)."""
-
-    def median(fn) -> float:
-        fn(0)
-        times = []
-        for r in range(repeats):
-            t0 = time.perf_counter()
-            fn(r + 1)
-            times.append(time.perf_counter() - t0)
-        return float(np.median(times))
-
     points = np.asarray(cloud, np.float64)
     return {
-        "key_seed": median(lambda r: np.asarray(jax.random.key_data(jax.random.fold_in(jax.random.key(r), 1)))),
-        "neighbours_device": median(lambda r: sample_mod.neighbour_distance(points, on_device=True)),
-        "neighbours_host": median(lambda r: sample_mod.neighbour_distance(points, on_device=False)),
-        "prepare_points": median(lambda r: sample_mod.prepare_points(points, model.num_points,
-                                                                     np.random.default_rng(r))),
+        "key_seed": _median_call(lambda r: np.asarray(jax.random.key_data(jax.random.fold_in(jax.random.key(r), 1))),
+                                 repeats),
+        "neighbours_device": _median_call(lambda r: sample_mod.neighbour_distance(points, on_device=True), repeats),
+        "neighbours_host": _median_call(lambda r: sample_mod.neighbour_distance(points, on_device=False), repeats),
+        "prepare_points": _median_call(lambda r: sample_mod.prepare_points(points, model.num_points,
+                                                                           np.random.default_rng(r)), repeats),
     }
 
 

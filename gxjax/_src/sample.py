@@ -76,6 +76,7 @@ OUTLIER_DISTANCE = 0.014  # m, mean L1 distance to the nearest neighbours (the o
 # measured apart). Larger clouds, and every cloud on a CPU backend (where a dense top-k is ~100x
 # slower than the tree), stay on the host.
 DEVICE_FILTER_MAX_POINTS = 16384
+DEVICE_FILTER_BLOCK = 1024  # rows of the dense search's distance matrix at a time; the least padded size
 EXPERTS = ("diffusion", "obb")
 PLANNERS = ("moe", "diffusion", "obb")
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
@@ -276,7 +277,7 @@ def neighbour_distance(points: np.ndarray, on_device: bool) -> np.ndarray:
         dist, _ = cKDTree(points).query(points, k=OUTLIER_NEIGHBOURS + 1, p=1, workers=-1)
         return dist[:, 1:].mean(axis=1)
     n = len(points)
-    size = max(1024, 1 << (n - 1).bit_length())
+    size = max(DEVICE_FILTER_BLOCK, 1 << (n - 1).bit_length())
     padded = np.zeros((size, 3), np.float32)
     padded[:n] = points
     return np.asarray(_dense_neighbour_distance(jnp.asarray(padded), jnp.int32(n)))[:n].astype(np.float64)
@@ -285,7 +286,8 @@ def neighbour_distance(points: np.ndarray, on_device: bool) -> np.ndarray:
 @jax.jit
 def _dense_neighbour_distance(points, count):
     """points (M, 3) of which the first `count` are the cloud -> (M,) `neighbour_distance` (rows past
-    `count` meaningless). Rows in blocks of 1,024, so the distance matrix is 1,024 x M at a time."""
+    `count` meaningless; M a multiple of DEVICE_FILTER_BLOCK). Rows in blocks of DEVICE_FILTER_BLOCK, so
+    the distance matrix is DEVICE_FILTER_BLOCK x M at a time."""
     valid = jnp.arange(points.shape[0]) < count
 
     def block(rows):
@@ -293,7 +295,7 @@ def _dense_neighbour_distance(points, count):
         nearest = -jax.lax.top_k(-dist, OUTLIER_NEIGHBOURS + 1)[0]
         return nearest[:, 1:].mean(-1)  # the first is the point itself (or a duplicate), at 0
 
-    return jax.lax.map(block, points.reshape(-1, 1024, 3)).reshape(-1)
+    return jax.lax.map(block, points.reshape(-1, DEVICE_FILTER_BLOCK, 3)).reshape(-1)
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
