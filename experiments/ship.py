@@ -44,6 +44,10 @@ def _partial_entries(folder: Path) -> list[dict]:
             "protocol": m.get("protocol_version"),
             "backend": m.get("backend"),
             "grippers": len({s["gripper"] for s in m["shards"]}),
+            # so a cut-off run's export still names the hands it trained on (zero-shot and
+            # validation keep them out of their test and validation sets)
+            "gripper_names": sorted({s["gripper"] for s in m["shards"]}),
+            "objects": len({i for s in m["shards"] for i in range(*s["objects"])}),
             "shards": counts["shards_done"],
             "total_grasps": grasps,
             "positive_rate": counts["positives"] / grasps if grasps else None,
@@ -90,28 +94,48 @@ def data_manifest(data_dirs) -> list[dict]:
 
 def onpolicy_manifest(onpolicy_dirs) -> list[dict]:
     """One entry per on-generator folder (`experiments.onpolicy`): its summary.json's counts and the
-    checkpoint whose generator sampled it."""
+    checkpoint whose generator sampled it; for a run cut off before its summary (training reads
+    the shards it finished), its manifest.json's running counts, marked "complete": False."""
     out = []
     for folder in map(Path, onpolicy_dirs):
         path = folder / "summary.json"
+        if path.is_file():
+            s = json.loads(path.read_text())
+            out.append({
+                "folder": str(folder),
+                "source": "on_generator",
+                "complete": True,
+                "protocol": s.get("protocol_version"),
+                "backend": s.get("backend"),
+                "device": s.get("device"),
+                "pairs": s.get("pairs"),
+                "grasps_per_pair": s.get("grasps_per_pair"),
+                "total_grasps": s.get("total_grasps"),
+                "positive_rate": s.get("positive_rate"),
+                "per_family": s.get("per_family"),
+                "sampled_by": {"workdir": s.get("workdir"), "checkpoint_step": s.get("checkpoint_step")},
+                "grasps_per_second": s.get("grasps_per_second"),
+                "wall_seconds": s.get("wall_seconds"),
+            })
+            continue
+        path = folder / "manifest.json"
         if not path.is_file():
-            raise FileNotFoundError(f"{folder} has no summary.json: not a finished experiments.onpolicy folder")
-        s = json.loads(path.read_text())
+            raise FileNotFoundError(f"{folder} has neither summary.json nor manifest.json: "
+                                    "not an experiments.onpolicy folder")
+        m = json.loads(path.read_text())
+        counts = m["counts"]
         out.append({
             "folder": str(folder),
             "source": "on_generator",
-            "complete": True,
-            "protocol": s.get("protocol_version"),
-            "backend": s.get("backend"),
-            "device": s.get("device"),
-            "pairs": s.get("pairs"),
-            "grasps_per_pair": s.get("grasps_per_pair"),
-            "total_grasps": s.get("total_grasps"),
-            "positive_rate": s.get("positive_rate"),
-            "per_family": s.get("per_family"),
-            "sampled_by": {"workdir": s.get("workdir"), "checkpoint_step": s.get("checkpoint_step")},
-            "grasps_per_second": s.get("grasps_per_second"),
-            "wall_seconds": s.get("wall_seconds"),
+            "complete": False,
+            "protocol": m.get("protocol_version"),
+            "backend": m.get("backend"),
+            "shards": counts["shards_done"],
+            "pairs": counts["pairs"],
+            "grasps_per_pair": m.get("grasps_per_pair"),
+            "total_grasps": counts["grasps"],
+            "positive_rate": counts["positives"] / counts["grasps"] if counts["grasps"] else None,
+            "sampled_by": {"workdir": m.get("workdir"), "checkpoint_step": m.get("checkpoint_step")},
         })
     return out
 
@@ -189,7 +213,8 @@ def main(argv: list[str] | None = None) -> dict:
                   "| --- | --- | --- | --- | ---: | ---: | ---: |"]
         for d in info["onpolicy"]:
             by = d["sampled_by"]
-            lines.append(f"| {Path(d['folder']).name} | {Path(str(by['workdir'])).name} step {by['checkpoint_step']} | "
+            name = Path(d["folder"]).name + ("" if d["complete"] else f" (cut off: {d['shards']} shards)")
+            lines.append(f"| {name} | {Path(str(by['workdir'])).name} step {by['checkpoint_step']} | "
                          f"{d['protocol']} | {d['backend']} | {d['pairs']} | {d['total_grasps']} | "
                          f"{'?' if d['positive_rate'] is None else format(d['positive_rate'], '.3f')} |")
     if info["last_eval"]:

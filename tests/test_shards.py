@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -283,6 +284,69 @@ def test_two_processes_label_one_folder(tmp_path, free_port):
     assert sorted(p.name for p in out.glob("*.npz")) == sorted(files[0] | files[1])
     train, test = GraspDataset(out, "train"), GraspDataset(out, "test")
     assert train.num_pairs + test.num_pairs == 4
+
+
+def _processes_with(marker: str) -> list[int]:
+    """Pids of the live processes whose environment holds `marker` (Linux /proc)."""
+    import os
+
+    pids = []
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/environ", "rb") as f:
+                    environ = f.read()
+                with open(f"/proc/{entry}/stat") as f:
+                    zombie = f.read().rsplit(")", 1)[1].split()[0] == "Z"
+            except OSError:  # gone, or not ours to read
+                continue
+            if marker.encode() in environ and not zombie:
+                pids.append(int(entry))
+    return pids
+
+
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="reads /proc")
+def test_sigterm_ends_the_sampling_workers_and_keeps_the_shards(tmp_path):
+    """`timeout` stopping a labeller with sampling workers (a GPU job's step limit): the workers end
+    with it instead of keeping the host's cores busy for the next step, the labeller ends by that
+    signal, and a rerun keeps the finished shards."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    import uuid
+
+    marker = f"GX_SIGTERM_TEST={uuid.uuid4().hex}"
+    env = dict(os.environ, JAX_PLATFORMS="cpu", GX_SIGTERM_TEST=marker.split("=")[1])
+    out = tmp_path / "labels"
+    argv = [sys.executable, "-m", "experiments.label", "--grippers", "1", "--objects", "12", "--grasps", "16",
+            "--objects-per-shard", "2", "--backend", "c", "--threads", "1", "--out", str(out), "--no-progress"]
+    proc = subprocess.Popen(argv + ["--sample-workers", "2"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 240
+        while not list(out.glob("*.npz")) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.2)
+        assert proc.poll() is None, "the run ended before it could be stopped: " + proc.stderr.read()[-2000:]
+        assert len(_processes_with(marker)) >= 3  # the labeller and its two workers
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == -signal.SIGTERM
+    time.sleep(1.0)  # a terminated worker's exit is asynchronous
+    survivors = _processes_with(marker)
+    for pid in survivors:  # not to leave them to the rest of the suite
+        os.kill(pid, signal.SIGKILL)
+    assert survivors == []
+    done = {p.name for p in out.glob("*.npz")}
+    assert 1 <= len(done) < 6
+    rerun = subprocess.run(argv, check=False, env=env, capture_output=True, text=True, timeout=300)
+    assert rerun.returncode == 0, rerun.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["shards"]["skipped"] == len(done) and summary["shards"]["labelled"] == 6 - len(done)
 
 
 def test_distributed_flags_are_checked():

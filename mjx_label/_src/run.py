@@ -26,10 +26,14 @@ survive the reruns that only verified it.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
+import os
 import platform
+import signal
 import sys
+import threading
 import time
 import warnings
 from pathlib import Path
@@ -137,6 +141,51 @@ def _worker_init() -> None:
     import jax
 
     jax.config.update("jax_platforms", "cpu")
+
+
+@contextlib.contextmanager
+def _sampling_pool(workers: int):
+    """A spawn pool of `workers` candidate-sampling processes (None for 0) whose workers do not
+    outlive the labelling: an exception (Ctrl-C) terminates them instead of leaving them to finish
+    their items, and so does SIGTERM (a job's time limit, `timeout`), before it ends this process
+    through the handler there was before. A worker left running keeps its cores busy for whatever
+    the host runs next (the twenty-third session's GPU training ran at a third of its speed)."""
+    if workers <= 0:
+        yield None
+        return
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    others = set(multiprocessing.active_children())
+    # spawn, not fork: this process may hold JAX's threads and an accelerator
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+
+    def end_workers():
+        pool.shutdown(wait=False, cancel_futures=True)
+        for process in set(multiprocessing.active_children()) - others:
+            process.terminate()
+
+    def on_sigterm(signum, frame):
+        end_workers()
+        signal.signal(signum, previous)
+        os.kill(os.getpid(), signum)
+
+    # Python delivers signals to the main thread only
+    in_main = threading.current_thread() is threading.main_thread()
+    if in_main:
+        previous = signal.signal(signal.SIGTERM, on_sigterm)
+        if previous is None:  # installed outside Python: the default is the best stand-in
+            previous = signal.SIG_DFL
+    try:
+        yield pool
+    except BaseException:
+        end_workers()
+        raise
+    else:
+        pool.shutdown(wait=False, cancel_futures=True)
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _sample_item(gripper, objects, keys, grasps_per_pair, protocol):
@@ -391,14 +440,7 @@ def label_run(
     total_todo = sum(len(range(i.object_start, i.object_end)) for i in todo) * int(grasps_per_pair)
     timings = {"sample_seconds": 0.0, "sim_seconds": 0.0, "write_seconds": 0.0}
     labelled = 0
-    workers = _sample_workers(sample_workers, backend)
-    pool = None
-    if workers > 0 and todo:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
-        # spawn, not fork: this process may hold JAX's threads and an accelerator
-        pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
+    workers = _sample_workers(sample_workers, backend) if todo else 0
     pending: dict[int, object] = {}
 
     def sampled(k: int):
@@ -415,34 +457,31 @@ def label_run(
                                          grasps_per_pair, protocol)
         return pending.pop(k).result()
 
-    try:
-        with tqdm(total=total_todo, unit="grasp", unit_scale=True, disable=not progress or not todo,
-                  desc="labelling", dynamic_ncols=True) as bar:
-            for k, item in enumerate(todo):
-                g = grippers[item.gripper_index]
-                chunk = objects[item.object_start:item.object_end]
+    with _sampling_pool(workers) as pool, tqdm(total=total_todo, unit="grasp", unit_scale=True,
+                                               disable=not progress or not todo, desc="labelling",
+                                               dynamic_ncols=True) as bar:
+        for k, item in enumerate(todo):
+            g = grippers[item.gripper_index]
+            chunk = objects[item.object_start:item.object_end]
 
-                def on_pair(n, bar=bar):
-                    # a pair with fewer valid candidates still advances by the requested count
-                    bar.update(int(grasps_per_pair))
+            def on_pair(n, bar=bar):
+                # a pair with fewer valid candidates still advances by the requested count
+                bar.update(int(grasps_per_pair))
 
-                keys = _item_keys(item, seed)
-                payload, t = _label_item(
-                    item, g, chunk, keys, sampled(k), backend, protocol, threads, on_pair, batch_size, max_pieces
-                )
-                payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
-                start = time.perf_counter()
-                digest = write_shard(out / item.file, payload)
-                timings["write_seconds"] += time.perf_counter() - start
-                timings["sample_seconds"] += t["sample_seconds"]
-                timings["sim_seconds"] += t["sim_seconds"]
-                labelled += len(payload["success"])
-                counts["labelled"] += 1
-                records[item.file] = _shard_record(item, g, payload, digest, "labelled")
-                write_manifest(complete=False)
-    finally:
-        if pool is not None:
-            pool.shutdown(wait=False, cancel_futures=True)
+            keys = _item_keys(item, seed)
+            payload, t = _label_item(
+                item, g, chunk, keys, sampled(k), backend, protocol, threads, on_pair, batch_size, max_pieces
+            )
+            payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
+            start = time.perf_counter()
+            digest = write_shard(out / item.file, payload)
+            timings["write_seconds"] += time.perf_counter() - start
+            timings["sample_seconds"] += t["sample_seconds"]
+            timings["sim_seconds"] += t["sim_seconds"]
+            labelled += len(payload["success"])
+            counts["labelled"] += 1
+            records[item.file] = _shard_record(item, g, payload, digest, "labelled")
+            write_manifest(complete=False)
     write_manifest(complete=True)
     wall = time.perf_counter() - wall_start
 
