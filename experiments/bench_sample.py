@@ -13,17 +13,17 @@ at random (kappa 4). The cloud is a 3000-point box surface. Median of --repeats 
 warm-up call per configuration; results to <out>/bench_sample.json and a Markdown table.
 
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):
-host preparation (checks, outlier filter, resampling: numpy/scipy, the filter's neighbour search on
-an accelerator when there is one), the jitted core (experts, discriminator, top-k; to
-`block_until_ready`) and the host-side result filter, so a latency above target says which stage
+host preparation (on the CPU backend: checks, outlier filter, resampling, numpy/scipy; on an
+accelerator: the checks and the padding, the filter and resampling being the core's), the jitted
+core (experts, discriminator, top-k; to `block_until_ready`) and the host-side result filter, so a latency above target says which stage
 to work on. The core is split further (`core_parts_seconds`): the
 generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
 moe candidate count, the generator's conditioning alone (its PointNet++ pass and gripper MLP,
 computed once per call before the reverse chain), the spread-out top-k alone on the real moe
 candidates (`gxjax.sample`'s default `min_separation`), and the encoder's first
 farthest-point-sampling level alone at a few loop unrolls. The host preparation is split too
-(`host_parts_seconds`: the key's seed, the outlier filter's neighbour search on the device and on
-the host, the whole of `prepare_points`).
+(`host_parts_seconds`: the input checks, and the host path's parts: the key's seed, the outlier
+filter's neighbour search on the device and on the host, the whole of `prepare_points`).
 """
 
 from __future__ import annotations
@@ -65,10 +65,10 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
         one = sample_mod._prepare(model, cloud, gripper, jax.random.key(r + 1))
         t1 = time.perf_counter()
         out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
-                               jax.numpy.asarray(one.descriptor), jax.numpy.int32(one.family), one.key,
-                               one.occupancy, jax.numpy.float32(sample_mod.MIN_SEPARATION), num_grasps=n,
-                               topk=n, planner=planner,
-                               gravity=(0.0, 0.0, -1.0))
+                               jax.numpy.int32(one.count), jax.numpy.asarray(one.descriptor),
+                               jax.numpy.int32(one.family), one.key, one.occupancy,
+                               jax.numpy.float32(sample_mod.MIN_SEPARATION), num_grasps=n, topk=n, planner=planner,
+                               gravity=(0.0, 0.0, -1.0), resample_to=one.resample_to)
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)
@@ -92,9 +92,8 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
     """Median seconds of the core's parts, each jitted alone on the same inputs (module docstring);
     with `gripper` (a procgrip.Gripper) also the object filter on the moe candidate count."""
     cfg, params = model.config, model.params
-    one = sample_mod._prepare(model, cloud, DESCRIPTOR, jax.random.key(0))
-    pts = jax.numpy.asarray(one.cloud)[None]
-    desc = jax.numpy.asarray(one.descriptor)[None]
+    pts = jax.numpy.asarray(sample_mod.prepare_points(cloud, model.num_points, np.random.default_rng(0)))[None]
+    desc = jax.numpy.asarray(DESCRIPTOR)[None]
     fam = jax.numpy.zeros(1, jax.numpy.int32)
     gen = jax.jit(lambda k: models.generate(params, cfg, pts, desc, fam, k, n))
     box = jax.jit(lambda k: experts.obb_candidates(pts[0] + 0.0 * k, desc[0]))
@@ -134,12 +133,15 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
 
 
 def host_parts(model, cloud, repeats: int) -> dict:
-    """Median seconds of the host preparation's parts on the same inputs: the key's seed for the
+    """Median seconds of the host preparation's parts on the same inputs: the input checks
+    (`sample.check_points`: all an accelerator's `gxjax.sample` does to the cloud on the host, its
+    filter and resampling run in the jitted core), and the host path's parts: the key's seed for the
     resampling (a device op and a copy back), the outlier statistic (`sample.neighbour_distance`)
     on the device and on the host's k-d tree, and the checks, filter and resampling together
     (`sample.prepare_points`, which takes the device's search when JAX has an accelerator)."""
     points = np.asarray(cloud, np.float64)
     return {
+        "check_points": _median_call(lambda r: sample_mod.check_points(points), repeats),
         "key_seed": _median_call(lambda r: np.asarray(jax.random.key_data(jax.random.fold_in(jax.random.key(r), 1))),
                                  repeats),
         "neighbours_device": _median_call(lambda r: sample_mod.neighbour_distance(points, on_device=True), repeats),

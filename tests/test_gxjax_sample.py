@@ -162,6 +162,62 @@ def test_outlier_statistic_on_the_device_matches_the_host_tree():
     assert (host >= limit).sum() == 3  # the three far points, and only they
 
 
+def _device_points(cloud, num_points, key, rows=None):
+    rows = rows or sample_mod._padded_size(len(cloud), num_points)
+    run = jax.jit(sample_mod._device_points, static_argnums=3)
+    return np.asarray(run(sample_mod._padded(cloud, rows), len(cloud), key, num_points))
+
+
+def test_device_preparation_filters_and_resamples_like_the_host():
+    """On an accelerator the outlier filter and the resampling run inside the jitted call: the same
+    points must go (outliers, or none when too few would stay), the draw must be without
+    replacement when enough points stay, and it must not depend on the padding."""
+    cloud = np.concatenate([_box_cloud(n=1500), [[1.0, 1.0, 1.0], [-1.0, 0.5, 0.2], [0.3, 0.0, 0.0]]])
+    key = jax.random.key(4)
+    out = _device_points(cloud, 1024, key)  # 1,503 points: padded to 2,048
+    rows = {tuple(r) for r in cloud.astype(np.float32)}
+    assert out.shape == (1024, 3) and all(tuple(r) in rows for r in out)
+    assert np.abs(out).max() < 0.05 and len(np.unique(out, axis=0)) == 1024
+    np.testing.assert_array_equal(_device_points(cloud, 1024, key, rows=8192), out)
+    assert not np.array_equal(_device_points(cloud, 1024, jax.random.key(5)), out)
+    # fewer points than the model takes: drawn with replacement from the points the host keeps
+    small = np.concatenate([_box_cloud(n=700), [[1.0, 1.0, 1.0]]])
+    kept = small[sample_mod.neighbour_distance(small, on_device=False) < sample_mod.OUTLIER_DISTANCE]
+    out = _device_points(small, 1024, key)
+    assert {tuple(r) for r in out} <= {tuple(r) for r in kept.astype(np.float32)}
+    assert 0.5 * len(kept) < len(np.unique(out, axis=0)) < len(kept)
+    # a sparse cloud whose filter would leave fewer than MIN_POINTS: nothing is dropped
+    sparse = np.random.default_rng(0).uniform(-0.5, 0.5, (40, 3))
+    assert sample_mod.neighbour_distance(sparse, on_device=False).min() >= sample_mod.OUTLIER_DISTANCE
+    out = _device_points(sparse, 64, key)
+    assert {tuple(r) for r in out} <= {tuple(r) for r in sparse.astype(np.float32)}
+    assert len(np.unique(out, axis=0)) > 20  # 64 draws from all 40: 32 distinct expected
+
+
+def test_sample_on_the_accelerator_path(model, monkeypatch):
+    """`gxjax.sample` as an accelerator runs it (the cloud prepared inside the jitted call), here on
+    the CPU: deterministic per key, translation-equivariant, no compile for another point count
+    within the padding, and a batch pair gets what a single call gives although the batch pads it."""
+    monkeypatch.setattr(sample_mod, "_points_on_device", lambda n: True)
+    key = jax.random.key(2)
+    cloud = _box_cloud(n=1500)
+    d0 = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    again = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    np.testing.assert_array_equal(np.asarray(again.poses), np.asarray(d0.poses))
+    shift = np.array([0.3, -0.2, 0.5])
+    d1 = gxjax.sample(model, cloud + shift, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    assert np.allclose(np.asarray(d1.poses[:, :3, 3]), np.asarray(d0.poses[:, :3, 3]) + shift, atol=2e-4)
+    before = sample_mod._core._cache_size()
+    gxjax.sample(model, _box_cloud(n=1700, seed=3), DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    assert sample_mod._core._cache_size() == before
+    clouds = [cloud, _box_cloud(n=3000, seed=1)]  # padded to 2,048 and 4,096 rows
+    batch = gxjax.sample_batch(model, clouds, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    for i, c in enumerate(clouds):
+        one = gxjax.sample(model, c, DESCRIPTOR, jax.random.fold_in(key, i), num_grasps=16, topk=8,
+                           planner="diffusion")
+        np.testing.assert_allclose(np.asarray(batch[i].poses), np.asarray(one.poses), atol=1e-4)
+
+
 def test_scene_filter_drops_grasps_inside_clutter(model):
     import procgrip
 
@@ -298,6 +354,8 @@ def test_ship_describes_a_label_run_cut_off_before_its_summary(ci_model_dir, tmp
     assert full["complete"] and not partial["complete"]
     assert partial["total_grasps"] == full["total_grasps"] and partial["protocol"] == full["protocol"]
     assert abs(partial["positive_rate"] - full["positive_rate"]) < 1e-9
+    # the hands it trained on, which zero-shot and validation keep out of their sets
+    assert partial["gripper_names"] == full["gripper_names"] and partial["objects"] == full["objects"]
     with pytest.raises(FileNotFoundError, match="neither summary.json nor manifest.json"):
         ship.data_manifest([tmp_path])
 

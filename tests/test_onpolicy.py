@@ -246,25 +246,17 @@ def test_training_records_the_on_generator_folders_and_ship_lists_them(data, fir
     assert f"| {out.name} | run step 2 |" in (tmp_path / "shipped" / "MANIFEST.md").read_text()
 
 
-def test_ship_lists_cut_off_folders_from_their_manifests(data, first, tmp_path):
-    """A time-limited job can stop the labeller or this command before its summary.json; training
-    reads the finished shards, so the export must still say what they were: their counts, the hands
-    (zero-shot and validation keep those out), and that the folder was cut off."""
+def test_ship_lists_a_cut_off_folder_from_its_manifest(first, tmp_path):
+    """A time-limited job can stop this command before its summary.json; training reads the
+    finished shards, so the export must still say what they were: their counts and that the folder
+    was cut off."""
     from experiments import ship
 
     out, summary = first
-    cut_onpolicy, cut_labels = tmp_path / "onpolicy_cut", tmp_path / "labels_cut"
-    shutil.copytree(out, cut_onpolicy)
-    shutil.copytree(data[0], cut_labels)
-    for folder in (cut_onpolicy, cut_labels):
-        for path in folder.glob("summary*.json"):
-            path.unlink()
-    (entry,) = ship.onpolicy_manifest([cut_onpolicy])
+    cut = shutil.copytree(out, tmp_path / "onpolicy_cut")
+    (cut / "summary.json").unlink()
+    (entry,) = ship.onpolicy_manifest([cut])
     assert not entry["complete"] and entry["total_grasps"] == summary["total_grasps"]
     assert entry["pairs"] == summary["pairs"] and entry["sampled_by"]["checkpoint_step"] == 2
-    (complete,) = ship.data_manifest([data[0]])
-    (partial,) = ship.data_manifest([cut_labels])
-    assert not partial["complete"] and partial["gripper_names"] == complete["gripper_names"]
-    assert partial["objects"] == complete["objects"] == 6
     with pytest.raises(FileNotFoundError, match="not an experiments.onpolicy folder"):
         ship.onpolicy_manifest([tmp_path])

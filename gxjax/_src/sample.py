@@ -4,10 +4,15 @@ The pipeline (REFERENCE.md "Inference"), host side then one jitted call:
 1. input checks (numpy): a (N, 3) finite cloud of at least `MIN_POINTS` points in metres (a cloud
    wider than `MAX_EXTENT` m is taken for millimetres and refused), a 12-d descriptor;
 2. outlier removal: points whose mean L1 distance to their 20 nearest neighbours is 1.4 cm or more
-   are dropped (the official filter), unless that would leave fewer than `MIN_POINTS` (the neighbour
-   search runs on an accelerator when JAX has one, `neighbour_distance`);
-3. resampling to the model's fixed point count P (with replacement when fewer): a new N never
-   recompiles, and the draw is a function of the key, so results are deterministic;
+   are dropped (the official filter), unless that would leave fewer than `MIN_POINTS`;
+3. resampling to the model's fixed point count P (with replacement when fewer): a new N does not
+   recompile, and the draw is a function of the key, so results are deterministic;
+   on the CPU backend steps 2 and 3 run on the host (a k-d tree, numpy's generator seeded from
+   the key); on an accelerator, for clouds of up to `DEVICE_FILTER_MAX_POINTS` points, they run
+   inside the jitted call (a dense neighbour search, JAX's generator; `_device_points`), since on
+   the host they took 5-6 ms of a 14 ms call on an H200 (BUILD_NOTES.md, twenty-third session).
+   The cloud then travels padded to a power of two, so a new N compiles only when it crosses one.
+   The two draws differ for the same key, so a key's grasps depend on the backend;
 4. jitted: the diffusion expert (`models.generate`, `num_grasps` samples) and, with planner "moe",
    the bounding-box expert (`experts.obb_candidates` on the cloud, z-up by `gravity`); the
    discriminator scores the union; invalid box candidates score -inf; the global top-k by score.
@@ -244,8 +249,9 @@ def _descriptor_of(gripper) -> tuple[np.ndarray, int, np.ndarray]:
     return d, 0, d[:1].copy()
 
 
-def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndarray:
-    """Check, filter outliers and resample a cloud to (num_points, 3) float32 (module docstring)."""
+def check_points(points) -> np.ndarray:
+    """The cloud `points` as a (N, 3) float64 array, or ValueError naming what is wrong with it
+    (module docstring, step 1)."""
     p = np.asarray(points, np.float64)
     if p.ndim != 2 or p.shape[1] != 3:
         raise ValueError(f"points must be (N, 3), got {p.shape}")
@@ -258,8 +264,14 @@ def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndar
     extent = float(np.max(np.ptp(p, axis=0)))
     if extent > MAX_EXTENT:
         raise ValueError(f"the point cloud spans {extent:.1f} units: it looks like millimetres; pass metres")
-    on_device = jax.default_backend() != "cpu" and len(p) <= DEVICE_FILTER_MAX_POINTS
-    keep = neighbour_distance(p, on_device) < OUTLIER_DISTANCE
+    return p
+
+
+def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """Check, filter outliers and resample a cloud to (num_points, 3) float32 on the host (module
+    docstring; the neighbour search on an accelerator when there is one and the cloud fits)."""
+    p = check_points(points)
+    keep = neighbour_distance(p, _points_on_device(len(p))) < OUTLIER_DISTANCE
     if keep.sum() >= MIN_POINTS:
         p = p[keep]
     idx = rng.choice(len(p), size=num_points, replace=len(p) < num_points)
@@ -277,10 +289,25 @@ def neighbour_distance(points: np.ndarray, on_device: bool) -> np.ndarray:
         dist, _ = cKDTree(points).query(points, k=OUTLIER_NEIGHBOURS + 1, p=1, workers=-1)
         return dist[:, 1:].mean(axis=1)
     n = len(points)
-    size = max(DEVICE_FILTER_BLOCK, 1 << (n - 1).bit_length())
-    padded = np.zeros((size, 3), np.float32)
-    padded[:n] = points
+    padded = _padded(points, _padded_size(n))
     return np.asarray(_dense_neighbour_distance(jnp.asarray(padded), jnp.int32(n)))[:n].astype(np.float64)
+
+
+def _points_on_device(n: int) -> bool:
+    """Whether a cloud of n points is filtered (and, in `sample`, resampled) on JAX's device."""
+    return jax.default_backend() != "cpu" and n <= DEVICE_FILTER_MAX_POINTS
+
+
+def _padded_size(n: int, at_least: int = 0) -> int:
+    """Rows a cloud of n points travels in to the dense search: a power of two, at least
+    DEVICE_FILTER_BLOCK and `at_least` (so a new n rarely compiles)."""
+    return max(DEVICE_FILTER_BLOCK, 1 << (max(n, at_least) - 1).bit_length())
+
+
+def _padded(points: np.ndarray, size: int) -> np.ndarray:
+    out = np.zeros((size, 3), np.float32)
+    out[:len(points)] = points
+    return out
 
 
 @jax.jit
@@ -298,14 +325,37 @@ def _dense_neighbour_distance(points, count):
     return jax.lax.map(block, points.reshape(-1, DEVICE_FILTER_BLOCK, 3)).reshape(-1)
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core(params, cfg, points, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk, planner,
-          gravity):
-    """points (P, 3), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,), voxel (3,),
-    on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
+def _device_points(points, count, key, num_points: int):
+    """`prepare_points`' outlier filter and resampling inside a jitted call: points (M, 3) of which
+    the first `count` are the cloud (M >= num_points, a multiple of DEVICE_FILTER_BLOCK) ->
+    (num_points, 3). The same statistic and threshold (float32), and the same kind of draw: uniform
+    without replacement from the kept points, with replacement when fewer than num_points are kept."""
+    m = points.shape[0]
+    valid = jnp.arange(m) < count
+    inlier = valid & (_dense_neighbour_distance(points, count) < OUTLIER_DISTANCE)
+    keep = jnp.where(inlier.sum() >= MIN_POINTS, inlier, valid)
+    kept = keep.sum()
+    order_key, pick_key = jax.random.split(key)
+    # the kept points first, in a uniformly random order; a draw of a fixed length, so that the
+    # padding (`sample_batch` pads every pair to its largest cloud) does not change it
+    u = jax.random.uniform(order_key, (max(m, DEVICE_FILTER_MAX_POINTS),))[:m]
+    order = jnp.argsort(jnp.where(keep, u, 2.0))
+    drawn = order[jax.random.randint(pick_key, (num_points,), 0, kept)]
+    return points[jnp.where(kept >= num_points, order[:num_points], drawn)]
+
+
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to"))
+def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk,
+          planner, gravity, resample_to=0):
+    """points (P, 3), count (), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,),
+    voxel (3,), on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
     candidates inside the grid are dropped. The switch is data, not static (a `lax.cond`): one
     compile serves both, and an "off" call skips the lookups (87 ms of a 2,000-grasp call on the
-    2-core CPU); so is `min_separation` (0: the plain top-k)."""
+    2-core CPU); so is `min_separation` (0: the plain top-k). `resample_to` P > 0: `points` is the
+    padded raw cloud (M, 3) of `count` points, filtered and resampled to (P, 3) here with the key
+    fold_in(key, 1) (`_device_points`); 0: `points` is prepared and `count` unused."""
+    if resample_to:
+        points = _device_points(points, count, jax.random.fold_in(key, 1), resample_to)
     pts, desc, fam = points[None], descriptor[None], family[None]
     candidates, valid, source = [], [], []
     # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
@@ -364,14 +414,14 @@ def sample(
     _check_call(planner, num_grasps, topk, min_separation)
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     poses, logits, expert = _core(
-        model.params, model.config, jnp.asarray(one.cloud), jnp.asarray(one.descriptor), jnp.int32(one.family),
-        one.key, one.occupancy, jnp.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk),
-        planner=planner, gravity=tuple(float(g) for g in gravity),
+        model.params, model.config, jnp.asarray(one.cloud), jnp.int32(one.count), jnp.asarray(one.descriptor),
+        jnp.int32(one.family), one.key, one.occupancy, jnp.float32(min_separation), num_grasps=int(num_grasps),
+        topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity), resample_to=one.resample_to,
     )
     collision_free = None
     if scene_points is not None:
         collision_free = _collision_free(poses, gripper, gripper_points, scene_points, points, collision_threshold,
-                                         one.seed)
+                                         one.key)
     return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
 
 
@@ -396,8 +446,9 @@ class _Prepared(NamedTuple):
     """Host side of one (cloud, gripper)."""
 
     key: jax.Array
-    seed: np.ndarray  # uint32 words of fold_in(key, 1): the resampling and scene draws
-    cloud: np.ndarray  # (P, 3) float32
+    cloud: np.ndarray  # (P, 3) float32 prepared, or with resample_to the padded raw cloud (M, 3)
+    count: int  # points of the raw cloud in `cloud`'s first rows (resample_to > 0)
+    resample_to: int  # 0, or P: `_core` filters and resamples `cloud` (`_device_points`)
     descriptor: np.ndarray  # (12,)
     family: int
     opening: np.ndarray  # (J,) or (1,)
@@ -406,8 +457,11 @@ class _Prepared(NamedTuple):
 
 def _prepare(model: Model, points, gripper, key: jax.Array, object_collision: bool | None = None,
              object_margin: float = OBJECT_MARGIN) -> _Prepared:
-    seed = np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()
-    cloud = prepare_points(points, model.num_points, np.random.default_rng([int(w) for w in seed]))
+    p = check_points(points)
+    if _points_on_device(len(p)):  # no host work on the cloud, no wait for the device (module docstring)
+        cloud, count, resample_to = _padded(p, _padded_size(len(p), model.num_points)), len(p), model.num_points
+    else:
+        cloud, count, resample_to = prepare_points(p, model.num_points, np.random.default_rng(_seed(key))), 0, 0
     descriptor, family, opening = _descriptor_of(gripper)
     has_geometry = hasattr(gripper, "occupancy")
     if object_collision and not has_geometry:
@@ -415,7 +469,12 @@ def _prepare(model: Model, points, gripper, key: jax.Array, object_collision: bo
     if object_collision is None:
         object_collision = has_geometry
     occupancy = _occupancy(gripper, float(object_margin)) if object_collision else _empty_occupancy()
-    return _Prepared(key, seed, cloud, descriptor, family, opening, occupancy)
+    return _Prepared(key, cloud, count, resample_to, descriptor, family, opening, occupancy)
+
+
+def _seed(key: jax.Array) -> list[int]:
+    """The uint32 words of fold_in(key, 1), which seed the host's draws (resampling, scene subsample)."""
+    return [int(w) for w in np.asarray(jax.random.key_data(jax.random.fold_in(key, 1)), np.uint32).ravel()]
 
 
 @functools.lru_cache(maxsize=16)
@@ -507,14 +566,14 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
     return Grasps(*jax.device_put((poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))))
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity"))
-def _core_batch(params, cfg, points, descriptor, family, keys, occupancy, min_separation, *, num_grasps, topk,
-                planner, gravity):
-    def one(p, d, f, k, o):
-        return _core(params, cfg, p, d, f, k, o, min_separation, num_grasps=num_grasps, topk=topk, planner=planner,
-                     gravity=gravity)
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to"))
+def _core_batch(params, cfg, points, counts, descriptor, family, keys, occupancy, min_separation, *, num_grasps,
+                topk, planner, gravity, resample_to=0):
+    def one(p, c, d, f, k, o):
+        return _core(params, cfg, p, c, d, f, k, o, min_separation, num_grasps=num_grasps, topk=topk,
+                     planner=planner, gravity=gravity, resample_to=resample_to)
 
-    return jax.vmap(one)(points, descriptor, family, keys, occupancy)
+    return jax.vmap(one)(points, counts, descriptor, family, keys, occupancy)
 
 
 def sample_batch(
@@ -558,22 +617,28 @@ def sample_batch(
     key = _as_key(key)
     prepared = [_prepare(model, c, g, jax.random.fold_in(key, i), object_collision, object_margin)
                 for i, (c, g) in enumerate(zip(clouds, grips))]
+    if len({p.resample_to for p in prepared}) > 1:  # a cloud too large for the device's search: all on the host
+        prepared = [p._replace(cloud=prepare_points(c, model.num_points, np.random.default_rng(_seed(p.key))),
+                               count=0, resample_to=0) if p.resample_to else p for p, c in zip(prepared, clouds)]
+    rows = max(len(p.cloud) for p in prepared)
     poses, logits, expert = _core_batch(
         model.params, model.config,
-        jnp.asarray(np.stack([p.cloud for p in prepared])),
+        jnp.asarray(np.stack([np.pad(p.cloud, ((0, rows - len(p.cloud)), (0, 0))) for p in prepared])),
+        jnp.asarray([p.count for p in prepared], jnp.int32),
         jnp.asarray(np.stack([p.descriptor for p in prepared])),
         jnp.asarray([p.family for p in prepared], jnp.int32),
         jnp.stack([p.key for p in prepared]),
         tuple(jnp.stack(parts) for parts in zip(*(p.occupancy for p in prepared))),  # B grids of 2 MB, on the device
         jnp.float32(min_separation),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+        resample_to=prepared[0].resample_to,
     )
     out = []
     for i, p in enumerate(prepared):
         free = None
         if scenes[i] is not None:
             free = _collision_free(poses[i], grips[i], grip_points[i], scenes[i], clouds[i], collision_threshold,
-                                   p.seed)
+                                   p.key)
         out.append(_grasps(poses[i], logits[i], expert[i], p.opening, threshold, free))
     return out
 
@@ -588,10 +653,10 @@ def _per_pair(value, b: int, name: str) -> list:
     return values
 
 
-def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, seed) -> jax.Array:
+def _collision_free(poses, gripper, gripper_points, scene_points, target, threshold, key) -> jax.Array:
     """(K,) bool: no gripper point of a grasp within `threshold` of the scene (target removed);
-    `seed` is the call's `_Prepared.seed`, from which the scene subsample is drawn."""
-    rng = np.random.default_rng([int(w) for w in seed] + [7])
+    the scene subsample is drawn from the call's `key` (`_seed`)."""
+    rng = np.random.default_rng(_seed(key) + [7])
     if gripper_points is None:
         if not hasattr(gripper, "surface_points"):
             raise ValueError("the scene filter needs gripper_points (M, 3) when the gripper is a raw descriptor")
