@@ -271,6 +271,12 @@ class PointNetPP(nn.Module):
         return h
 
 
+# picks per compiled-loop iteration of `fps_centres` on an accelerator: the first level's 256 picks
+# took 2.0-2.4 ms at 1 and 1.4-1.7 ms at 8 (no faster at 32) on an H100 and an H200 (BUILD_NOTES.md,
+# twenty-third session); the CPU gains nothing from it and pays ~0.2 s more compile
+FPS_UNROLL_ACCELERATOR = 8
+
+
 def fps_centres(points, config: PointNetConfig, valid=None):
     """The farthest-point picks of both radius levels of `PointNetPP(config)` on `points`, as it
     makes them: ((B, num_centroids[0]), (B, num_centroids[1])) int32, the second indexing the first
@@ -281,8 +287,9 @@ def fps_centres(points, config: PointNetConfig, valid=None):
     generator sampled, on the same cloud). The picks do not change with a uniform scale or a shift
     of the cloud but for float rounding, and are exactly the encoder's own on the cloud given here.
     """
-    first = farthest_point_sample(points, config.num_centroids[0], valid)
-    second = farthest_point_sample(_gather(jnp.asarray(points), first), config.num_centroids[1])
+    unroll = 1 if jax.default_backend() == "cpu" else FPS_UNROLL_ACCELERATOR
+    first = farthest_point_sample(points, config.num_centroids[0], valid, unroll=unroll)
+    second = farthest_point_sample(_gather(jnp.asarray(points), first), config.num_centroids[1], unroll=unroll)
     return first, second
 
 
