@@ -65,6 +65,9 @@ def test_sample_shapes_frames_and_no_recompilation(model):
     g = gxjax.sample(model, _box_cloud(), DESCRIPTOR, key, num_grasps=16, topk=8)
     assert g.poses.shape == (8, 4, 4) and g.scores.shape == (8,) and g.expert.shape == (8,)
     assert g.opening.shape == (8, 1) and np.allclose(g.opening, 0.08)
+    # on the host, ready for a controller: no device round trip after the call
+    assert all(type(a) is np.ndarray for a in (g.poses, g.scores, g.expert, g.opening))
+    assert g.poses.dtype == g.scores.dtype == g.opening.dtype == np.float32 and g.expert.dtype == np.int32
     rot = np.asarray(g.poses[:, :3, :3])
     assert np.allclose(rot @ np.swapaxes(rot, 1, 2), np.eye(3), atol=1e-4)
     assert np.all(np.diff(np.asarray(g.scores)) <= 1e-7)  # best first

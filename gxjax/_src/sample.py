@@ -112,13 +112,15 @@ class Model:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Grasps:
-    """Sampled grasps, best first. poses (K, 4, 4) T_caller_grasp (m); scores (K,) probability;
-    expert (K,) int32 index into `EXPERTS`; opening (K, J) joint values or (K, 1) width in m."""
+    """Sampled grasps, best first, as numpy arrays on the host (where a robot's controller or a
+    simulator takes them; `jnp.asarray` puts them back on a device). poses (K, 4, 4) float32
+    T_caller_grasp (m); scores (K,) float32 probability; expert (K,) int32 index into `EXPERTS`;
+    opening (K, J) float32 joint values or (K, 1) width in m."""
 
-    poses: jax.Array
-    scores: jax.Array
-    expert: jax.Array
-    opening: jax.Array
+    poses: np.ndarray
+    scores: np.ndarray
+    expert: np.ndarray
+    opening: np.ndarray
 
     def __len__(self) -> int:
         return int(self.poses.shape[0])
@@ -551,8 +553,10 @@ def _empty_occupancy() -> tuple:
 def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> Grasps:
     """The kept rows of one ranked candidate set: finite score, >= threshold, collision free.
 
-    Filtered on the host after one transfer: the kept count changes from call to call, and
-    indexing device arrays by it would compile a new gather for every count."""
+    Filtered on the host after one transfer, and left there: the kept count changes from call to
+    call, so indexing device arrays by it would compile a new gather for every count, and copying
+    the rows back to the device took part of the 1.7-2.4 ms this step cost a 2,000-grasp call on
+    an H200 (BUILD_NOTES.md, twenty-third session)."""
     poses, logits, expert, free = jax.device_get((poses, logits, expert, collision_free))
     keep = np.isfinite(logits)
     scores = expit(np.where(keep, logits, 0.0)).astype(np.float32)
@@ -562,8 +566,7 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
         keep &= np.asarray(free, bool)
     n = int(keep.sum())
     opening = np.broadcast_to(np.asarray(opening, np.float32), (n, np.size(opening)))
-    # device_put, not jnp.asarray: in this JAX, asarray compiles a staging function per new shape
-    return Grasps(*jax.device_put((poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))))
+    return Grasps(poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to"))
@@ -633,14 +636,12 @@ def sample_batch(
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
         resample_to=prepared[0].resample_to,
     )
-    out = []
-    for i, p in enumerate(prepared):
-        free = None
-        if scenes[i] is not None:
-            free = _collision_free(poses[i], grips[i], grip_points[i], scenes[i], clouds[i], collision_threshold,
-                                   p.key)
-        out.append(_grasps(poses[i], logits[i], expert[i], p.opening, threshold, free))
-    return out
+    # the scene filter runs on the device, per pair; then every pair's rows come over at once
+    free = [None if scenes[i] is None else
+            _collision_free(poses[i], grips[i], grip_points[i], scenes[i], clouds[i], collision_threshold, p.key)
+            for i, p in enumerate(prepared)]
+    poses, logits, expert, free = jax.device_get((poses, logits, expert, free))
+    return [_grasps(poses[i], logits[i], expert[i], p.opening, threshold, free[i]) for i, p in enumerate(prepared)]
 
 
 def _per_pair(value, b: int, name: str) -> list:
