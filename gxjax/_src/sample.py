@@ -272,7 +272,11 @@ def check_points(points) -> np.ndarray:
 def prepare_points(points, num_points: int, rng: np.random.Generator) -> np.ndarray:
     """Check, filter outliers and resample a cloud to (num_points, 3) float32 on the host (module
     docstring; the neighbour search on an accelerator when there is one and the cloud fits)."""
-    p = check_points(points)
+    return _host_points(check_points(points), num_points, rng)
+
+
+def _host_points(p: np.ndarray, num_points: int, rng: np.random.Generator) -> np.ndarray:
+    """`prepare_points` after its checks: p (N, 3) float64 as `check_points` returns it."""
     keep = neighbour_distance(p, _points_on_device(len(p))) < OUTLIER_DISTANCE
     if keep.sum() >= MIN_POINTS:
         p = p[keep]
@@ -463,7 +467,7 @@ def _prepare(model: Model, points, gripper, key: jax.Array, object_collision: bo
     if _points_on_device(len(p)):  # no host work on the cloud, no wait for the device (module docstring)
         cloud, count, resample_to = _padded(p, _padded_size(len(p), model.num_points)), len(p), model.num_points
     else:
-        cloud, count, resample_to = prepare_points(p, model.num_points, np.random.default_rng(_seed(key))), 0, 0
+        cloud, count, resample_to = _host_points(p, model.num_points, np.random.default_rng(_seed(key))), 0, 0
     descriptor, family, opening = _descriptor_of(gripper)
     has_geometry = hasattr(gripper, "occupancy")
     if object_collision and not has_geometry:
