@@ -151,6 +151,12 @@ def host_parts(model, cloud, repeats: int) -> dict:
     }
 
 
+def _write_json(path: Path, rows: list[dict], complete: bool) -> None:
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps({"host": platform.node(), "complete": complete, "results": rows}, indent=1) + "\n")
+    tmp.replace(path)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m experiments.bench_sample", description=__doc__.splitlines()[0])
     parser.add_argument("--workdir", type=Path, default=None, help="a training workdir (default: random weights)")
@@ -171,6 +177,7 @@ def main(argv: list[str] | None = None) -> int:
     sample_mod._occupancy(hand, sample_mod.OBJECT_MARGIN)
     grid_seconds = time.perf_counter() - t0
     rows = []
+    args.out.mkdir(parents=True, exist_ok=True)
     for n in args.grasps:
         for name, planner, gripper in (("diffusion", "diffusion", DESCRIPTOR), ("moe", "moe", DESCRIPTOR),
                                        ("moe+object", "moe", hand)):
@@ -193,8 +200,9 @@ def main(argv: list[str] | None = None) -> int:
                 rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats, hand)
                 rows[-1]["host_parts_seconds"] = host_parts(model, cloud, args.repeats)
             print(json.dumps(rows[-1]), flush=True)
-    args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "bench_sample.json").write_text(json.dumps({"host": platform.node(), "results": rows}, indent=1) + "\n")
+            # after every row: a GPU job's step limit can cut the run off, and the rows done stay
+            _write_json(args.out / "bench_sample.json", rows, complete=False)
+    _write_json(args.out / "bench_sample.json", rows, complete=True)
     print("| grasps | planner | device | first call s (compile) | median ms | grasps/s | host prep ms | core ms | filter ms |")
     print("| ---: | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
     for r in rows:
