@@ -64,11 +64,10 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
         t0 = time.perf_counter()
         one = sample_mod._prepare(model, cloud, gripper, jax.random.key(r + 1))
         t1 = time.perf_counter()
-        out = sample_mod._core(model.params, model.config, jax.numpy.asarray(one.cloud),
-                               jax.numpy.int32(one.count), jax.numpy.asarray(one.descriptor),
-                               jax.numpy.int32(one.family), one.key, one.occupancy,
-                               jax.numpy.float32(sample_mod.MIN_SEPARATION), num_grasps=n, topk=n, planner=planner,
-                               gravity=(0.0, 0.0, -1.0), resample_to=one.resample_to)
+        out = sample_mod._core(model.params, model.config, one.cloud, np.int32(one.count), one.descriptor,
+                               np.int32(one.family), one.key, one.occupancy, np.float32(sample_mod.MIN_SEPARATION),
+                               num_grasps=n, topk=n, planner=planner, gravity=(0.0, 0.0, -1.0),
+                               resample_to=one.resample_to)
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)

@@ -419,10 +419,12 @@ def sample(
     """
     _check_call(planner, num_grasps, topk, min_separation)
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
+    # numpy arguments, not jnp.asarray: the jitted call's own transfer of them took 18 us on this
+    # CPU where five jnp conversions first took 187 us (BUILD_NOTES.md, twenty-third session)
     poses, logits, expert = _core(
-        model.params, model.config, jnp.asarray(one.cloud), jnp.int32(one.count), jnp.asarray(one.descriptor),
-        jnp.int32(one.family), one.key, one.occupancy, jnp.float32(min_separation), num_grasps=int(num_grasps),
-        topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity), resample_to=one.resample_to,
+        model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
+        one.occupancy, np.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
+        gravity=tuple(float(g) for g in gravity), resample_to=one.resample_to,
     )
     collision_free = None
     if scene_points is not None:
@@ -630,13 +632,13 @@ def sample_batch(
     rows = max(len(p.cloud) for p in prepared)
     poses, logits, expert = _core_batch(
         model.params, model.config,
-        jnp.asarray(np.stack([np.pad(p.cloud, ((0, rows - len(p.cloud)), (0, 0))) for p in prepared])),
-        jnp.asarray([p.count for p in prepared], jnp.int32),
-        jnp.asarray(np.stack([p.descriptor for p in prepared])),
-        jnp.asarray([p.family for p in prepared], jnp.int32),
+        np.stack([np.pad(p.cloud, ((0, rows - len(p.cloud)), (0, 0))) for p in prepared]),
+        np.asarray([p.count for p in prepared], np.int32),
+        np.stack([p.descriptor for p in prepared]),
+        np.asarray([p.family for p in prepared], np.int32),
         jnp.stack([p.key for p in prepared]),
         tuple(jnp.stack(parts) for parts in zip(*(p.occupancy for p in prepared))),  # B grids of 2 MB, on the device
-        jnp.float32(min_separation),
+        np.float32(min_separation),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
         resample_to=prepared[0].resample_to,
     )
