@@ -43,7 +43,14 @@ import numpy as np
 from mjx_label._src.candidates import sample_candidates
 from mjx_label._src.protocol import PROTOCOL_VERSION, Protocol, label_batch, resolve_backend
 from mjx_label._src.scene import build_scene
-from mjx_label._src.shards import SHARD_FORMAT, ShardError, atomic_write_text, diverged, read_shard, write_shard
+from mjx_label._src.shards import (
+    SHARD_FORMAT,
+    ShardError,
+    atomic_write_text,
+    diverged,
+    read_shard,
+    write_shard,
+)
 
 DEFAULT_OBJECTS_PER_SHARD = 10
 
@@ -96,12 +103,10 @@ def versions() -> dict:
         "shard_format": SHARD_FORMAT,
         "mjx_fixes": list(mjx_fixes.FIXES),
     }
-    try:
-        from importlib.metadata import version
+    from importlib.metadata import PackageNotFoundError, version
 
+    with contextlib.suppress(PackageNotFoundError):  # not installed as a distribution
         out["gxjax"] = version("gxjax")
-    except Exception:  # not installed as a distribution
-        pass
     return out
 
 
@@ -270,7 +275,7 @@ def _shard_record(item, gripper, shard_or_payload, digest, status) -> dict:
         "gripper": gripper.name,
         "family": gripper.family,
         "objects": [item.object_start, item.object_end],
-        "grasps": int(len(success)),
+        "grasps": len(success),
         "positives": int(success.sum()),
         "initial_collisions": int(np.asarray(shard_or_payload["initial_collision"]).sum()),
         "diverged": int(diverged(~np.asarray(shard_or_payload["initial_collision"], bool),
