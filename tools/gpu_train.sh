@@ -81,10 +81,13 @@ done
 # (experiments.onpolicy), and a run started from that checkpoint trains on with them in the
 # discriminator's mix, exported to $OUT/model_<schedule>_onp. The eighth session did this round on
 # the CPU (BUILD_NOTES.md): the generator's own samples are 78% colliding for parallel grippers.
+# ONPOLICY_S: 240 s by default. The twenty-third session's 100 s finished no summary; its 715 train
+# pairs x 64 grasps at the host's ~300 labelled grasps/s need ~150 s of labelling besides the
+# generator's compile and sampling. A cut-off folder still trains and ships, marked as such.
 if [ -n "${ONPOLICY_FROM:-}" ]; then
   src=/tmp/run_$ONPOLICY_FROM
   # shellcheck disable=SC2086
-  step "${ONPOLICY_S:-150}" onpolicy python3 -m experiments.onpolicy --data $DATA --workdir "$src" \
+  step "${ONPOLICY_S:-240}" onpolicy python3 -m experiments.onpolicy --data $DATA --workdir "$src" \
     --preset "${PRESET:-small}" --out /tmp/onpolicy --grasps "${ONPOLICY_GRASPS:-64}" --backend c \
     --threads "${THREADS:-12}" --no-progress
   cp /tmp/onpolicy/summary.json "$OUT/onpolicy_summary.json" 2>/dev/null
