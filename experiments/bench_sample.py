@@ -15,8 +15,8 @@ warm-up call per configuration; results to <out>/bench_sample.json and a Markdow
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):
 host preparation (on the CPU backend: checks, outlier filter, resampling, numpy/scipy; on an
 accelerator: the checks and the padding, the filter and resampling being the core's), the jitted
-core (experts, discriminator, top-k; to `block_until_ready`) and the host-side result filter, so a latency above target says which stage
-to work on. The core is split further (`core_parts_seconds`): the
+core (experts, discriminator, top-k; to `block_until_ready`) and the host-side result filter, so
+a latency above target says which stage to work on. The core is split further (`core_parts_seconds`): the
 generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
 moe candidate count, the generator's conditioning alone (its PointNet++ pass and gripper MLP,
 computed once per call before the reverse chain), the spread-out top-k alone on the real moe
@@ -43,6 +43,7 @@ from gxjax._src import encoders, experts, models
 from gxjax._src import sample as sample_mod
 from gxjax._src.sample import Model
 from gxjax._src.train import TrainConfig
+from mjx_label._src.shards import atomic_write_text
 
 FPS_UNROLLS = (1, 8, 32)
 DESCRIPTOR = np.array([0.08, 0.02, 0.02, 0.0, 0.0, 0.1, 0.04, 0.02, 0.02, 0.0, 0.0, 0.1], np.float32)
@@ -141,8 +142,7 @@ def host_parts(model, cloud, repeats: int) -> dict:
     points = np.asarray(cloud, np.float64)
     return {
         "check_points": _median_call(lambda r: sample_mod.check_points(points), repeats),
-        "key_seed": _median_call(lambda r: np.asarray(jax.random.key_data(jax.random.fold_in(jax.random.key(r), 1))),
-                                 repeats),
+        "key_seed": _median_call(lambda r: sample_mod._seed(jax.random.key(r)), repeats),
         "neighbours_device": _median_call(lambda r: sample_mod.neighbour_distance(points, on_device=True), repeats),
         "neighbours_host": _median_call(lambda r: sample_mod.neighbour_distance(points, on_device=False), repeats),
         "prepare_points": _median_call(lambda r: sample_mod.prepare_points(points, model.num_points,
@@ -151,9 +151,8 @@ def host_parts(model, cloud, repeats: int) -> dict:
 
 
 def _write_json(path: Path, rows: list[dict], complete: bool) -> None:
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps({"host": platform.node(), "complete": complete, "results": rows}, indent=1) + "\n")
-    tmp.replace(path)
+    atomic_write_text(path, json.dumps({"host": platform.node(), "complete": complete, "results": rows}, indent=1)
+                      + "\n")
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -75,11 +75,10 @@ MIN_POINTS = 32
 MAX_EXTENT = 5.0  # m: a cloud wider than this is almost surely in millimetres
 OUTLIER_NEIGHBOURS = 20
 OUTLIER_DISTANCE = 0.014  # m, mean L1 distance to the nearest neighbours (the official filter)
-# Clouds up to this many points get the outlier filter's neighbour search on an accelerator, when
-# JAX has one: the host's work was ~8.5 ms of a 16 ms call on the H100 host, and on a CPU the k-d
-# tree is nearly all of it (BUILD_NOTES.md, twenty-second session; the GPU gain itself is not yet
-# measured apart). Larger clouds, and every cloud on a CPU backend (where a dense top-k is ~100x
-# slower than the tree), stay on the host.
+# Clouds up to this many points get the outlier filter and the resampling on an accelerator, when
+# JAX has one (module docstring): the host's work was 5-8.5 ms of a 14-16 ms call on an H100 and an
+# H200 (BUILD_NOTES.md, twenty-second and twenty-third sessions). Larger clouds, and every cloud on
+# a CPU backend (where a dense top-k is ~100x slower than the k-d tree), stay on the host.
 DEVICE_FILTER_MAX_POINTS = 16384
 DEVICE_FILTER_BLOCK = 1024  # rows of the dense search's distance matrix at a time; the least padded size
 EXPERTS = ("diffusion", "obb")
@@ -464,9 +463,10 @@ class _Prepared(NamedTuple):
 
 
 def _prepare(model: Model, points, gripper, key: jax.Array, object_collision: bool | None = None,
-             object_margin: float = OBJECT_MARGIN) -> _Prepared:
+             object_margin: float = OBJECT_MARGIN, on_device: bool | None = None) -> _Prepared:
+    """on_device: prepare the cloud in the jitted core (None: `_points_on_device` of its size)."""
     p = check_points(points)
-    if _points_on_device(len(p)):  # no host work on the cloud, no wait for the device (module docstring)
+    if _points_on_device(len(p)) if on_device is None else on_device:  # no host work, no wait for the device
         cloud, count, resample_to = _padded(p, _padded_size(len(p), model.num_points)), len(p), model.num_points
     else:
         cloud, count, resample_to = _host_points(p, model.num_points, np.random.default_rng(_seed(key))), 0, 0
@@ -606,7 +606,9 @@ def sample_batch(
 
     points: a sequence of B clouds (N_i, 3) (or one cloud for all grippers); grippers: a sequence of
     B grippers or descriptors (or one for all clouds). Pair i uses the key `fold_in(key, i)`, so it
-    gets exactly what `sample(..., key=fold_in(key, i))` gives, the scene filter included.
+    gets exactly what `sample(..., key=fold_in(key, i))` gives, the scene filter included (on an
+    accelerator, when one cloud is larger than `DEVICE_FILTER_MAX_POINTS`, every pair's cloud is
+    prepared on the host, so the others get the host path's draw instead).
     scene_points: one scene cloud (S, 3) for every pair (several objects in one scene: each pair's
     own cloud is removed from it as its target), or a sequence of B clouds, or None;
     gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own);
@@ -624,11 +626,11 @@ def sample_batch(
     scenes = _per_pair(scene_points, b, "scene_points")
     grip_points = _per_pair(gripper_points, b, "gripper_points")
     key = _as_key(key)
-    prepared = [_prepare(model, c, g, jax.random.fold_in(key, i), object_collision, object_margin)
+    # one path for every pair (they share one compiled call): the host's when a cloud is too large
+    # (np.size // 3 is N for a (N, 3) cloud; any other shape gets `check_points`' error in `_prepare`)
+    on_device = all(_points_on_device(np.size(c) // 3) for c in clouds)
+    prepared = [_prepare(model, c, g, jax.random.fold_in(key, i), object_collision, object_margin, on_device)
                 for i, (c, g) in enumerate(zip(clouds, grips))]
-    if len({p.resample_to for p in prepared}) > 1:  # a cloud too large for the device's search: all on the host
-        prepared = [p._replace(cloud=prepare_points(c, model.num_points, np.random.default_rng(_seed(p.key))),
-                               count=0, resample_to=0) if p.resample_to else p for p, c in zip(prepared, clouds)]
     rows = max(len(p.cloud) for p in prepared)
     poses, logits, expert = _core_batch(
         model.params, model.config,
