@@ -41,7 +41,13 @@ def _is_concrete(*xs) -> bool:
 # Sampling and grouping
 
 
-def farthest_point_sample(points, num: int, valid=None, unroll: int = 1):
+# picks per compiled-loop iteration of `farthest_point_sample` on an accelerator: the first level's
+# 256 picks took 2.0-2.4 ms at 1 and 1.4-1.7 ms at 8 (no faster at 32) on an H100 and an H200
+# (BUILD_NOTES.md, twenty-third session); the CPU gains nothing from it and pays ~0.2 s more compile
+FPS_UNROLL_ACCELERATOR = 8
+
+
+def farthest_point_sample(points, num: int, valid=None, unroll: int | None = None):
     """Farthest point sampling with fixed shapes.
 
     Args:
@@ -51,6 +57,7 @@ def farthest_point_sample(points, num: int, valid=None, unroll: int = 1):
         valid one exists; a cloud with no valid point at all is sampled as if every point were valid.
       unroll: picks per iteration of the compiled loop (static; the same result for any value). A
         GPU pays a fixed cost per loop iteration, which can dominate FPS's tiny per-pick work.
+        None: 1 on a CPU backend, `FPS_UNROLL_ACCELERATOR` on an accelerator.
 
     Returns:
       (B, num) int32 indices into N. The first pick is the first valid point (index 0 without
@@ -82,6 +89,8 @@ def farthest_point_sample(points, num: int, valid=None, unroll: int = 1):
         nxt = jnp.argmax(dist, axis=-1).astype(jnp.int32)
         return idx.at[:, i].set(nxt), dist, nxt
 
+    if unroll is None:
+        unroll = 1 if jax.default_backend() == "cpu" else FPS_UNROLL_ACCELERATOR
     idx, _, _ = lax.fori_loop(1, num, body, (idx, dist, start), unroll=max(1, min(int(unroll), num - 1)))
     return idx
 
@@ -271,12 +280,6 @@ class PointNetPP(nn.Module):
         return h
 
 
-# picks per compiled-loop iteration of `fps_centres` on an accelerator: the first level's 256 picks
-# took 2.0-2.4 ms at 1 and 1.4-1.7 ms at 8 (no faster at 32) on an H100 and an H200 (BUILD_NOTES.md,
-# twenty-third session); the CPU gains nothing from it and pays ~0.2 s more compile
-FPS_UNROLL_ACCELERATOR = 8
-
-
 def fps_centres(points, config: PointNetConfig, valid=None):
     """The farthest-point picks of both radius levels of `PointNetPP(config)` on `points`, as it
     makes them: ((B, num_centroids[0]), (B, num_centroids[1])) int32, the second indexing the first
@@ -287,9 +290,8 @@ def fps_centres(points, config: PointNetConfig, valid=None):
     generator sampled, on the same cloud). The picks do not change with a uniform scale or a shift
     of the cloud but for float rounding, and are exactly the encoder's own on the cloud given here.
     """
-    unroll = 1 if jax.default_backend() == "cpu" else FPS_UNROLL_ACCELERATOR
-    first = farthest_point_sample(points, config.num_centroids[0], valid, unroll=unroll)
-    second = farthest_point_sample(_gather(jnp.asarray(points), first), config.num_centroids[1], unroll=unroll)
+    first = farthest_point_sample(points, config.num_centroids[0], valid)
+    second = farthest_point_sample(_gather(jnp.asarray(points), first), config.num_centroids[1])
     return first, second
 
 
