@@ -8,7 +8,9 @@ then the procedural grippers named by `--named` (`{family}_{seed:04d}`, e.g. `--
 revolute_3f_0040 revolute_3f_0041` to add hands of one family beyond the mix; pick seeds that no
 validation or test set uses), then the real grippers named by `--real` (e.g. `--grippers 0 --real
 franka_panda` for a single-gripper baseline's data).
-Objects: `--objects` objects of `--object-source` (default "procedural", indices 0..M-1).
+Objects: `--objects` objects of `--object-source` (default "procedural", indices K..K+M-1 with K =
+`--first-object`, default 0); a dataset grows over new objects with another --out and
+`--first-object` past the last one labelled, e.g. `--first-object 144 --objects 288`.
 Backend: `auto` is MJX on a GPU (batched over all local devices), else the MuJoCo C backend
 (`mujoco.rollout`, threaded), which is far faster than MJX on a CPU. Re-running the same command
 resumes (finished shards are skipped). The summary is printed and written to <out>/summary.json.
@@ -77,7 +79,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="procedural grippers by name, {family}_{seed:04d} (e.g. revolute_3f_0040)")
     p.add_argument("--real", nargs="+", default=[], metavar="NAME",
                    help="also label these real grippers (procgrip.real_gripper_names()); --grippers 0 for only them")
-    p.add_argument("--objects", type=int, default=20, help="objects, indices 0..M-1 of the source (default 20)")
+    p.add_argument("--objects", type=int, default=20, help="objects, indices K..K+M-1 of the source (default 20)")
+    p.add_argument("--first-object", type=int, default=0, metavar="K",
+                   help="index of the first object (default 0): label new objects into another --out")
     p.add_argument("--object-source", default="procedural", help="object source (default procedural)")
     p.add_argument("--grasps", type=int, default=200, help="candidates per (gripper, object) pair (default 200)")
     p.add_argument("--out", default="data/labels", help="output folder (default data/labels)")
@@ -105,6 +109,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     for name in ("objects", "grasps", "objects_per_shard"):
         if getattr(args, name) < 1:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
+    if args.first_object < 0:
+        p.error("--first-object must be >= 0")
     if args.grippers < 0 or (args.grippers == 0 and not args.real and not args.named):
         p.error("--grippers must be >= 1, or 0 with --real or --named")
     bad_names = [n for n in args.named if procedural_name(n) is None]
@@ -145,7 +151,8 @@ def main(argv=None) -> dict:
     grippers = (procedural_grippers(args.grippers, args.grow_from)
                 + [procgrip.generate(*procedural_name(name)) for name in args.named]
                 + [procgrip.real_gripper(name) for name in args.real])
-    objects = [mjx_label.load_object(args.object_source, i) for i in range(args.objects)]
+    objects = [mjx_label.load_object(args.object_source, i)
+               for i in range(args.first_object, args.first_object + args.objects)]
     config = {"cli": vars(args), "backend_requested": args.backend, "object_source": args.object_source}
     summary = mjx_label.label_run(
         args.out,
@@ -161,6 +168,7 @@ def main(argv=None) -> dict:
         batch_size=args.batch_size,
         max_pieces=args.max_pieces,
         sample_workers=args.sample_workers,
+        first_object=args.first_object,
     )
     brief = {k: v for k, v in summary.items() if k not in ("config", "argv")}
     print(json.dumps(brief, indent=1, default=str))

@@ -212,6 +212,23 @@ def test_work_list_reaches_every_gripper_first(grippers):
     assert all(i.object_start == 0 for i in items[: len(grippers)])
 
 
+def test_first_object_grows_a_dataset_with_the_same_shards(tmp_path, grippers, objects):
+    """Labelling object 1 alone (first_object=1) writes the shard a run over objects 0-1 writes for it:
+    same file, keys, ids and labels, so a dataset grown over new objects matches one labelled at once."""
+    _run(tmp_path / "all", grippers[:1], objects)
+    summary = _run(tmp_path / "grown", grippers[:1], objects[1:], first_object=1)
+    assert summary["config"]["first_object"] == 1
+    (grown,) = sorted((tmp_path / "grown").glob("*.npz"))
+    whole = read_shard(tmp_path / "all" / grown.name)
+    part = read_shard(grown)
+    assert list(part["object_ids"]) == [1] and part["object_hashes"][0] == objects[1].hash
+    for key in ("pair_keys", "poses", "success", "object_hashes"):
+        np.testing.assert_array_equal(part[key], whole[key])
+    assert _run(tmp_path / "grown", grippers[:1], objects[1:], first_object=1)["shards"]["skipped"] == 1
+    with pytest.raises(ValueError, match="first_object"):
+        run_mod.work_list(grippers, 2, 1, first_object=-1)
+
+
 def test_work_list_split_by_process(monkeypatch, tmp_path, grippers, objects):
     import jax
 
@@ -402,6 +419,23 @@ def test_cli_named_procedural_grippers(tmp_path, capsys):
         with pytest.raises(SystemExit):
             label.parse_args(["--grippers", "1", *bad])
         assert why in capsys.readouterr().err
+
+
+def test_cli_first_object_records_source_indices(tmp_path, capsys):
+    """--first-object K labels objects K.. of the source, and the shards say which (what
+    experiments.onpolicy rebuilds them from)."""
+    from experiments import label
+    from experiments.onpolicy import find_inputs, rebuild_object
+
+    out = tmp_path / "labels"
+    label.main(["--grippers", "1", "--objects", "1", "--first-object", "3", "--grasps", "4", "--out", str(out),
+                "--backend", "c", "--no-progress"])
+    (path,) = out.glob("*.npz")
+    assert path.name.endswith("_o00003-00004.npz")
+    assert rebuild_object(find_inputs([out])[0], 0).hash == mjx_label.load_object("procedural", 3).hash
+    with pytest.raises(SystemExit):
+        label.parse_args(["--first-object", "-1"])
+    assert "--first-object must be >= 0" in capsys.readouterr().err
 
 
 def test_cli_mix_and_backend_choice(tmp_path):

@@ -24,8 +24,9 @@ step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv; 
 # A warm machine keeps /tmp between calls: a second call reuses the first one's labels (a cut-off
 # run's too: its shards cover every gripper on the first objects, and ship marks the folder so).
 if ! ls /tmp/labels_train/*.npz > /dev/null 2>&1; then
+  # FIRST_OBJECT=K: objects K..K+OBJECTS-1 (new objects for a model trained on 0..K-1)
   step "${LABEL_S:-200}" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" --objects "${OBJECTS:-48}" \
-    --grasps "${GRASPS:-200}" --backend c --threads "${THREADS:-12}" --sample-workers "${SAMPLERS:-4}" \
+    --first-object "${FIRST_OBJECT:-0}" --grasps "${GRASPS:-200}" --backend c --threads "${THREADS:-12}" --sample-workers "${SAMPLERS:-4}" \
     --out /tmp/labels_train
 fi
 cp /tmp/labels_train/summary.json "$OUT/label_summary.json" 2>/dev/null
@@ -84,13 +85,18 @@ done
 # ONPOLICY_S: 240 s by default. The twenty-third session's 100 s finished no summary; its 715 train
 # pairs x 64 grasps at the host's ~300 labelled grasps/s need ~150 s of labelling besides the
 # generator's compile and sampling. A cut-off folder still trains and ships, marked as such.
+# ONPOLICY_FROM may also be an exported model folder (a carried one, for a machine that lost /tmp's
+# runs); ONPOLICY_ARGS: more experiments.train arguments for the round's run, e.g. "--networks
+# discriminator" (the recipe of the shipped model's discriminator, BUILD_NOTES.md seventeenth session)
 if [ -n "${ONPOLICY_FROM:-}" ]; then
   src=/tmp/run_$ONPOLICY_FROM
+  [ -d "$ONPOLICY_FROM" ] && src=$ONPOLICY_FROM
   # shellcheck disable=SC2086
   step "${ONPOLICY_S:-240}" onpolicy python3 -m experiments.onpolicy --data $DATA --workdir "$src" \
     --preset "${PRESET:-small}" --out /tmp/onpolicy --grasps "${ONPOLICY_GRASPS:-64}" --backend c \
     --threads "${THREADS:-12}" --no-progress
   cp /tmp/onpolicy/summary.json "$OUT/onpolicy_summary.json" 2>/dev/null
-  train_and_ship "${ONPOLICY_FROM}_onp" "$DATA" "$ONPOLICY_FROM" "on-generator round from $src" \
-    --onpolicy /tmp/onpolicy --init-from "$src"
+  # shellcheck disable=SC2086  # ONPOLICY_ARGS is a list of arguments
+  train_and_ship "$(basename "$ONPOLICY_FROM")_onp" "$DATA" "${ONPOLICY_SCHEDULE:-cosine}" \
+    "on-generator round from $src${ONPOLICY_ARGS:+, $ONPOLICY_ARGS}" --onpolicy /tmp/onpolicy --init-from "$src" ${ONPOLICY_ARGS:-}
 fi

@@ -63,8 +63,12 @@ class WorkItem:
     file: str
 
 
-def work_list(grippers, num_objects: int, objects_per_shard: int) -> list[WorkItem]:
+def work_list(grippers, num_objects: int, objects_per_shard: int, first_object: int = 0) -> list[WorkItem]:
     """All (gripper, object chunk) items, object-chunk-major, in a fixed order.
+
+    Object ids run first_object..first_object + num_objects - 1, so a dataset grown over new
+    objects of a source (ids K.. in another --out) keeps each object's key, file name and
+    source index.
 
     Chunk-major so that a job cut off by a time limit has labelled every gripper on its first
     objects (training wants all the embodiments more than all the objects), not every object for
@@ -72,10 +76,13 @@ def work_list(grippers, num_objects: int, objects_per_shard: int) -> list[WorkIt
     across orders."""
     if objects_per_shard < 1:
         raise ValueError(f"objects_per_shard must be >= 1, got {objects_per_shard}")
+    if first_object < 0:
+        raise ValueError(f"first_object must be >= 0, got {first_object}")
     items = []
-    for start in range(0, num_objects, objects_per_shard):
+    stop = first_object + num_objects
+    for start in range(first_object, stop, objects_per_shard):
         for gi, g in enumerate(grippers):
-            end = min(start + objects_per_shard, num_objects)
+            end = min(start + objects_per_shard, stop)
             items.append(WorkItem(gi, start, end, f"g{gi:04d}_{g.name}_o{start:05d}-{end:05d}.npz"))
     return items
 
@@ -337,10 +344,13 @@ def label_run(
     batch_size: int | None = None,
     max_pieces: int | None = None,
     sample_workers: int | None = None,
+    first_object: int = 0,
 ) -> dict:
     """Label `grasps_per_pair` candidates of every (gripper, object) pair into shards in `out_dir`.
 
-    grippers: `procgrip.Gripper`s; objects: `mjx_label.Object`s (their list index is the object id);
+    grippers: `procgrip.Gripper`s; objects: `mjx_label.Object`s (object id: first_object plus the
+    list index; for objects of a source loaded by index, pass the first one's index so the shards
+    record source indices);
     backend: "auto" (MJX on an accelerator, else C), "c" or "mjx"; config: extra entries for the
     summary (the CLI's arguments); batch_size: MJX grasps per compiled call (default
     `default_batch_size()`: 8192 on an accelerator, 64 on CPU); max_pieces: MJX template pieces
@@ -364,7 +374,12 @@ def label_run(
     if backend == "mjx" and max_pieces is None and objects:
         # the smallest template every object fits: MJX pays for every template piece each step
         max_pieces = max(int(np.sum(o.piece_mask)) for o in objects)
-    items = work_list(grippers, len(objects), int(objects_per_shard))
+    first_object = int(first_object)
+    items = work_list(grippers, len(objects), int(objects_per_shard), first_object)
+
+    def chunk_of(item: WorkItem) -> list:
+        return objects[item.object_start - first_object:item.object_end - first_object]
+
     pid, nproc = jax.process_index(), jax.process_count()
     mine = items[pid::nproc]
     suffix = "" if nproc == 1 else f"-{pid:03d}-of-{nproc:03d}"
@@ -377,6 +392,7 @@ def label_run(
     run_config = {
         "grippers": [g.name for g in grippers],
         "num_objects": len(objects),
+        "first_object": int(first_object),
         "objects": [o.name for o in objects],
         "grasps_per_pair": int(grasps_per_pair),
         "seed": int(seed),
@@ -399,7 +415,7 @@ def label_run(
     counts = {"skipped": 0, "corrupted": 0, "stale": 0, "labelled": 0}
     for item in mine:
         g = grippers[item.gripper_index]
-        chunk = objects[item.object_start:item.object_end]
+        chunk = chunk_of(item)
         path = out / item.file
         if not path.exists():
             todo.append(item)
@@ -452,12 +468,12 @@ def label_run(
         """The sampled candidates of todo[k]; with workers, keeps up to 2 x workers items ahead."""
         if pool is None:
             item = todo[k]
-            chunk = objects[item.object_start:item.object_end]
+            chunk = chunk_of(item)
             return _sample_item(grippers[item.gripper_index], chunk, _item_keys(item, seed), grasps_per_pair, protocol)
         for j in range(k, min(len(todo), k + 2 * workers)):
             if j not in pending:
                 item = todo[j]
-                chunk = objects[item.object_start:item.object_end]
+                chunk = chunk_of(item)
                 pending[j] = pool.submit(_sample_item, grippers[item.gripper_index], chunk, _item_keys(item, seed),
                                          grasps_per_pair, protocol)
         return pending.pop(k).result()
@@ -467,7 +483,7 @@ def label_run(
                                                dynamic_ncols=True) as bar:
         for k, item in enumerate(todo):
             g = grippers[item.gripper_index]
-            chunk = objects[item.object_start:item.object_end]
+            chunk = chunk_of(item)
 
             def on_pair(n, bar=bar):
                 # a pair with fewer valid candidates still advances by the requested count

@@ -25,7 +25,7 @@ Members (N grasps, M objects in the chunk, S finger sides, P = `NUM_SURFACE_POIN
   gripper_descriptor   (12,) float32      `Gripper.descriptor`
   object_names         (M,) str           `Object.name`
   object_hashes        (M,) str           `Object.hash` (content hash of the mesh)
-  object_ids           (M,) int64         index of each object in the run's object list
+  object_ids           (M,) int64         object id: the run's first_object + list index (experiments.label: the source index)
   object_mass          (M,) float32       kg, as simulated (`scene.simulated_mass`: the object's own,
                                           or the protocol's minimum for a lighter one)
   object_com           (M, 3) float32     object frame, m
