@@ -203,7 +203,7 @@ def test_sample_on_the_accelerator_path(model, monkeypatch):
     within the padding, and a batch pair gets what a single call gives although the batch pads it."""
     monkeypatch.setattr(sample_mod, "_points_on_device", lambda n: True)
     key = jax.random.key(2)
-    cloud = _box_cloud(n=1500)
+    cloud = _box_cloud(n=700)
     d0 = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
     again = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
     np.testing.assert_array_equal(np.asarray(again.poses), np.asarray(d0.poses))
@@ -211,9 +211,9 @@ def test_sample_on_the_accelerator_path(model, monkeypatch):
     d1 = gxjax.sample(model, cloud + shift, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
     assert np.allclose(np.asarray(d1.poses[:, :3, 3]), np.asarray(d0.poses[:, :3, 3]) + shift, atol=2e-4)
     before = sample_mod._core._cache_size()
-    gxjax.sample(model, _box_cloud(n=1700, seed=3), DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
+    gxjax.sample(model, _box_cloud(n=900, seed=3), DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
     assert sample_mod._core._cache_size() == before
-    clouds = [cloud, _box_cloud(n=3000, seed=1)]  # padded to 2,048 and 4,096 rows
+    clouds = [cloud, _box_cloud(n=1200, seed=1)]  # padded to 1,024 and 2,048 rows
     batch = gxjax.sample_batch(model, clouds, DESCRIPTOR, key, num_grasps=16, topk=8, planner="diffusion")
     for i, c in enumerate(clouds):
         one = gxjax.sample(model, c, DESCRIPTOR, jax.random.fold_in(key, i), num_grasps=16, topk=8,
