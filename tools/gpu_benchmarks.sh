@@ -4,10 +4,7 @@
 # Each step has its own time limit, so one that hangs or runs long does not cost the others;
 # everything lands under $OUT (the log, one JSON folder per benchmark).
 set -o pipefail
-source tools/device_env.sh || exit 1
-OUT=${OUT:-out/gpu}
-mkdir -p "$OUT"
-source tools/device_steps.sh
+source tools/device_start.sh gpu || exit 1
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv;
   python3 -c "import jax, mujoco; print(jax.__version__, jax.devices(), mujoco.__version__)"'
 # issue 3: MJX labelling throughput with the shared-model rollout (fifth session before it: 175

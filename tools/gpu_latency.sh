@@ -9,10 +9,7 @@
 # Results under $OUT: bench_sample/ and bench_sample_base/ (JSON written after every row).
 set -o pipefail
 # LOCAL=1: a smoke run on the build machine (its own venv), e.g. GRASPS=16 BENCH_ARGS="--preset ci --repeats 1"
-[ -n "${LOCAL:-}" ] || source tools/device_env.sh || exit 1
-OUT=${OUT:-out/gpu_latency}
-mkdir -p "$OUT"
-source tools/device_steps.sh
+source tools/device_start.sh gpu_latency || exit 1
 step 20 devices nvidia-smi --query-gpu=name,memory.total --format=csv
 # shellcheck disable=SC2086  # GRASPS is a list
 step "${BENCH_S:-150}" bench_sample python3 -m experiments.bench_sample --grasps ${GRASPS:-2000 200} \

@@ -14,10 +14,7 @@
 # metrics (run_<schedule>/).
 set -o pipefail
 # LOCAL=1: a smoke run on the build machine (its own venv, no device packages)
-[ -n "${LOCAL:-}" ] || source tools/device_env.sh || exit 1
-OUT=${OUT:-out/gpu_train}
-mkdir -p "$OUT"
-source tools/device_steps.sh
+source tools/device_start.sh gpu_train || exit 1
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv; nproc'
 # 25 procedural grippers (10/10/5) x 48 procedural objects x 200 candidates = 240k labelled grasps
 # (sizes overridable for a smoke run on the build machine: GRIPPERS=3 OBJECTS=4 GRASPS=20 PRESET=ci)

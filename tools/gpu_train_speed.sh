@@ -8,10 +8,7 @@
 # Results under $OUT: speed_u<unroll>_<n>.json (each run's summary) and all.log.
 set -o pipefail
 # LOCAL=1: a smoke run on the build machine, e.g. GRIPPERS=2 OBJECTS=2 GRASPS=8 PRESET=ci STEPS=4
-[ -n "${LOCAL:-}" ] || source tools/device_env.sh || exit 1
-OUT=${OUT:-out/gpu_train_speed}
-mkdir -p "$OUT"
-source tools/device_steps.sh
+source tools/device_start.sh gpu_train_speed || exit 1
 step 20 devices nvidia-smi --query-gpu=name,memory.total --format=csv
 data=/tmp/labels_speed
 step "${LABEL_S:-90}" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" --objects "${OBJECTS:-10}" \
