@@ -43,7 +43,8 @@ def _is_concrete(*xs) -> bool:
 
 # picks per compiled-loop iteration of `farthest_point_sample` on an accelerator: the first level's
 # 256 picks took 2.0-2.4 ms at 1 and 1.4-1.7 ms at 8 (no faster at 32) on an H100 and an H200
-# (BUILD_NOTES.md, twenty-third session); the CPU gains nothing from it and pays ~0.2 s more compile
+# (BUILD_NOTES.md, twenty-third session); the CPU gains nothing from it and pays more compile (0.2 s
+# for FPS alone, 1.3-2.7 s of a 2,000-grasp `gxjax.sample` compile: twenty-fourth session)
 FPS_UNROLL_ACCELERATOR = 8
 
 

@@ -392,7 +392,7 @@ def label_run(
     run_config = {
         "grippers": [g.name for g in grippers],
         "num_objects": len(objects),
-        "first_object": int(first_object),
+        "first_object": first_object,
         "objects": [o.name for o in objects],
         "grasps_per_pair": int(grasps_per_pair),
         "seed": int(seed),
