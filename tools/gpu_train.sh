@@ -84,14 +84,16 @@ done
 # generator's compile and sampling. A cut-off folder still trains and ships, marked as such.
 # ONPOLICY_FROM may also be an exported model folder (a carried one, for a machine that lost /tmp's
 # runs); ONPOLICY_ARGS: more experiments.train arguments for the round's run, e.g. "--networks
-# discriminator" (the recipe of the shipped model's discriminator, BUILD_NOTES.md seventeenth session)
+# discriminator" (the recipe of the shipped model's discriminator, BUILD_NOTES.md seventeenth session);
+# ONPOLICY_LABEL_ARGS: more experiments.onpolicy arguments, e.g. "--object-filter 0.001 --oversample 4"
+# (the CPU rounds' sampling: the pairs the full pipeline would keep, as the discriminator ranks them)
 if [ -n "${ONPOLICY_FROM:-}" ]; then
   src=/tmp/run_$ONPOLICY_FROM
   [ -d "$ONPOLICY_FROM" ] && src=$ONPOLICY_FROM
   # shellcheck disable=SC2086
   step "${ONPOLICY_S:-240}" onpolicy python3 -m experiments.onpolicy --data $DATA --workdir "$src" \
     --preset "${PRESET:-small}" --out /tmp/onpolicy --grasps "${ONPOLICY_GRASPS:-64}" --backend c \
-    --threads "${THREADS:-12}" --no-progress
+    --threads "${THREADS:-12}" --no-progress ${ONPOLICY_LABEL_ARGS:-}
   cp /tmp/onpolicy/summary.json "$OUT/onpolicy_summary.json" 2>/dev/null
   # shellcheck disable=SC2086  # ONPOLICY_ARGS is a list of arguments
   train_and_ship "$(basename "$ONPOLICY_FROM")_onp" "$DATA" "${ONPOLICY_SCHEDULE:-cosine}" \
