@@ -310,7 +310,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     evaluate.add_test_set_arguments(p, grippers_flag="--test-grippers")
     p.add_argument(
         "--planner",
-        choices=("moe", "diffusion", "obb"),
+        choices=evaluate.PLANNERS,
         default="diffusion",
         help="how the models propose grasps (default diffusion: the generator under ablation)",
     )

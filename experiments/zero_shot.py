@@ -9,7 +9,8 @@ scored against one ground truth (labelled once, <out>/ground_truth) and each kee
 prediction caches (<out>/predictions/<tag>/); a rerun relabels nothing.
 
 Methods (tags):
-  gxjax      the cross-embodiment model `--model`, planner moe, conditioned on the test gripper.
+  gxjax      the cross-embodiment model `--model`, planner `--planner` (default moe), conditioned on the
+             test gripper.
              gxjax, dtr and rtg sample through `gxjax.sample` with the object filter of
              `--object-margin` (test gripper's geometry vs the object's cloud) unless
              `--no-object-filter`, and keep a top-k spread `--min-separation` apart (the test
@@ -17,7 +18,7 @@ Methods (tags):
   dtr        "direct transfer": `--dtr`, the same architecture trained on one gripper only, used as is:
              it is conditioned on its own training gripper's descriptor (what it knows), never on
              the test gripper's, and its grasps are labelled with the test gripper. Planner
-             `--dtr-planner` (default moe, so that gxjax and dtr differ only in their training data).
+             `--dtr-planner` (default `--planner`, so that gxjax and dtr differ only in their training data).
   rtg        "retargeted": dtr's grasps (same key, same scores, so the same ranking), each moved along
              its approach axis by the fingertip-depth difference (below).
   obb        the bounding-box expert alone, in its fixed order (`evaluate.make_method("obb")`).
@@ -174,15 +175,16 @@ def dtr_gripper(workdir, name: str | None = None):
 
 
 def make_methods(model_dir, dtr_dirs, train_gripper, dtr_planner: str = "moe",
-                 object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0) -> dict:
+                 object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0,
+                 planner: str = "moe") -> dict:
     """{tag: (predict, identity)} of the methods (module docstring); predict(gripper, obj, cloud,
     k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants.
     `dtr_dirs`: one DTR folder (tags dtr, rtg) or a list of them (one: the same; N > 1: tags
     dtr_1..dtr_N, rtg_1..rtg_N, whose mean `main` reports as dtr and rtg).
     `object_margin`: the object filter of the model methods (None: off); `samples`: their
     diffusion samples per pair (None: as many as they keep); `min_separation`: their spread-out
-    top-k (m; 0: the plain top-k)."""
-    _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner="moe", object_margin=object_margin,
+    top-k (m; 0: the plain top-k); `planner`: gxjax's (`gxjax.sample`)."""
+    _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner=planner, object_margin=object_margin,
                                           samples=samples, min_separation=min_separation)
     _, obb_predict, obb_id = ev.make_method("obb")
     _, anti_predict, anti_id = ev.make_method("antipodal")
@@ -400,7 +402,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="a workdir of the same architecture trained on one gripper; repeat it for runs of one "
                         "recipe with other seeds, whose mean is the baseline")
     p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
-    p.add_argument("--dtr-planner", choices=("moe", "diffusion"), default="moe")
+    p.add_argument("--planner", choices=ev.PLANNERS, default="moe", help="gxjax's planner (gxjax.sample; default moe)")
+    p.add_argument("--dtr-planner", choices=ev.PLANNERS, default=None,
+                   help="DTR's planner (default: --planner, so that the two differ only in their training data)")
     ev.add_object_filter_arguments(p)
     ev.add_min_separation_argument(p)
     ev.add_pred_samples_argument(p)
@@ -417,6 +421,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.object_margin = ev.object_margin_of(p, args)
     ev.check_min_separation(p, args.min_separation)
     ev.check_pred_samples(p, args)
+    if args.dtr_planner is None:
+        args.dtr_planner = args.planner
     folders = [Path(d).resolve() for d in args.dtr]
     if len(set(folders)) < len(folders):
         p.error(f"--dtr names one folder more than once ({', '.join(args.dtr)}): its runs would be over-weighted")
@@ -448,7 +454,7 @@ def main(argv=None) -> dict:
     records = {}
     for tag, (predict, identity) in make_methods(
         args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin, args.pred_samples,
-        args.min_separation,
+        args.min_separation, args.planner,
     ).items():
         records[tag] = ev.evaluate(
             out,

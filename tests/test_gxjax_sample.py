@@ -108,6 +108,20 @@ def test_planners_and_threshold(model):
     assert set(np.unique(np.asarray(moe.expert))) <= {0, 1} and len(moe) >= len(diff)
     none = gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=16, topk=8, threshold=1.01)
     assert len(none) == 0
+    # the antipodal expert joins the union, and leaves the diffusion draws as they were
+    # (a denser cloud: the outlier filter thins the 400-point one to a few faces, without pairs)
+    dense = _box_cloud(1500)
+    moe = gxjax.sample(model, dense, DESCRIPTOR, 1, num_grasps=16, topk=400, planner="moe")
+    union = gxjax.sample(model, dense, DESCRIPTOR, 1, num_grasps=16, topk=400, planner="moe_antipodal")
+    experts = np.asarray(union.expert)
+    assert set(np.unique(experts)) == {0, 1, 2} and np.sum(experts == 2) == 8  # ANTIPODAL_SHARE x 16
+    drawn = np.asarray(moe.expert) == 0
+    np.testing.assert_allclose(np.sort(np.asarray(union.scores)[experts == 0]), np.sort(np.asarray(moe.scores)[drawn]),
+                               rtol=1e-5)
+    alone = gxjax.sample(model, dense, DESCRIPTOR, 1, num_grasps=16, topk=8, planner="antipodal")
+    assert len(alone) == 8 and np.all(np.asarray(alone.expert) == 2)
+    with pytest.raises(ValueError, match="unknown planner"):
+        gxjax.sample(model, cloud, DESCRIPTOR, 1, num_grasps=16, topk=8, planner="antipodal_moe")
 
 
 def test_spread_keeps_the_greedy_spread_of_all_candidates(model):

@@ -62,7 +62,7 @@ def up_frame(gravity) -> jax.Array:
     return jnp.stack([e1, e2, up], axis=1)
 
 
-def _lower_quantile(x: jax.Array, q: float) -> jax.Array:
+def lower_quantile(x: jax.Array, q: float) -> jax.Array:
     """`jnp.quantile(x, q, axis=-1)` (linear method) for q <= 0.5, from the order statistics next to
     it: `lax.top_k` of the few smallest values instead of a full sort."""
     n = x.shape[-1]
@@ -79,7 +79,7 @@ def _percentile_range(x: jax.Array) -> tuple[jax.Array, jax.Array]:
     footprint search takes 2 x 131 percentile ranges of P points per call, and a full sort per row
     cost 15.5 ms against 1.4 ms for these order statistics (45 x 2,048 values, this CPU)."""
     lo, hi = PERCENTILES[0] / 100.0, PERCENTILES[1] / 100.0
-    return _lower_quantile(x, lo), -_lower_quantile(-x, 1.0 - hi)
+    return lower_quantile(x, lo), -lower_quantile(-x, 1.0 - hi)
 
 
 def min_area_rectangle(xy: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:

@@ -67,7 +67,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy.special import expit
 
-from gxjax._src import experts, models
+from gxjax._src import antipodal, experts, models
 from gxjax._src.diffusion import DiffusionConfig
 from gxjax._src.encoders import PointNetConfig
 
@@ -81,8 +81,11 @@ OUTLIER_DISTANCE = 0.014  # m, mean L1 distance to the nearest neighbours (the o
 # a CPU backend (where a dense top-k is ~100x slower than the k-d tree), stay on the host.
 DEVICE_FILTER_MAX_POINTS = 16384
 DEVICE_FILTER_BLOCK = 1024  # rows of the dense search's distance matrix at a time; the least padded size
-EXPERTS = ("diffusion", "obb")
-PLANNERS = ("moe", "diffusion", "obb")
+EXPERTS = ("diffusion", "obb", "antipodal")
+# "moe": the official mixture (diffusion + bounding box); "moe_antipodal" (ours) adds the antipodal
+# expert's candidates from the cloud (`antipodal`), `ANTIPODAL_SHARE` x num_grasps of them
+PLANNERS = ("moe", "moe_antipodal", "diffusion", "obb", "antipodal")
+ANTIPODAL_SHARE = 0.5
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
 SCENE_POINTS = 8192  # the official cap on the scene cloud
 GRIPPER_POINTS = 2000  # points on the gripper for the scene filter (official)
@@ -365,16 +368,23 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
     candidates, valid, source = [], [], []
     # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
     centres = models.shared_centres(params, cfg, pts) if planner != "obb" else None
-    if planner in ("moe", "diffusion"):
+    if planner in ("moe", "moe_antipodal", "diffusion"):
         gen = models.generate(params, cfg, pts, desc, fam, key, num_grasps, centres)[0]
         candidates.append(gen)
         valid.append(jnp.ones(num_grasps, bool))
         source.append(jnp.zeros(num_grasps, jnp.int32))
-    if planner in ("moe", "obb"):
+    if planner in ("moe", "moe_antipodal", "obb"):
         box, ok = experts.obb_candidates(points, descriptor, gravity=gravity)
         candidates.append(box)
         valid.append(ok)
         source.append(jnp.ones(box.shape[0], jnp.int32))
+    if planner in ("moe_antipodal", "antipodal"):
+        count = num_grasps if planner == "antipodal" else max(1, int(ANTIPODAL_SHARE * num_grasps))
+        # its own key (fold_in 2; 1 is the device resampling's), so the diffusion draws stay as without it
+        pairs, ok = antipodal.antipodal_candidates(points, descriptor, family, jax.random.fold_in(key, 2), count)
+        candidates.append(pairs)
+        valid.append(ok)
+        source.append(jnp.full(count, 2, jnp.int32))
     poses = jnp.concatenate(candidates)
     logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
     grid, lower, voxel, on = occupancy
