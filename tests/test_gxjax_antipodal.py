@@ -111,7 +111,6 @@ def test_candidates_are_a_function_of_the_key_and_vmap(family):
 def test_a_cloud_with_repeated_points_still_gives_pairs():
     # `gxjax.sample` resamples a small cloud to the model's size with replacement
     cloud = _box_cloud(400)[np.random.default_rng(1).integers(0, 400, 1024)]
-    normals, spacing = antipodal.cloud_normals(jnp.asarray(cloud))
-    assert float(spacing) > 0.001
+    assert float(antipodal.cloud_normals(jnp.asarray(cloud))[1]) > 0.001
     _, valid = candidates(cloud, DESCRIPTOR, jnp.int32(0), jax.random.key(0), num=64)
     assert np.asarray(valid).mean() > 0.9
