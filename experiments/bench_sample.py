@@ -3,7 +3,8 @@ discriminator ranking, top-k), for 200 and 2000 grasps, MoE on and off, compile 
 
 Rows "diffusion" and "moe" take a raw descriptor (no object filter: what the official release
 does); row "moe+object" takes a procedural parallel gripper with the object filter on (its grid
-is built before the timed calls: once per gripper in a process).
+is built before the timed calls: once per gripper in a process); row "moe_antipodal+object" is the
+same with the antipodal expert (`gxjax.sample`'s default since the twenty-sixth session).
 
   python -m experiments.bench_sample --workdir runs/small --out out/bench_sample
   python -m experiments.bench_sample --preset full --out out/bench_sample   # untrained weights
@@ -178,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     for n in args.grasps:
         for name, planner, gripper in (("diffusion", "diffusion", DESCRIPTOR), ("moe", "moe", DESCRIPTOR),
-                                       ("moe+object", "moe", hand)):
+                                       ("moe+object", "moe", hand), ("moe_antipodal+object", "moe_antipodal", hand)):
             t0 = time.perf_counter()
             jax.block_until_ready(gxjax.sample(model, cloud, gripper, 0, num_grasps=n, topk=n, planner=planner).poses)
             first = time.perf_counter() - t0

@@ -108,7 +108,7 @@ import procgrip
 from experiments.gripper_coverage import family_counts
 from experiments.label import procedural_name
 from gxjax._src import metrics
-from gxjax._src.sample import MIN_SEPARATION, OBJECT_MARGIN, PLANNERS, SAMPLES_PER_KEPT
+from gxjax._src.sample import DEFAULT_PLANNER, MIN_SEPARATION, OBJECT_MARGIN, PLANNERS, SAMPLES_PER_KEPT
 from gxjax._src.sample import _check_separation as check_separation
 
 OBB_YAWS = 36
@@ -273,7 +273,7 @@ def obb_fixed_scores(yaws: int, depths: int) -> np.ndarray:
     return 1.0 - position / (yaws * depths)
 
 
-def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = "moe", step: int | None = None,
+def make_method(name: str, model_dir=None, ranker_dir=None, planner: str = DEFAULT_PLANNER, step: int | None = None,
                 object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0):
     """(tag, predict, identity) for `--model`: predict(gripper, obj, cloud, k, key) -> (poses, scores,
     collides); identity (a JSON dict: the model's workdir, step and planner) goes into the cache
@@ -713,7 +713,8 @@ def check_test_set_arguments(p: argparse.ArgumentParser, args: argparse.Namespac
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.evaluate", description=__doc__.split("\n")[0])
     p.add_argument("--model", required=True, help="a training workdir, or the baseline obb or antipodal")
-    p.add_argument("--planner", choices=PLANNERS, default="moe", help="with a model (default moe)")
+    p.add_argument("--planner", choices=PLANNERS, default=DEFAULT_PLANNER,
+                   help=f"with a model (default {DEFAULT_PLANNER}, gxjax.sample's)")
     p.add_argument("--ranker", default=None, help="with --model obb: a workdir whose discriminator ranks the boxes")
     add_object_filter_arguments(p)
     add_min_separation_argument(p)

@@ -59,7 +59,7 @@ from pathlib import Path
 import numpy as np
 
 import procgrip
-from gxjax._src.sample import PLANNERS
+from gxjax._src.sample import DEFAULT_PLANNER, PLANNERS
 
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
 THRESHOLD = 0.5  # a score above it is a predicted success
@@ -148,7 +148,7 @@ def check_gripper(
     grasps: int,
     points: int,
     seed: int,
-    planner: str = "moe",
+    planner: str = DEFAULT_PLANNER,
     wide_factor: float = 1.5,
     fit_fraction: float = 0.5,
     simulate: bool = False,
@@ -251,7 +251,7 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--real", default="", help="real gripper names, comma separated")
     p.add_argument("--grasps", type=int, default=64, help="grasps sampled (and kept) per cube")
     p.add_argument("--points", type=int, default=2048, help="cloud points per cube")
-    p.add_argument("--planner", choices=PLANNERS, default="moe")
+    p.add_argument("--planner", choices=PLANNERS, default=DEFAULT_PLANNER)
     p.add_argument("--wide-factor", type=float, default=1.5, help="wide side / max opening (> 1)")
     p.add_argument(
         "--fit-fraction", type=float, default=0.5, help="fitting side / open box x extent (in (0, 1))"

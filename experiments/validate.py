@@ -198,7 +198,7 @@ def parse_args(argv=None) -> argparse.Namespace:
                         "DIR@3000,5000: only those steps of a workdir")
     p.add_argument("--steps", type=int, nargs="+", default=None,
                    help="only these steps of every --model without its own @STEPS (default: every checkpoint)")
-    p.add_argument("--planner", choices=ev.PLANNERS, default="moe")
+    p.add_argument("--planner", choices=ev.PLANNERS, default=ev.DEFAULT_PLANNER)
     p.add_argument("--object-margin", type=float, nargs="+", default=None,
                    help=f"object filter margins (m) to validate, each a candidate (default {ev.OBJECT_MARGIN})")
     p.add_argument("--no-object-filter", action="store_true",

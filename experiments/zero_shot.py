@@ -9,8 +9,8 @@ scored against one ground truth (labelled once, <out>/ground_truth) and each kee
 prediction caches (<out>/predictions/<tag>/); a rerun relabels nothing.
 
 Methods (tags):
-  gxjax      the cross-embodiment model `--model`, planner `--planner` (default moe), conditioned on the
-             test gripper.
+  gxjax      the cross-embodiment model `--model`, planner `--planner` (default gxjax.sample's,
+             moe_antipodal; moe before the twenty-sixth session), conditioned on the test gripper.
              gxjax, dtr and rtg sample through `gxjax.sample` with the object filter of
              `--object-margin` (test gripper's geometry vs the object's cloud) unless
              `--no-object-filter`, and keep a top-k spread `--min-separation` apart (the test
@@ -174,9 +174,9 @@ def dtr_gripper(workdir, name: str | None = None):
 # Methods
 
 
-def make_methods(model_dir, dtr_dirs, train_gripper, dtr_planner: str = "moe",
+def make_methods(model_dir, dtr_dirs, train_gripper, dtr_planner: str = ev.DEFAULT_PLANNER,
                  object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0,
-                 planner: str = "moe") -> dict:
+                 planner: str = ev.DEFAULT_PLANNER) -> dict:
     """{tag: (predict, identity)} of the methods (module docstring); predict(gripper, obj, cloud,
     k, key) -> (poses (K', 4, 4) T_obj_grasp, scores (K',), collides or None) as `evaluate` wants.
     `dtr_dirs`: one DTR folder (tags dtr, rtg) or a list of them (one: the same; N > 1: tags
@@ -402,7 +402,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="a workdir of the same architecture trained on one gripper; repeat it for runs of one "
                         "recipe with other seeds, whose mean is the baseline")
     p.add_argument("--dtr-gripper", default=None, help="DTR's training gripper (default: read from its data)")
-    p.add_argument("--planner", choices=ev.PLANNERS, default="moe", help="gxjax's planner (gxjax.sample; default moe)")
+    p.add_argument("--planner", choices=ev.PLANNERS, default=ev.DEFAULT_PLANNER,
+                   help=f"gxjax's planner (default {ev.DEFAULT_PLANNER}, gxjax.sample's)")
     p.add_argument("--dtr-planner", choices=ev.PLANNERS, default=None,
                    help="DTR's planner (default: --planner, so that the two differ only in their training data)")
     ev.add_object_filter_arguments(p)

@@ -16,6 +16,10 @@ The pipeline (REFERENCE.md "Inference"), host side then one jitted call:
 4. jitted: the diffusion expert (`models.generate`, `num_grasps` samples) and, with planner "moe",
    the bounding-box expert (`experts.obb_candidates` on the cloud, z-up by `gravity`); the
    discriminator scores the union; invalid box candidates score -inf; the global top-k by score.
+   Planner "moe_antipodal" (ours, the default) adds the antipodal expert (`antipodal.antipodal_candidates`:
+   the labeller's antipodal pairs, or thumb grasps for a three-finger hand, built from the cloud's
+   estimated normals), `ANTIPODAL_SHARE` x `num_grasps` of them; "antipodal" is that expert alone,
+   `num_grasps` candidates ranked by the discriminator.
 Scores are discriminator probabilities (sigmoid of the logit). `threshold` drops grasps below it
 after the top-k (so `poses` may hold fewer than `topk` rows).
 
@@ -86,6 +90,9 @@ EXPERTS = ("diffusion", "obb", "antipodal")
 # expert's candidates from the cloud (`antipodal`), `ANTIPODAL_SHARE` x num_grasps of them
 PLANNERS = ("moe", "moe_antipodal", "diffusion", "obb", "antipodal")
 ANTIPODAL_SHARE = 0.5
+# the default: on the validation set the antipodal expert raised the shipped model's mAUC from 0.192
+# to 0.267 (+0.075 [+0.057, +0.093]; BUILD_NOTES.md, twenty-sixth session)
+DEFAULT_PLANNER = "moe_antipodal"
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
 SCENE_POINTS = 8192  # the official cap on the scene cloud
 GRIPPER_POINTS = 2000  # points on the gripper for the scene filter (official)
@@ -404,7 +411,7 @@ def sample(
     num_grasps: int = DEFAULT_SAMPLES,
     topk: int = DEFAULT_TOPK,
     threshold: float | None = None,
-    planner: str = "moe",
+    planner: str = DEFAULT_PLANNER,
     gravity=(0.0, 0.0, -1.0),
     scene_points=None,
     gripper_points=None,
@@ -416,7 +423,9 @@ def sample(
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
     num_grasps: diffusion samples; topk: grasps kept (over the union of the experts); threshold:
-    drop grasps scoring below it; planner: "moe" (diffusion + bounding box), "diffusion" or "obb";
+    drop grasps scoring below it; planner: "moe_antipodal" (the default: diffusion, bounding box and
+    antipodal experts), "moe" (the official mixture: diffusion + bounding box), "diffusion", "obb" or
+    "antipodal";
     gravity: (3,) the world's down direction for the box expert (z-up by default);
     scene_points: (S, 3) scene cloud in the same frame (module docstring) to drop colliding grasps;
     gripper_points: (M, 3) points on the open gripper in its base frame (default: the Gripper's own).
@@ -603,7 +612,7 @@ def sample_batch(
     num_grasps: int = DEFAULT_SAMPLES,
     topk: int = DEFAULT_TOPK,
     threshold: float | None = None,
-    planner: str = "moe",
+    planner: str = DEFAULT_PLANNER,
     gravity=(0.0, 0.0, -1.0),
     scene_points=None,
     gripper_points=None,
