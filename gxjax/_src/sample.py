@@ -386,12 +386,13 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
         valid.append(ok)
         source.append(jnp.ones(box.shape[0], jnp.int32))
     if planner in ("moe_antipodal", "antipodal"):
-        count = num_grasps if planner == "antipodal" else max(1, int(ANTIPODAL_SHARE * num_grasps))
+        num_antipodal = num_grasps if planner == "antipodal" else max(1, int(ANTIPODAL_SHARE * num_grasps))
         # its own key (fold_in 2; 1 is the device resampling's), so the diffusion draws stay as without it
-        pairs, ok = antipodal.antipodal_candidates(points, descriptor, family, jax.random.fold_in(key, 2), count)
+        pairs, ok = antipodal.antipodal_candidates(points, descriptor, family, jax.random.fold_in(key, 2),
+                                                   num_antipodal)
         candidates.append(pairs)
         valid.append(ok)
-        source.append(jnp.full(count, 2, jnp.int32))
+        source.append(jnp.full(num_antipodal, 2, jnp.int32))
     poses = jnp.concatenate(candidates)
     logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
     grid, lower, voxel, on = occupancy
