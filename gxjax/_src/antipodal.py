@@ -190,5 +190,6 @@ def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.A
     three = _poses(rot3, mid, local3)
 
     poses = jnp.where(three_finger, three, two)
-    # a draw from no valid pair is NaN (its axis is 0 / 0): the identity instead, flagged invalid
+    # a row drawn from no valid pair may be NaN (a zero closing axis has no perpendicular): the
+    # identity instead, flagged invalid
     return jnp.where(valid[:, None, None], poses, jnp.eye(4, dtype=poses.dtype)), valid
