@@ -52,20 +52,27 @@ THUMB_JITTER = float(np.deg2rad(5.0))  # rad: tilt of the three-finger closing a
 THREE_FINGER = 2  # `sample.FAMILIES.index("revolute_3f")`: the thumb construction
 
 
-def cloud_normals(points: jax.Array, neighbours: int = NEIGHBOURS) -> tuple[jax.Array, jax.Array]:
+def square_distances(points: jax.Array) -> jax.Array:
+    """(P, P) squared distances (m^2) between the rows of `points` (P, 3)."""
+    sq = jnp.sum(points**2, axis=1)
+    return jnp.maximum(sq[:, None] + sq[None, :] - 2.0 * points @ points.T, 0.0)
+
+
+def cloud_normals(points: jax.Array, neighbours: int = NEIGHBOURS,
+                  d2: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """Unit normals of a cloud and its spacing.
 
     Args:
       points: (P, 3) metres.
       neighbours: points per PCA estimate (P > neighbours).
+      d2: (P, P) `square_distances(points)`, when the caller has them.
 
     Returns:
       normals: (P, 3) unit, pointing away from the cloud's centroid.
       spacing: () m, the median distance from a point to its nearest other point (copies of a
         point do not count).
     """
-    sq = jnp.sum(points**2, axis=1)
-    d2 = jnp.maximum(sq[:, None] + sq[None, :] - 2.0 * points @ points.T, 0.0)
+    d2 = square_distances(points) if d2 is None else d2
     # a cloud resampled with replacement repeats points: its copies are no neighbours (they left
     # the spacing at 0, so no ray hit anything, and the PCA with too few distinct points)
     distinct = jnp.where(d2 > 1e-12, d2, jnp.inf)
@@ -82,11 +89,11 @@ def cloud_normals(points: jax.Array, neighbours: int = NEIGHBOURS) -> tuple[jax.
     return normals, spacing
 
 
-def exits(points: jax.Array, normals: jax.Array, radius: jax.Array) -> tuple[jax.Array, jax.Array]:
+def exits(points: jax.Array, normals: jax.Array, radius: jax.Array, d2: jax.Array) -> tuple[jax.Array, jax.Array]:
     """Each point's ray exit (module docstring, "Pairs").
 
     Args:
-      points, normals: (P, 3); radius: () m, the ray's thickness.
+      points, normals: (P, 3); radius: () m, the ray's thickness; d2: (P, P) `square_distances(points)`.
 
     Returns:
       exit: (P,) int32 index of the exit point (0 where there is none);
@@ -94,8 +101,6 @@ def exits(points: jax.Array, normals: jax.Array, radius: jax.Array) -> tuple[jax
     """
     inward = -normals
     ahead = inward @ points.T - jnp.sum(inward * points, axis=1)[:, None]  # (P, P) along ray i to point j
-    sq = jnp.sum(points**2, axis=1)
-    d2 = jnp.maximum(sq[:, None] + sq[None, :] - 2.0 * points @ points.T, 0.0)
     off_ray = d2 - ahead**2
     # point j's normal points along ray i, within 60 degrees: an exit (at 90 degrees, points of a side
     # face within the radius of a ray along a box's edge passed for exits, the span a few mm)
@@ -146,8 +151,9 @@ def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.A
     """
     points = jnp.asarray(points, jnp.float32)
     ext, ctr = descriptor[0:3], descriptor[3:6]
-    normals, spacing = cloud_normals(points)
-    exit_index, width = exits(points, normals, LINE_RADIUS * spacing)
+    d2 = square_distances(points)  # both the normals and the rays need it
+    normals, spacing = cloud_normals(points, d2=d2)
+    exit_index, width = exits(points, normals, LINE_RADIUS * spacing, d2)
     far = points[exit_index]
     three_finger = family == THREE_FINGER
     limit = ext[0] - STROKE_MARGIN
