@@ -174,7 +174,7 @@ def dtr_gripper(workdir, name: str | None = None):
 # Methods
 
 
-def make_methods(model_dir, dtr_dirs, train_gripper, dtr_planner: str = ev.DEFAULT_PLANNER,
+def make_methods(model_dir, dtr_dirs, train_gripper, dtr_planner: str | None = None,
                  object_margin: float | None = None, samples: int | None = None, min_separation: float = 0.0,
                  planner: str = ev.DEFAULT_PLANNER) -> dict:
     """{tag: (predict, identity)} of the methods (module docstring); predict(gripper, obj, cloud,
@@ -183,7 +183,9 @@ def make_methods(model_dir, dtr_dirs, train_gripper, dtr_planner: str = ev.DEFAU
     dtr_1..dtr_N, rtg_1..rtg_N, whose mean `main` reports as dtr and rtg).
     `object_margin`: the object filter of the model methods (None: off); `samples`: their
     diffusion samples per pair (None: as many as they keep); `min_separation`: their spread-out
-    top-k (m; 0: the plain top-k); `planner`: gxjax's (`gxjax.sample`)."""
+    top-k (m; 0: the plain top-k); `planner`: gxjax's (`gxjax.sample`), and DTR's unless
+    `dtr_planner` names another, so that the two differ only in their training data."""
+    dtr_planner = planner if dtr_planner is None else dtr_planner
     _, gx_predict, gx_id = ev.make_method("model", model_dir=model_dir, planner=planner, object_margin=object_margin,
                                           samples=samples, min_separation=min_separation)
     _, obb_predict, obb_id = ev.make_method("obb")
@@ -422,8 +424,6 @@ def parse_args(argv=None) -> argparse.Namespace:
     args.object_margin = ev.object_margin_of(p, args)
     ev.check_min_separation(p, args.min_separation)
     ev.check_pred_samples(p, args)
-    if args.dtr_planner is None:
-        args.dtr_planner = args.planner
     folders = [Path(d).resolve() for d in args.dtr]
     if len(set(folders)) < len(folders):
         p.error(f"--dtr names one folder more than once ({', '.join(args.dtr)}): its runs would be over-weighted")
