@@ -58,6 +58,40 @@ def square_distances(points: jax.Array) -> jax.Array:
     return jnp.maximum(sq[:, None] + sq[None, :] - 2.0 * points @ points.T, 0.0)
 
 
+def smallest_eigenvectors(cov: jax.Array) -> jax.Array:
+    """Unit eigenvectors (N, 3) of the smallest eigenvalue of symmetric PSD matrices `cov` (N, 3, 3).
+
+    Closed form, not `jnp.linalg.eigh`: the eigenvalue from the trigonometric solution of the
+    characteristic cubic, the vector as the longest cross product of two rows of `cov - lambda I`.
+    8x faster for 2,048 matrices on the 2-core CPU (0.41 against 3.19 ms; BUILD_NOTES.md,
+    twenty-seventh session). Where the two smallest eigenvalues coincide (a neighbourhood along a
+    line) any vector across the line is returned; a zero matrix gives +Z.
+    """
+    # scaled to unit mean eigenvalue: the entries are ~1e-6 m^2, the cubic's terms their cubes
+    scale = jnp.trace(cov, axis1=1, axis2=2)[:, None, None] / 3.0
+    c = cov / jnp.maximum(scale, 1e-30)
+    eye = jnp.eye(3, dtype=c.dtype)
+    q = jnp.trace(c, axis1=1, axis2=2) / 3.0
+    off = c[:, 0, 1] ** 2 + c[:, 0, 2] ** 2 + c[:, 1, 2] ** 2
+    diag = (c[:, 0, 0] - q) ** 2 + (c[:, 1, 1] - q) ** 2 + (c[:, 2, 2] - q) ** 2
+    p = jnp.sqrt((diag + 2.0 * off) / 6.0)
+    b = (c - q[:, None, None] * eye) / jnp.maximum(p, 1e-30)[:, None, None]
+    phi = jnp.arccos(jnp.clip(jnp.linalg.det(b) / 2.0, -1.0, 1.0)) / 3.0
+    smallest = q + 2.0 * p * jnp.cos(phi + 2.0 * jnp.pi / 3.0)
+    m = c - smallest[:, None, None] * eye
+    crosses = jnp.stack([jnp.cross(m[:, 0], m[:, 1]), jnp.cross(m[:, 0], m[:, 2]), jnp.cross(m[:, 1], m[:, 2])], 1)
+    lengths = jnp.linalg.norm(crosses, axis=2)
+    best = jnp.argmax(lengths, axis=1)
+    vector = jnp.take_along_axis(crosses, best[:, None, None], 1)[:, 0]
+    length = jnp.take_along_axis(lengths, best[:, None], 1)
+    # rank 1 (a line): every cross product vanishes; a vector across the row that remains
+    row = jnp.take_along_axis(m, jnp.argmax(jnp.linalg.norm(m, axis=2), axis=1)[:, None, None], 1)[:, 0]
+    row_length = jnp.linalg.norm(row, axis=1, keepdims=True)
+    across = _perpendicular(row / jnp.maximum(row_length, 1e-30))[0]
+    return jnp.where(length > 1e-6, vector / jnp.maximum(length, 1e-30),
+                     jnp.where(row_length > 1e-6, across, jnp.array([0.0, 0.0, 1.0], c.dtype)))
+
+
 def cloud_normals(points: jax.Array, neighbours: int = NEIGHBOURS,
                   d2: jax.Array | None = None) -> tuple[jax.Array, jax.Array]:
     """Unit normals of a cloud and its spacing.
@@ -79,8 +113,7 @@ def cloud_normals(points: jax.Array, neighbours: int = NEIGHBOURS,
     idx = lax.top_k(-distinct, neighbours)[1]
     nb = jnp.concatenate([points[:, None], points[idx]], axis=1)
     centred = nb - jnp.mean(nb, axis=1, keepdims=True)
-    _, vectors = jnp.linalg.eigh(jnp.einsum("pki,pkj->pij", centred, centred))
-    normals = vectors[:, :, 0]
+    normals = smallest_eigenvectors(jnp.einsum("pki,pkj->pij", centred, centred))
     outward = jnp.sum(normals * (points - jnp.mean(points, axis=0)), axis=1) >= 0.0
     normals = jnp.where(outward[:, None], normals, -normals)
     # from the gathered neighbours, not top_k's values: using those made the call 20x slower on the
@@ -134,6 +167,18 @@ def _poses(rot: jax.Array, point: jax.Array, local: jax.Array) -> jax.Array:
     return jnp.concatenate([top, bottom], axis=1)
 
 
+def uniform_choice(key: jax.Array, mask: jax.Array, num: int) -> jax.Array:
+    """`num` indices (int32) drawn uniformly with replacement from the True entries of `mask` (P,);
+    with none True, indices < P that the caller must treat as invalid.
+
+    By the inverse of the mask's running count, not `jax.random.categorical` over masked logits:
+    that draws num x P Gumbel variates, 23 of the expert's 35 ms on the 2-core CPU (1,024 points,
+    500 candidates; BUILD_NOTES.md, twenty-seventh session)."""
+    counts = jnp.cumsum(mask.astype(jnp.int32))
+    rank = jax.random.randint(key, (num,), 0, jnp.maximum(counts[-1], 1))
+    return jnp.minimum(jnp.searchsorted(counts, rank, side="right"), mask.shape[0] - 1).astype(jnp.int32)
+
+
 def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.Array, key: jax.Array,
                          num: int) -> tuple[jax.Array, jax.Array]:
     """`num` antipodal (two-finger) or thumb (three-finger) candidates from a cloud (module docstring).
@@ -164,7 +209,7 @@ def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.A
     pair_ok = jnp.isfinite(width) & (span < limit) & (three_finger | in_cone)
 
     k_pick, k_roll, k_depth, k_tilt, k_phi, k_shift, k_thumb_depth = jax.random.split(key, 7)
-    pick = jax.random.categorical(k_pick, jnp.where(pair_ok, 0.0, -jnp.inf), shape=(num,))
+    pick = uniform_choice(k_pick, pair_ok, num)
     valid = pair_ok[pick] & jnp.any(pair_ok)
     near, opposite = points[pick], far[pick]
     mid = 0.5 * (near + opposite)

@@ -1,0 +1,67 @@
+"""Where the antipodal expert's time goes, on whatever backend JAX has: each stage of
+`antipodal.antipodal_candidates` jitted alone on the same cloud, median of 20 warm calls.
+
+  python tools/diagnostics/antipodal_parts.py [--points 2048] [--num 1000]
+
+The cloud is `experiments.bench_sample`'s box surface resampled to --points; --num candidates
+(`gxjax.sample`'s moe_antipodal makes num_grasps / 2 of them). Prints one JSON line. Twenty-seventh
+session: on an H100 the default planner took 11.3 ms at 2,000 grasps against 8.6 for moe."""
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+
+from experiments.bench_sample import DESCRIPTOR, box_cloud
+from gxjax._src import antipodal
+
+p = argparse.ArgumentParser()
+p.add_argument("--points", type=int, default=2048)
+p.add_argument("--num", type=int, default=1000)
+a = p.parse_args()
+points = jnp.asarray(box_cloud()[np.random.default_rng(0).choice(3000, a.points, replace=a.points > 3000)],
+                     jnp.float32)
+descriptor = jnp.asarray(DESCRIPTOR)
+d2 = antipodal.square_distances(points)
+normals, spacing = antipodal.cloud_normals(points, d2=d2)
+idx = lax.top_k(-jnp.where(d2 > 1e-12, d2, jnp.inf), antipodal.NEIGHBOURS)[1]
+nb = jnp.concatenate([points[:, None], points[idx]], axis=1)
+centred = nb - jnp.mean(nb, axis=1, keepdims=True)
+cov = jnp.einsum("pki,pkj->pij", centred, centred)
+
+
+def median_ms(fn, *args):
+    """Median ms of 20 warm calls; `k` varies per call so nothing is hoisted as a constant."""
+    f = jax.jit(fn)
+    jax.block_until_ready(f(0.0, *args))
+    times = []
+    for r in range(20):
+        t0 = time.perf_counter()
+        jax.block_until_ready(f(1e-9 * (r + 1), *args))
+        times.append(time.perf_counter() - t0)
+    return round(1000 * float(np.median(times)), 3)
+
+
+row = {
+    "backend": jax.default_backend(), "device": str(jax.devices()[0].device_kind), "points": a.points, "num": a.num,
+    "square_distances": median_ms(lambda k, x: antipodal.square_distances(x + k), points),
+    "neighbour_top_k": median_ms(lambda k, d: lax.top_k(-jnp.where(d + k > 1e-12, d, jnp.inf), antipodal.NEIGHBOURS)[1],
+                                 d2),
+    "eigh": median_ms(lambda k, c: jnp.linalg.eigh(c + k)[1][:, :, 0], cov),
+    "closed_form_eigenvector": median_ms(lambda k, c: antipodal.smallest_eigenvectors(c + k), cov),
+    "cloud_normals": median_ms(lambda k, x, d: antipodal.cloud_normals(x + k, d2=d), points, d2),
+    "pick_categorical": median_ms(lambda k, d: jax.random.categorical(
+        jax.random.key(0), jnp.where(d[0] + k > 0.0, 0.0, -jnp.inf), shape=(a.num,)), d2),
+    "pick": median_ms(lambda k, d: antipodal.uniform_choice(jax.random.key(0), d[0] + k > 0.0, a.num), d2),
+    "exits": median_ms(lambda k, x, n, d: antipodal.exits(x + k, n, antipodal.LINE_RADIUS * spacing, d),
+                       points, normals, d2),
+    "candidates": median_ms(lambda k, x: antipodal.antipodal_candidates(x + k, descriptor, jnp.int32(0),
+                                                                        jax.random.key(0), a.num), points),
+    "candidates_three_finger": median_ms(lambda k, x: antipodal.antipodal_candidates(
+        x + k, descriptor, jnp.int32(antipodal.THREE_FINGER), jax.random.key(0), a.num), points),
+}
+print(json.dumps(row), flush=True)
