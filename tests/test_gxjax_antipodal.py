@@ -114,3 +114,33 @@ def test_a_cloud_with_repeated_points_still_gives_pairs():
     assert float(antipodal.cloud_normals(jnp.asarray(cloud))[1]) > 0.001
     _, valid = candidates(cloud, DESCRIPTOR, jnp.int32(0), jax.random.key(0), num=64)
     assert np.asarray(valid).mean() > 0.9
+
+
+def test_closed_form_eigenvectors_match_eigh_and_handle_degenerate_patches():
+    rng = np.random.default_rng(1)
+    # flat 1 mm patches, thin along a random axis, as a surface's neighbourhoods are
+    local = rng.normal(size=(400, 13, 3)) * np.array([1e-3, 6e-4, 2e-5])
+    rot = np.linalg.qr(rng.normal(size=(400, 3, 3)))[0]
+    patch = np.einsum("nij,nkj->nki", rot, local)
+    centred = patch - patch.mean(axis=1, keepdims=True)
+    cov = np.einsum("nki,nkj->nij", centred, centred).astype(np.float32)
+    closed = np.asarray(antipodal.smallest_eigenvectors(jnp.asarray(cov)))
+    exact = np.linalg.eigh(cov.astype(np.float64))[1][:, :, 0]
+    assert np.all(np.abs(np.sum(closed * exact, axis=1)) > 0.9999)
+    # points on a line: any unit vector across it; no points apart: +Z, never NaN
+    line = np.outer(np.linspace(-1e-3, 1e-3, 13), [0.6, 0.8, 0.0])
+    line_cov = (line.T @ line)[None].astype(np.float32)
+    across = np.asarray(antipodal.smallest_eigenvectors(jnp.asarray(line_cov)))[0]
+    assert abs(np.linalg.norm(across) - 1.0) < 1e-5 and abs(across @ [0.6, 0.8, 0.0]) < 1e-4
+    zero = np.asarray(antipodal.smallest_eigenvectors(jnp.zeros((1, 3, 3))))[0]
+    np.testing.assert_allclose(zero, [0.0, 0.0, 1.0])
+
+
+def test_uniform_choice_draws_only_and_evenly_from_the_mask():
+    mask = jnp.asarray(np.arange(50) % 5 == 2)
+    picks = np.asarray(antipodal.uniform_choice(jax.random.key(0), mask, 20000))
+    assert np.all(picks % 5 == 2)
+    counts = np.bincount(picks, minlength=50)[2::5]
+    assert counts.min() > 0.8 * 2000 and counts.max() < 1.2 * 2000
+    empty = np.asarray(antipodal.uniform_choice(jax.random.key(0), jnp.zeros(50, bool), 10))
+    assert np.all((empty >= 0) & (empty < 50))
