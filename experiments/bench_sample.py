@@ -69,7 +69,8 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
         out = sample_mod._core(model.params, model.config, one.cloud, np.int32(one.count), one.descriptor,
                                np.int32(one.family), one.key, one.occupancy, np.float32(sample_mod.MIN_SEPARATION),
                                num_grasps=n, topk=n, planner=planner, gravity=(0.0, 0.0, -1.0),
-                               resample_to=one.resample_to)
+                               resample_to=one.resample_to,
+                               num_antipodal=sample_mod.antipodal_count(planner, n, one.family))
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)

@@ -138,9 +138,20 @@ def test_closed_form_eigenvectors_match_eigh_and_handle_degenerate_patches():
 
 def test_uniform_choice_draws_only_and_evenly_from_the_mask():
     mask = jnp.asarray(np.arange(50) % 5 == 2)
-    picks = np.asarray(antipodal.uniform_choice(jax.random.key(0), mask, 20000))
+    u = jax.random.uniform(jax.random.key(0), (20000,))
+    picks = np.asarray(antipodal.uniform_choice(u, mask))
     assert np.all(picks % 5 == 2)
     counts = np.bincount(picks, minlength=50)[2::5]
     assert counts.min() > 0.8 * 2000 and counts.max() < 1.2 * 2000
-    empty = np.asarray(antipodal.uniform_choice(jax.random.key(0), jnp.zeros(50, bool), 10))
+    empty = np.asarray(antipodal.uniform_choice(u[:10], jnp.zeros(50, bool)))
     assert np.all((empty >= 0) & (empty < 50))
+
+
+@pytest.mark.parametrize("family", [0, antipodal.THREE_FINGER])
+def test_a_larger_call_extends_a_smaller_ones_candidates(family):
+    # what lets `sample_batch` pad its pairs to the largest family's count
+    cloud = jnp.asarray(_box_cloud())
+    few = candidates(cloud, DESCRIPTOR, jnp.int32(family), jax.random.key(3), num=16)
+    many = candidates(cloud, DESCRIPTOR, jnp.int32(family), jax.random.key(3), num=48)
+    np.testing.assert_allclose(np.asarray(many[0][:16]), np.asarray(few[0]), atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(many[1][:16]), np.asarray(few[1]))

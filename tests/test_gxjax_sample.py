@@ -114,7 +114,7 @@ def test_planners_and_threshold(model):
     moe = gxjax.sample(model, dense, DESCRIPTOR, 1, num_grasps=16, topk=400, planner="moe")
     union = gxjax.sample(model, dense, DESCRIPTOR, 1, num_grasps=16, topk=400, planner="moe_antipodal")
     experts = np.asarray(union.expert)
-    assert set(np.unique(experts)) == {0, 1, 2} and np.sum(experts == 2) == 8  # ANTIPODAL_SHARE x 16
+    assert set(np.unique(experts)) == {0, 1, 2} and np.sum(experts == 2) == 8  # ANTIPODAL_SHARES[0] x 16
     drawn = np.asarray(moe.expert) == 0
     np.testing.assert_allclose(np.sort(np.asarray(union.scores)[experts == 0]), np.sort(np.asarray(moe.scores)[drawn]),
                                rtol=1e-5)
@@ -260,18 +260,22 @@ def test_scene_filter_drops_grasps_inside_clutter(model):
 def test_batched_sampling_matches_single_calls(model):
     import procgrip
 
-    clouds = [_box_cloud(seed=1), _box_cloud(n=250, seed=2, offset=(0.1, 0.0, 0.0))]
-    grippers = [DESCRIPTOR, procgrip.generate("revolute_2f", 0)]
+    clouds = [_box_cloud(seed=1), _box_cloud(n=250, seed=2, offset=(0.1, 0.0, 0.0)), _box_cloud(1500, seed=3)]
+    # a three-finger hand draws more antipodal candidates (`ANTIPODAL_SHARES`): the other pairs are
+    # padded to its count, and must still get what their single calls give
+    grippers = [DESCRIPTOR, procgrip.generate("revolute_2f", 0), procgrip.generate("revolute_3f", 0)]
     key = jax.random.key(9)
-    batch = gxjax.sample_batch(model, clouds, grippers, key, num_grasps=16, topk=8)
-    assert len(batch) == 2
+    # every candidate kept (topk above their count), the padded rows' absence included
+    batch = gxjax.sample_batch(model, clouds, grippers, key, num_grasps=16, topk=400)
+    assert len(batch) == 3 and np.sum(np.asarray(batch[0].expert) == 2) == 8
     for i, (c, g) in enumerate(zip(clouds, grippers)):
-        one = gxjax.sample(model, c, g, jax.random.fold_in(key, i), num_grasps=16, topk=8)
+        one = gxjax.sample(model, c, g, jax.random.fold_in(key, i), num_grasps=16, topk=400)
+        assert len(batch[i]) == len(one)
         np.testing.assert_allclose(np.asarray(batch[i].poses), np.asarray(one.poses), atol=1e-4)
         np.testing.assert_allclose(np.asarray(batch[i].scores), np.asarray(one.scores), atol=1e-5)
         assert batch[i].opening.shape == one.opening.shape
     with pytest.raises(ValueError, match="equal counts"):
-        gxjax.sample_batch(model, clouds, [DESCRIPTOR] * 3, key)
+        gxjax.sample_batch(model, clouds, [DESCRIPTOR] * 2, key)
 
 
 def test_batched_scene_filter_matches_single_calls(model):

@@ -50,6 +50,9 @@ PALM_CLEARANCE = 0.002  # m: the cloud stays this far in front of the open box's
 THUMB_SHIFT = 0.5  # three-finger: the span's midpoint moves up to this share of the spare opening along X
 THUMB_JITTER = float(np.deg2rad(5.0))  # rad: tilt of the three-finger closing axis off the normal
 THREE_FINGER = 2  # `sample.FAMILIES.index("revolute_3f")`: the thumb construction
+# bumped whenever a key's candidates change, so evaluation caches (`experiments.evaluate`'s
+# model identity) do not reuse older ones; 2: per-candidate draws (twenty-seventh session)
+CANDIDATES_VERSION = 2
 
 
 def square_distances(points: jax.Array) -> jax.Array:
@@ -167,16 +170,24 @@ def _poses(rot: jax.Array, point: jax.Array, local: jax.Array) -> jax.Array:
     return jnp.concatenate([top, bottom], axis=1)
 
 
-def uniform_choice(key: jax.Array, mask: jax.Array, num: int) -> jax.Array:
-    """`num` indices (int32) drawn uniformly with replacement from the True entries of `mask` (P,);
-    with none True, indices < P that the caller must treat as invalid.
+def uniform_choice(u: jax.Array, mask: jax.Array) -> jax.Array:
+    """Indices (C,) int32, one per uniform `u` (C,) in [0, 1), uniform over the True entries of
+    `mask` (P,); with none True, indices < P that the caller must treat as invalid.
 
     By the inverse of the mask's running count, not `jax.random.categorical` over masked logits:
-    that draws num x P Gumbel variates, 23 of the expert's 35 ms on the 2-core CPU (1,024 points,
+    that draws C x P Gumbel variates, 23 of the expert's 35 ms on the 2-core CPU (1,024 points,
     500 candidates; BUILD_NOTES.md, twenty-seventh session)."""
     counts = jnp.cumsum(mask.astype(jnp.int32))
-    rank = jax.random.randint(key, (num,), 0, jnp.maximum(counts[-1], 1))
+    total = jnp.maximum(counts[-1], 1)
+    rank = jnp.minimum(jnp.floor(u * total).astype(jnp.int32), total - 1)
     return jnp.minimum(jnp.searchsorted(counts, rank, side="right"), mask.shape[0] - 1).astype(jnp.int32)
+
+
+def candidate_uniforms(key: jax.Array, num: int, draws: int) -> jax.Array:
+    """(num, draws) uniforms in [0, 1), row i drawn from fold_in(key, i): candidate i is the same
+    whatever `num`, so a call that asks for more candidates (a batch padded to its largest count,
+    `sample.antipodal_count`) extends a smaller call's rows instead of redrawing them."""
+    return jax.vmap(lambda i: jax.random.uniform(jax.random.fold_in(key, i), (draws,)))(jnp.arange(num))
 
 
 def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.Array, key: jax.Array,
@@ -188,7 +199,7 @@ def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.A
       descriptor: (12,) the gripper descriptor (only the open box is used).
       family: () int32, `sample.FAMILIES` index: `THREE_FINGER` builds thumb grasps, any other
         antipodal pairs.
-      key: PRNG key; num: candidates (static).
+      key: PRNG key; num: candidates (static); row i depends on (key, i) only (`candidate_uniforms`).
 
     Returns:
       poses: (num, 4, 4) float32 T_frame_grasp; valid: (num,) bool (False for every row when the
@@ -208,17 +219,17 @@ def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.A
     in_cone = (jnp.sum(axis * -normals, axis=1) >= cos_cone) & (jnp.sum(axis * normals[exit_index], axis=1) >= cos_cone)
     pair_ok = jnp.isfinite(width) & (span < limit) & (three_finger | in_cone)
 
-    k_pick, k_roll, k_depth, k_tilt, k_phi, k_shift, k_thumb_depth = jax.random.split(key, 7)
-    pick = uniform_choice(k_pick, pair_ok, num)
+    u_pick, u_roll, u_depth, u_tilt, u_phi, u_shift, u_thumb_depth = candidate_uniforms(key, num, 7).T
+    pick = uniform_choice(u_pick, pair_ok)
     valid = pair_ok[pick] & jnp.any(pair_ok)
     near, opposite = points[pick], far[pick]
     mid = 0.5 * (near + opposite)
-    roll = jax.random.uniform(k_roll, (num,), maxval=2.0 * jnp.pi)
+    roll = 2.0 * jnp.pi * u_roll
 
     # two-finger: the closing axis through the pair, the midpoint at a sampled depth, raised off the palm
     rot2 = _frames(axis[pick], roll)
     fractions = jnp.asarray(DEPTH_FRACTIONS, jnp.float32)
-    depth = ctr[2] + fractions[jax.random.randint(k_depth, (num,), 0, len(DEPTH_FRACTIONS))] * ext[2]
+    depth = ctr[2] + fractions[jnp.minimum((u_depth * len(DEPTH_FRACTIONS)).astype(jnp.int32), len(DEPTH_FRACTIONS) - 1)] * ext[2]
     approach = rot2[:, :, 2]
     behind = jnp.sum(mid * approach, axis=1) - jnp.min(points @ approach.T, axis=0)
     floor, top = ctr[2] - 0.5 * ext[2], ctr[2] + 0.5 * ext[2]
@@ -230,13 +241,13 @@ def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.A
     # three-finger: X is the outward normal at p1, tilted; the span's midpoint near the open box's centre
     normal = normals[pick]
     u, v = _perpendicular(normal)
-    phi = jax.random.uniform(k_phi, (num,), maxval=2.0 * jnp.pi)
-    tilt = jax.random.uniform(k_tilt, (num,), maxval=THUMB_JITTER)
+    phi = 2.0 * jnp.pi * u_phi
+    tilt = THUMB_JITTER * u_tilt
     side = jnp.cos(phi)[:, None] * u + jnp.sin(phi)[:, None] * v
     rot3 = _frames(jnp.cos(tilt)[:, None] * normal + jnp.sin(tilt)[:, None] * side, roll)
     room = jnp.maximum(0.0, 0.5 * (ext[0] - span[pick]))
-    shift = jax.random.uniform(k_shift, (num,), minval=-THUMB_SHIFT, maxval=THUMB_SHIFT) * room
-    depth3 = ctr[2] + jax.random.uniform(k_thumb_depth, (num,), minval=-0.5, maxval=0.5) * ext[2]
+    shift = THUMB_SHIFT * (2.0 * u_shift - 1.0) * room
+    depth3 = ctr[2] + (u_thumb_depth - 0.5) * ext[2]
     local3 = jnp.stack([ctr[0] + shift, jnp.full(num, ctr[1]), depth3], axis=1)
     three = _poses(rot3, mid, local3)
 

@@ -18,7 +18,7 @@ The pipeline (REFERENCE.md "Inference"), host side then one jitted call:
    discriminator scores the union; invalid box candidates score -inf; the global top-k by score.
    Planner "moe_antipodal" (ours, the default) adds the antipodal expert (`antipodal.antipodal_candidates`:
    the labeller's antipodal pairs, or thumb grasps for a three-finger hand, built from the cloud's
-   estimated normals), `ANTIPODAL_SHARE` x `num_grasps` of them; "antipodal" is that expert alone,
+   estimated normals), `ANTIPODAL_SHARES[family]` x `num_grasps` of them; "antipodal" is that expert alone,
    `num_grasps` candidates ranked by the discriminator.
 Scores are discriminator probabilities (sigmoid of the logit). `threshold` drops grasps below it
 after the top-k (so `poses` may hold fewer than `topk` rows).
@@ -87,13 +87,27 @@ DEVICE_FILTER_MAX_POINTS = 16384
 DEVICE_FILTER_BLOCK = 1024  # rows of the dense search's distance matrix at a time; the least padded size
 EXPERTS = ("diffusion", "obb", "antipodal")
 # "moe": the official mixture (diffusion + bounding box); "moe_antipodal" (ours) adds the antipodal
-# expert's candidates from the cloud (`antipodal`), `ANTIPODAL_SHARE` x num_grasps of them
+# expert's candidates from the cloud (`antipodal`), `ANTIPODAL_SHARES` x num_grasps of them
 PLANNERS = ("moe", "moe_antipodal", "diffusion", "obb", "antipodal")
-ANTIPODAL_SHARE = 0.5
+# per `FAMILIES` entry, the antipodal expert's candidates under "moe_antipodal" as a share of
+# num_grasps. Three-finger 2.0: on the six 3-finger validation hands 0.168 mAUC at 0.5, 0.172 at 1.0,
+# 0.189 at 2.0, 0.186 at 4.0, 0.180 at 8.0; the two-finger hands lost a little at 2.0 (parallel
+# 0.397 -> 0.394, revolute 0.309 -> 0.303), so they keep 0.5 (BUILD_NOTES.md, twenty-seventh session)
+ANTIPODAL_SHARES = (0.5, 0.5, 2.0)
 # the default: on the validation set the antipodal expert raised the shipped model's mAUC from 0.192
 # to 0.267 (+0.075 [+0.057, +0.093]; BUILD_NOTES.md, twenty-sixth session)
 DEFAULT_PLANNER = "moe_antipodal"
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
+
+
+def antipodal_count(planner: str, num_grasps: int, family: int) -> int:
+    """The antipodal expert's candidates in a `planner` call of `num_grasps` for the `FAMILIES`
+    index `family` (0 for a planner without the expert)."""
+    if planner == "antipodal":
+        return num_grasps
+    if planner != "moe_antipodal":
+        return 0
+    return max(1, int(ANTIPODAL_SHARES[family] * num_grasps))
 SCENE_POINTS = 8192  # the official cap on the scene cloud
 GRIPPER_POINTS = 2000  # points on the gripper for the scene filter (official)
 TARGET_RADIUS = 0.005  # m: scene points this close to the target cloud belong to the target
@@ -359,16 +373,19 @@ def _device_points(points, count, key, num_points: int):
     return points[jnp.where(kept >= num_points, order[:num_points], drawn)]
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to"))
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to",
+                                             "num_antipodal"))
 def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk,
-          planner, gravity, resample_to=0):
+          planner, gravity, resample_to=0, num_antipodal=0):
     """points (P, 3), count (), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,),
     voxel (3,), on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
     candidates inside the grid are dropped. The switch is data, not static (a `lax.cond`): one
     compile serves both, and an "off" call skips the lookups (87 ms of a 2,000-grasp call on the
     2-core CPU); so is `min_separation` (0: the plain top-k). `resample_to` P > 0: `points` is the
     padded raw cloud (M, 3) of `count` points, filtered and resampled to (P, 3) here with the key
-    fold_in(key, 1) (`_device_points`); 0: `points` is prepared and `count` unused."""
+    fold_in(key, 1) (`_device_points`); 0: `points` is prepared and `count` unused. `num_antipodal`:
+    the antipodal expert's rows (`antipodal_count`; a batch's largest over its pairs), of which the
+    first `antipodal_count(planner, num_grasps, family)` stay valid."""
     if resample_to:
         points = _device_points(points, count, jax.random.fold_in(key, 1), resample_to)
     pts, desc, fam = points[None], descriptor[None], family[None]
@@ -385,11 +402,16 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
         candidates.append(box)
         valid.append(ok)
         source.append(jnp.ones(box.shape[0], jnp.int32))
-    if planner in ("moe_antipodal", "antipodal"):
-        num_antipodal = num_grasps if planner == "antipodal" else max(1, int(ANTIPODAL_SHARE * num_grasps))
+    if (num_antipodal > 0) != (planner in ("moe_antipodal", "antipodal")):
+        raise ValueError(f"planner {planner!r} with num_antipodal={num_antipodal}")
+    if num_antipodal:
         # its own key (fold_in 2; 1 is the device resampling's), so the diffusion draws stay as without it
         pairs, ok = antipodal.antipodal_candidates(points, descriptor, family, jax.random.fold_in(key, 2),
                                                    num_antipodal)
+        # row i depends on (key, i) alone, so a batch padded to its largest family's count keeps each
+        # pair's own rows as a single call draws them, and drops the rest
+        counts = jnp.asarray([antipodal_count(planner, num_grasps, f) for f in range(len(FAMILIES))])
+        ok = ok & (jnp.arange(num_antipodal) < counts[family])
         candidates.append(pairs)
         valid.append(ok)
         source.append(jnp.full(num_antipodal, 2, jnp.int32))
@@ -444,6 +466,7 @@ def sample(
         model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
         one.occupancy, np.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
         gravity=tuple(float(g) for g in gravity), resample_to=one.resample_to,
+        num_antipodal=antipodal_count(planner, int(num_grasps), one.family),
     )
     collision_free = None
     if scene_points is not None:
@@ -595,12 +618,13 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
     return Grasps(poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))
 
 
-@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to"))
+@functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to",
+                                             "num_antipodal"))
 def _core_batch(params, cfg, points, counts, descriptor, family, keys, occupancy, min_separation, *, num_grasps,
-                topk, planner, gravity, resample_to=0):
+                topk, planner, gravity, resample_to=0, num_antipodal=0):
     def one(p, c, d, f, k, o):
         return _core(params, cfg, p, c, d, f, k, o, min_separation, num_grasps=num_grasps, topk=topk,
-                     planner=planner, gravity=gravity, resample_to=resample_to)
+                     planner=planner, gravity=gravity, resample_to=resample_to, num_antipodal=num_antipodal)
 
     return jax.vmap(one)(points, counts, descriptor, family, keys, occupancy)
 
@@ -663,6 +687,7 @@ def sample_batch(
         np.float32(min_separation),
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
         resample_to=prepared[0].resample_to,
+        num_antipodal=max(antipodal_count(planner, int(num_grasps), p.family) for p in prepared),
     )
     # the scene filter runs on the device, per pair; then every pair's rows come over at once
     free = [None if scenes[i] is None else
