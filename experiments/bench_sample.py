@@ -4,7 +4,9 @@ discriminator ranking, top-k), for 200 and 2000 grasps, MoE on and off, compile 
 Rows "diffusion" and "moe" take a raw descriptor (no object filter: what the official release
 does); row "moe+object" takes a procedural parallel gripper with the object filter on (its grid
 is built before the timed calls: once per gripper in a process); row "moe_antipodal+object" is the
-same with the antipodal expert (`gxjax.sample`'s default since the twenty-sixth session).
+same with the antipodal expert (`gxjax.sample`'s default since the twenty-sixth session), and
+"moe_antipodal+object_3f" the same for a procedural three-finger hand, which gets four times the
+antipodal candidates (`ANTIPODAL_SHARES`).
 
   python -m experiments.bench_sample --workdir runs/small --out out/bench_sample
   python -m experiments.bench_sample --preset full --out out/bench_sample   # untrained weights
@@ -173,14 +175,17 @@ def main(argv: list[str] | None = None) -> int:
                       num_points=cfg.data.num_points, source=f"random {args.preset}")
     cloud = box_cloud()
     hand = procgrip.generate("parallel_2f", 0)
+    three_finger = procgrip.generate("revolute_3f", 0)
     t0 = time.perf_counter()
     sample_mod._occupancy(hand, sample_mod.OBJECT_MARGIN)
     grid_seconds = time.perf_counter() - t0
+    sample_mod._occupancy(three_finger, sample_mod.OBJECT_MARGIN)
     rows = []
     args.out.mkdir(parents=True, exist_ok=True)
     for n in args.grasps:
         for name, planner, gripper in (("diffusion", "diffusion", DESCRIPTOR), ("moe", "moe", DESCRIPTOR),
-                                       ("moe+object", "moe", hand), ("moe_antipodal+object", "moe_antipodal", hand)):
+                                       ("moe+object", "moe", hand), ("moe_antipodal+object", "moe_antipodal", hand),
+                                       ("moe_antipodal+object_3f", "moe_antipodal", three_finger)):
             t0 = time.perf_counter()
             jax.block_until_ready(gxjax.sample(model, cloud, gripper, 0, num_grasps=n, topk=n, planner=planner).poses)
             first = time.perf_counter() - t0
