@@ -95,19 +95,9 @@ PLANNERS = ("moe", "moe_antipodal", "diffusion", "obb", "antipodal")
 # 0.397 -> 0.394, revolute 0.309 -> 0.303), so they keep 0.5 (BUILD_NOTES.md, twenty-seventh session)
 ANTIPODAL_SHARES = (0.5, 0.5, 2.0)
 # the default: on the validation set the antipodal expert raised the shipped model's mAUC from 0.192
-# to 0.267 (+0.075 [+0.057, +0.093]; BUILD_NOTES.md, twenty-sixth session)
+# to 0.267 (+0.075 [+0.057, +0.093]; BUILD_NOTES.md, twenty-sixth session), 0.279 with the shares
 DEFAULT_PLANNER = "moe_antipodal"
 FAMILIES = ("parallel_2f", "revolute_2f", "revolute_3f")
-
-
-def antipodal_count(planner: str, num_grasps: int, family: int) -> int:
-    """The antipodal expert's candidates in a `planner` call of `num_grasps` for the `FAMILIES`
-    index `family` (0 for a planner without the expert)."""
-    if planner == "antipodal":
-        return num_grasps
-    if planner != "moe_antipodal":
-        return 0
-    return max(1, int(ANTIPODAL_SHARES[family] * num_grasps))
 SCENE_POINTS = 8192  # the official cap on the scene cloud
 GRIPPER_POINTS = 2000  # points on the gripper for the scene filter (official)
 TARGET_RADIUS = 0.005  # m: scene points this close to the target cloud belong to the target
@@ -373,6 +363,16 @@ def _device_points(points, count, key, num_points: int):
     return points[jnp.where(kept >= num_points, order[:num_points], drawn)]
 
 
+def antipodal_count(planner: str, num_grasps: int, family: int) -> int:
+    """The antipodal expert's candidates in a `planner` call of `num_grasps` for the `FAMILIES`
+    index `family` (0 for a planner without the expert)."""
+    if planner == "antipodal":
+        return num_grasps
+    if planner != "moe_antipodal":
+        return 0
+    return max(1, int(ANTIPODAL_SHARES[family] * num_grasps))
+
+
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to",
                                              "num_antipodal"))
 def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk,
@@ -410,8 +410,8 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
                                                    num_antipodal)
         # row i depends on (key, i) alone, so a batch padded to its largest family's count keeps each
         # pair's own rows as a single call draws them, and drops the rest
-        counts = jnp.asarray([antipodal_count(planner, num_grasps, f) for f in range(len(FAMILIES))])
-        ok = ok & (jnp.arange(num_antipodal) < counts[family])
+        family_counts = jnp.asarray([antipodal_count(planner, num_grasps, f) for f in range(len(FAMILIES))])
+        ok = ok & (jnp.arange(num_antipodal) < family_counts[family])
         candidates.append(pairs)
         valid.append(ok)
         source.append(jnp.full(num_antipodal, 2, jnp.int32))

@@ -4,8 +4,9 @@
   python tools/diagnostics/antipodal_parts.py [--points 2048] [--num 1000]
 
 The cloud is `experiments.bench_sample`'s box surface resampled to --points; --num candidates
-(`gxjax.sample`'s moe_antipodal makes num_grasps / 2 of them). Prints one JSON line. Twenty-seventh
-session: on an H100 the default planner took 11.3 ms at 2,000 grasps against 8.6 for moe."""
+(`gxjax.sample`'s moe_antipodal makes `ANTIPODAL_SHARES[family]` x num_grasps of them). Prints one
+JSON line. Twenty-seventh session: the whole expert 1.4 ms on an H100 (2,048 points, 1,000
+candidates), ~20 ms on the 2-core CPU (1,024, 500); "pick_categorical" is the draw it replaced."""
 
 import argparse
 import json
@@ -56,7 +57,8 @@ row = {
     "cloud_normals": median_ms(lambda k, x, d: antipodal.cloud_normals(x + k, d2=d), points, d2),
     "pick_categorical": median_ms(lambda k, d: jax.random.categorical(
         jax.random.key(0), jnp.where(d[0] + k > 0.0, 0.0, -jnp.inf), shape=(a.num,)), d2),
-    "pick": median_ms(lambda k, d: antipodal.uniform_choice(jax.random.key(0), d[0] + k > 0.0, a.num), d2),
+    "pick": median_ms(lambda k, d: antipodal.uniform_choice(jax.random.uniform(jax.random.key(0), (a.num,)),
+                                                            d[0] + k > 0.0), d2),
     "exits": median_ms(lambda k, x, n, d: antipodal.exits(x + k, n, antipodal.LINE_RADIUS * spacing, d),
                        points, normals, d2),
     "candidates": median_ms(lambda k, x: antipodal.antipodal_candidates(x + k, descriptor, jnp.int32(0),
