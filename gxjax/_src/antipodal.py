@@ -25,7 +25,7 @@ surface nor a side face the ray grazes).
   three-finger (family "revolute_3f") the thumb (+X) sits outside p1: X is n1 tilted by up to
               `THUMB_JITTER`, a uniform roll about X; the span's midpoint goes to the open box's
               centre shifted along X by up to `THUMB_SHIFT` of the spare opening, at a uniform depth
-              within the open box; kept when the span is below the opening.
+              within `THUMB_DEPTH` of the open box's z extent; kept when the span is below the opening.
 Every array has a static shape (P x P for the pairs), so the expert jits and vmaps; a cloud with no
 valid pair (a single-view cloud of a wide object) gives candidates that are all invalid.
 """
@@ -49,6 +49,7 @@ DEPTH_FRACTIONS = (-0.375, -0.125, 0.125, 0.375)  # two-finger depths, fractions
 PALM_CLEARANCE = 0.002  # m: the cloud stays this far in front of the open box's floor (two-finger)
 THUMB_SHIFT = 0.5  # three-finger: the span's midpoint moves up to this share of the spare opening along X
 THUMB_JITTER = float(np.deg2rad(5.0))  # rad: tilt of the three-finger closing axis off the normal
+THUMB_DEPTH = (-0.5, 0.5)  # three-finger: the span's midpoint depth, fractions of the open box's z extent
 THREE_FINGER = 2  # `sample.FAMILIES.index("revolute_3f")`: the thumb construction
 # bumped whenever a key's candidates change, so evaluation caches (`experiments.evaluate`'s
 # model identity) do not reuse older ones; 2: per-candidate draws (twenty-seventh session)
@@ -247,7 +248,7 @@ def antipodal_candidates(points: jax.Array, descriptor: jax.Array, family: jax.A
     rot3 = _frames(jnp.cos(tilt)[:, None] * normal + jnp.sin(tilt)[:, None] * side, roll)
     room = jnp.maximum(0.0, 0.5 * (ext[0] - span[pick]))
     shift = THUMB_SHIFT * (2.0 * u_shift - 1.0) * room
-    depth3 = ctr[2] + (u_thumb_depth - 0.5) * ext[2]
+    depth3 = ctr[2] + (THUMB_DEPTH[0] + (THUMB_DEPTH[1] - THUMB_DEPTH[0]) * u_thumb_depth) * ext[2]
     local3 = jnp.stack([ctr[0] + shift, jnp.full(num, ctr[1]), depth3], axis=1)
     three = _poses(rot3, mid, local3)
 
