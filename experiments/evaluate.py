@@ -326,7 +326,7 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
     (and for an exported model the hash of its parameters), and each sampling option only when used,
     so that caches from before an option existed stay valid."""
     from gxjax._src import antipodal
-    from gxjax._src.sample import ANTIPODAL_SHARES, export_digest
+    from gxjax._src.sample import ANTIPODAL_PLANNERS, ANTIPODAL_SHARES, export_digest
 
     identity = {"model": model.source, "step": model.step, "planner": planner}
     digest = export_digest(model.source)
@@ -339,7 +339,7 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
         # with another config (seventeenth session: a run redone with the right noise schedule reused
         # the first one's predictions): its parameters and network config name it
         identity["content"] = _content_hash(model)
-    if planner in ("moe_antipodal", "antipodal"):
+    if planner in ANTIPODAL_PLANNERS:
         # the expert's candidates for a key changed with its draw (version) and its shares per family
         identity["antipodal"] = {"version": antipodal.CANDIDATES_VERSION, "shares": list(ANTIPODAL_SHARES)}
     if object_margin is not None:

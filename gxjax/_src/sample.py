@@ -89,6 +89,7 @@ EXPERTS = ("diffusion", "obb", "antipodal")
 # "moe": the official mixture (diffusion + bounding box); "moe_antipodal" (ours) adds the antipodal
 # expert's candidates from the cloud (`antipodal`), `ANTIPODAL_SHARES` x num_grasps of them
 PLANNERS = ("moe", "moe_antipodal", "diffusion", "obb", "antipodal")
+ANTIPODAL_PLANNERS = ("moe_antipodal", "antipodal")  # the planners that call the antipodal expert
 # per `FAMILIES` entry, the antipodal expert's candidates under "moe_antipodal" as a share of
 # num_grasps. Three-finger 2.0: on the six 3-finger validation hands 0.168 mAUC at 0.5, 0.172 at 1.0,
 # 0.189 at 2.0, 0.186 at 4.0, 0.180 at 8.0; the two-finger hands lost a little at 2.0 (parallel
@@ -366,10 +367,10 @@ def _device_points(points, count, key, num_points: int):
 def antipodal_count(planner: str, num_grasps: int, family: int) -> int:
     """The antipodal expert's candidates in a `planner` call of `num_grasps` for the `FAMILIES`
     index `family` (0 for a planner without the expert)."""
+    if planner not in ANTIPODAL_PLANNERS:
+        return 0
     if planner == "antipodal":
         return num_grasps
-    if planner != "moe_antipodal":
-        return 0
     return max(1, int(ANTIPODAL_SHARES[family] * num_grasps))
 
 
@@ -402,7 +403,7 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
         candidates.append(box)
         valid.append(ok)
         source.append(jnp.ones(box.shape[0], jnp.int32))
-    if (num_antipodal > 0) != (planner in ("moe_antipodal", "antipodal")):
+    if (num_antipodal > 0) != (planner in ANTIPODAL_PLANNERS):
         raise ValueError(f"planner {planner!r} with num_antipodal={num_antipodal}")
     if num_antipodal:
         # its own key (fold_in 2; 1 is the device resampling's), so the diffusion draws stay as without it
