@@ -172,6 +172,19 @@ def plot(path: Path, record: dict) -> None:
     plt.close(fig)
 
 
+def base_config(preset: str, seed: int, steps=None, translation_schedule=None, checkpoint_every=None):
+    """The `TrainConfig` every variant starts from: the preset with the overrides that are not None."""
+    from gxjax._src.train import TrainConfig
+
+    base = TrainConfig.preset(preset)
+    overrides = {k: v for k, v in (("steps", steps), ("checkpoint_every", checkpoint_every)) if v is not None}
+    if translation_schedule is not None:
+        overrides["model"] = dataclasses.replace(
+            base.model, diffusion=dataclasses.replace(base.model.diffusion, translation_schedule=translation_schedule)
+        )
+    return dataclasses.replace(base, seed=seed, **overrides)
+
+
 def run(
     kind: str,
     data,
@@ -192,22 +205,26 @@ def run(
     progress: bool = False,
     variant_plots: bool = True,
     view: str = "full",
+    translation_schedule: str | None = None,
+    checkpoint_every: int | None = None,
+    data_workers: int = 0,
 ) -> dict:
     """Train and evaluate every variant of one ablation (module docstring); returns the record.
     `variants`: encodings (kind "encoding", default all of GRIPPER_ENCODINGS) or subset specs
     (kind "grippers", required). `variant_plots=False` skips the harness's per-variant precision-coverage
-    and gallery figures (the ablation's own bar chart is always drawn)."""
+    and gallery figures (the ablation's own bar chart is always drawn). `translation_schedule` and
+    `checkpoint_every` override the preset's for every variant alike; `data_workers` build the
+    batches ahead of the device (the same batches, so the same models: use several on a GPU host)."""
     from experiments import evaluate
     from gxjax._src.data import DataConfig, GraspDataset
     from gxjax._src.encoders import GRIPPER_ENCODINGS
-    from gxjax._src.train import TrainConfig, train
+    from gxjax._src.train import train
 
     if kind not in KINDS:
         raise ValueError(f"unknown ablation {kind!r}; use one of {KINDS}")
     data = [data] if isinstance(data, (str, Path)) else list(data)
     out = Path(out)
-    base = TrainConfig.preset(preset)
-    base = dataclasses.replace(base, seed=seed, **({"steps": steps} if steps is not None else {}))
+    base = base_config(preset, seed, steps, translation_schedule, checkpoint_every)
     specs = {}
     if kind == "encoding":
         for name in variants or GRIPPER_ENCODINGS:
@@ -229,7 +246,7 @@ def run(
     results, pairs = {}, {}
     for label, cfg in specs.items():
         tag = variant_tag(kind, label)
-        summary = train(cfg, data, out / "runs" / tag, progress=progress)
+        summary = train(cfg, data, out / "runs" / tag, progress=progress, data_workers=data_workers)
         _, predict, identity = evaluate.make_method("model", model_dir=out / "runs" / tag, planner=planner)
         rec = evaluate.evaluate(
             out / "eval",
@@ -270,6 +287,7 @@ def run(
             "data": [str(Path(d).resolve()) for d in data],
             "preset": preset,
             "steps": base.steps,
+            "translation_schedule": base.model.diffusion.translation_schedule,
             "seed": seed,
             "test_grippers": test_grippers,
             "objects": objects,
@@ -295,6 +313,7 @@ def run(
 
 def parse_args(argv=None) -> argparse.Namespace:
     from experiments import evaluate
+    from gxjax._src.diffusion import TRANSLATION_SCHEDULES
 
     p = argparse.ArgumentParser(prog="python -m experiments.ablate", description=__doc__.split("\n")[0])
     p.add_argument("kind", choices=KINDS)
@@ -307,6 +326,16 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument("--preset", choices=("ci", "small", "full"), default="ci")
     p.add_argument("--steps", type=int, default=None, help="training steps (default: the preset's)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--translation-schedule",
+        choices=TRANSLATION_SCHEDULES,
+        default=None,
+        help="the generator's translation noise schedule of every variant (default: the preset's)",
+    )
+    p.add_argument("--checkpoint-every", type=int, default=None, help="default: the preset's")
+    p.add_argument(
+        "--data-workers", type=int, default=0, help="processes building batches ahead of the device (GPU hosts)"
+    )
     evaluate.add_test_set_arguments(p, grippers_flag="--test-grippers")
     p.add_argument(
         "--planner",
@@ -350,6 +379,9 @@ def main(argv=None) -> dict:
         progress=not a.no_progress,
         variant_plots=not a.no_variant_plots,
         view=a.view,
+        translation_schedule=a.translation_schedule,
+        checkpoint_every=a.checkpoint_every,
+        data_workers=a.data_workers,
     )
     print(Path(a.out, f"ablate_{a.kind}{'' if a.view == 'full' else '_' + a.view}.md").read_text())
     return record

@@ -120,3 +120,16 @@ def test_resolve_subset():
     }
     assert ablate.winners(tied) == {"all": None} and ablate.best_variants(tied) == {"all": ["a", "b"]}
     assert ablate.variant_tag("grippers", "real:franka_panda,wsg_50") == "grippers-real_franka_panda_wsg_50"
+
+
+def test_base_config_overrides_every_variants_recipe():
+    small = ablate.base_config("small", seed=3)
+    assert small.seed == 3 and small.model == ablate.base_config("small", 0).model
+    changed = ablate.base_config("small", 3, steps=7, translation_schedule="cosine", checkpoint_every=5)
+    assert (changed.steps, changed.checkpoint_every) == (7, 5)
+    assert changed.model.diffusion.translation_schedule == "cosine"
+    # nothing else of the preset moves: the variants differ only in what the ablation varies
+    assert changed.model.gripper_encoding == small.model.gripper_encoding and changed.data == small.data
+    args = ablate.parse_args(["encoding", "--data", "d", "--out", "o", "--translation-schedule", "cosine",
+                              "--data-workers", "8", "--checkpoint-every", "500"])
+    assert (args.translation_schedule, args.data_workers, args.checkpoint_every) == ("cosine", 8, 500)
