@@ -1,10 +1,21 @@
 #!/usr/bin/env bash
-# The gripper-encoding ablation (paper Table 2) at GPU scale, over a few device-tool calls on one
-# warm machine (each call ~9.5 minutes; /tmp survives between calls while the machine is held):
+# The paper's ablations at GPU scale (KIND=encoding, Table 2; KIND=grippers, Fig. 6's training
+# grippers), over a few device-tool calls on one warm machine (each call ~9.5 minutes; /tmp
+# survives between calls while the machine is held):
 #   bash tools/pack_device_site.sh   # once, on the build machine
 #   run(command="bash tools/gpu_ablate.sh", carry=[".devsite"], timeout_s=600)   # again until done
+# KIND=grippers also labels the 25 more procedural grippers of the 50-gripper mix
+# (`--grow-from 25`), and for the subset "real" needs the real grippers' labels, made on the build
+# machine (their assets come from pybullet_data and robosuite, which the device lacks) and packed:
+#   python -m experiments.label --grippers 0 --real franka_panda wsg_50 xarm_gripper robotiq_2f85 \
+#     robosuite_panda robosuite_rethink --objects 64 --grasps 32 --backend c --out /tmp/labels_real
+#   tar -C /tmp -cf - labels_real | xz -9e > .devdata/labels_real.tar.xz  # the grippers share the
+#   objects' clouds, which xz's window folds together: ~23 MB of shards in a few MB
+#   run(command="KIND=grippers bash tools/gpu_ablate.sh", carry=[".devsite", ".devdata/labels_real.tar.xz"])
+# The grown set can be made there too and carried as .devdata/labels_grow.tar.xz (the same way,
+# `--grippers 50 --grow-from 25 --seed 1 --objects 64 --grasps 32`), which saves ~140 s of device.
 # Call 1 labels the training data on the host's cores (C backend; 25 procedural grippers, the
-# paper's mix), then every call runs the same `experiments.ablate encoding` command, which resumes:
+# paper's mix), then every call runs the same `experiments.ablate` command, which resumes:
 # a variant's training continues from its last checkpoint and the evaluation keeps its ground truth
 # and finished predictions. Training waits until the labels are complete, so every variant sees the
 # same data. $OUT gets one archive of the small outputs (the tool returns only a few files).
@@ -15,21 +26,41 @@ set -o pipefail
 source tools/device_start.sh gpu_ablate || exit 1
 deadline=$(( $(date +%s) + ${CALL_S:-555} ))
 left() { echo $(( deadline - $(date +%s) - ${1:-0} )); }
+complete() { python3 -c "import json,sys; sys.exit(not json.load(open('$1/manifest.json'))['complete'])" 2> /dev/null; }
+KIND=${KIND:-encoding}
 ROOT=${ROOT:-/tmp/ablation}
-labels=$ROOT/labels
-out=$ROOT/encoding
+# one --out for both kinds: the variants share the ground truth of the test pairs
+out=$ROOT/ablate
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv 2>/dev/null; nproc'
+label_args=(--objects "${OBJECTS:-64}" --grasps "${GRASPS:-32}" --backend c --threads "${THREADS:-12}"
+  --sample-workers "${SAMPLERS:-4}" --no-progress)
 # finished shards are skipped, so a cut-off labelling run goes on where it stopped
-if ! python3 -c "import json,sys; sys.exit(not json.load(open('$labels/manifest.json'))['complete'])" 2> /dev/null; then
-  step "$(left 30)" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" --objects "${OBJECTS:-64}" \
-    --grasps "${GRASPS:-32}" --backend c --threads "${THREADS:-12}" --sample-workers "${SAMPLERS:-4}" \
-    --no-progress --out "$labels"
+complete "$ROOT/labels" || step "$(left 30)" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" \
+  "${label_args[@]}" --out "$ROOT/labels"
+cp "$ROOT/labels/summary.json" "$OUT/label_summary.json" 2> /dev/null
+data=("$ROOT/labels")
+# a label folder made on the build machine and carried as .devdata/NAME.tar.xz (its top folder NAME)
+unpack() {
+  [ -f ".devdata/$1.tar.xz" ] && { [ -d "$ROOT/$1" ] || python3 -c \
+    "import tarfile; tarfile.open('.devdata/$1.tar.xz').extractall('$ROOT', filter='tar')"; }
+}
+if [ "$KIND" = grippers ]; then
+  # the grown set may come labelled from the build machine (the same command), saving device time
+  unpack labels_grow || complete "$ROOT/labels_grow" || step "$(left 30)" label_grow python3 -m experiments.label \
+    --grippers "${GROW_TO:-50}" --grow-from "${GRIPPERS:-25}" --seed 1 "${label_args[@]}" --out "$ROOT/labels_grow"
+  cp "$ROOT/labels_grow/summary.json" "$OUT/label_grow_summary.json" 2> /dev/null
+  data+=("$ROOT/labels_grow")
+  unpack labels_real && data+=("$ROOT/labels_real")
 fi
-cp "$labels/summary.json" "$OUT/label_summary.json" 2> /dev/null
-if python3 -c "import json,sys; sys.exit(not json.load(open('$labels/manifest.json'))['complete'])" 2> /dev/null; then
+ready=1
+for d in "${data[@]}"; do complete "$d" || ready=0; done
+if [ $ready = 1 ]; then
   # 15 held-out procedural hands no run trains, validates or tests on (5 per family) x 6 objects
   test_hands=${TEST:-parallel_2f_0025,parallel_2f_0026,parallel_2f_0027,parallel_2f_0028,parallel_2f_0029,revolute_2f_0025,revolute_2f_0026,revolute_2f_0027,revolute_2f_0028,revolute_2f_0029,revolute_3f_0025,revolute_3f_0026,revolute_3f_0027,revolute_3f_0028,revolute_3f_0029}
-  step "$(left 25)" ablate python3 -m experiments.ablate encoding --data "$labels" --out "$out" \
+  variants=()
+  # shellcheck disable=SC2206  # SUBSETS is a list of words
+  [ "$KIND" = grippers ] && variants=(--subsets ${SUBSETS:-real proc:25 proc:50})
+  step "$(left 25)" ablate python3 -m experiments.ablate "$KIND" --data "${data[@]}" --out "$out" "${variants[@]}" \
     --preset "${PRESET:-small}" --steps "${STEPS:-8000}" --translation-schedule cosine \
     --checkpoint-every "${CHECKPOINT_EVERY:-2000}" --data-workers "${DATA_WORKERS:-8}" \
     --test-grippers "$test_hands" --objects "${EVAL_OBJECTS:-6}" --gt-grasps "${GT:-200}" \
@@ -39,6 +70,6 @@ else
 fi
 # the records, the per-variant evaluations and training metrics, in one archive
 archive=$(cd "$OUT" && pwd)/ablation.tar.gz
-(cd "$ROOT" && { ls encoding/ablate_encoding.* encoding/eval/*.json encoding/eval/*.md \
-  encoding/runs/*/metrics.jsonl encoding/runs/*/config.json 2> /dev/null; } | tar czf "$archive" -T -)
+(cd "$ROOT" && { ls ablate/ablate_*.* ablate/eval/*.json ablate/eval/*.md ablate/runs/*/metrics.jsonl \
+  ablate/runs/*/config.json 2> /dev/null; } | tar czf "$archive" -T -)
 ls -la "$OUT"
