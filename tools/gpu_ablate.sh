@@ -12,8 +12,8 @@
 #   tar -C /tmp -cf - labels_real | xz -9e > .devdata/labels_real.tar.xz  # the grippers share the
 #   objects' clouds, which xz's window folds together: ~23 MB of shards in a few MB
 #   run(command="KIND=grippers bash tools/gpu_ablate.sh", carry=[".devsite", ".devdata/labels_real.tar.xz"])
-# The grown set can be made there too and carried as .devdata/labels_grow.tar.xz (the same way,
-# `--grippers 50 --grow-from 25 --seed 1 --objects 64 --grasps 32`), which saves ~140 s of device.
+# The grown set can be made there too, whole or in part, and carried as .devdata/labels_grow.tar.xz
+# (`--grippers 50 --grow-from 25 --seed 1 --objects 64 --grasps 32`): the device labels what is left.
 # Call 1 labels the training data on the host's cores (C backend; 25 procedural grippers, the
 # paper's mix), then every call runs the same `experiments.ablate` command, which resumes:
 # a variant's training continues from its last checkpoint and the evaluation keeps its ground truth
@@ -45,8 +45,10 @@ unpack() {
     "import tarfile; tarfile.open('.devdata/$1.tar.xz').extractall('$ROOT', filter='tar')"; }
 }
 if [ "$KIND" = grippers ]; then
-  # the grown set may come labelled from the build machine (the same command), saving device time
-  unpack labels_grow || complete "$ROOT/labels_grow" || step "$(left 30)" label_grow python3 -m experiments.label \
+  # the grown set may come labelled (in part) from the build machine by the same command: the
+  # labeller skips the shards it finds and labels the rest
+  unpack labels_grow
+  complete "$ROOT/labels_grow" || step "$(left 30)" label_grow python3 -m experiments.label \
     --grippers "${GROW_TO:-50}" --grow-from "${GRIPPERS:-25}" --seed 1 "${label_args[@]}" --out "$ROOT/labels_grow"
   cp "$ROOT/labels_grow/summary.json" "$OUT/label_grow_summary.json" 2> /dev/null
   data+=("$ROOT/labels_grow")
