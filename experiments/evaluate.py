@@ -326,7 +326,7 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
     (and for an exported model the hash of its parameters), and each sampling option only when used,
     so that caches from before an option existed stay valid."""
     from gxjax._src import antipodal
-    from gxjax._src.sample import ANTIPODAL_PLANNERS, ANTIPODAL_SHARES, export_digest
+    from gxjax._src.sample import ANTIPODAL_PLANNERS, ANTIPODAL_SHARES, SELECTION, export_digest
 
     identity = {"model": model.source, "step": model.step, "planner": planner}
     digest = export_digest(model.source)
@@ -348,6 +348,10 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
         identity["samples"] = int(samples)
     if min_separation > 0:
         identity["min_separation"] = float(min_separation)
+        if SELECTION != "spread":
+            # the top-k rule (`gxjax.sample`'s selection); the spread's caches, from before the rule
+            # had a name, stay valid
+            identity["selection"] = SELECTION
     if model.config.recentre_gripper:
         # the box frame changes the grasps of one (source, step): an export of a base-frame run with
         # it switched on (`ship --recentre-gripper`) must not reuse that run's caches; only named when
@@ -384,7 +388,9 @@ def sampling_note(identity: dict) -> str:
     parts.append("no object filter" if margin is None else f"object filter {1000 * margin:g} mm")
     separation = identity.get("min_separation")
     if separation is not None:
-        parts.append(f"kept grasps {1000 * separation:g} mm apart")
+        rule = identity.get("selection", "spread")
+        parts.append(f"kept grasps {1000 * separation:g} mm apart" if rule == "spread"
+                     else f"kept grasps chosen for {rule} within {1000 * separation:g} mm")
     return "; " + ", ".join(parts)
 
 

@@ -290,6 +290,61 @@ def test_spread_top_k_is_greedy_suppression_with_refill(seed):
     np.testing.assert_array_equal(np.asarray(plain), np.asarray(jax.lax.top_k(jnp.asarray(scores), k)[1]))
 
 
+def greedy_coverage(positions, probabilities, k, radius, sharpness=experts.COVERAGE_SHARPNESS):
+    """Reference: k picks, each maximising p ** sharpness x the uncovered p-mass within radius (ties,
+    e.g. 0 once all is covered, to the higher p)."""
+    rank = np.argsort(-np.asarray(probabilities, np.float64), kind="stable")
+    p = np.asarray(probabilities, np.float64)[rank]
+    pos = np.asarray(positions)[rank]
+    near = np.linalg.norm(pos[:, None] - pos[None], axis=-1) < radius
+    uncovered, chosen = np.ones(len(p), bool), []
+    for _ in range(k):
+        value = p ** sharpness * (near.astype(float) @ (p * uncovered))
+        value[chosen] = -1.0
+        j = int(np.argmax(value))
+        chosen.append(j)
+        uncovered &= ~near[j]
+    return [int(rank[j]) for j in sorted(chosen)]
+
+
+def test_coverage_top_k_prefers_a_second_region_to_an_isolated_best():
+    """Five near-identical candidates at p 0.9, one isolated at 0.95, five more at 0.85 elsewhere:
+    the spread keeps the isolated best and the first crowd; coverage keeps both crowds' best, as
+    two likely regions cover more of the object than one grasp, and returns them best first."""
+    rng = np.random.default_rng(0)
+    crowd_a = np.array([0.0, 0.0, 0.0]) + rng.normal(0, 0.0005, (5, 3))
+    crowd_b = np.array([0.1, 0.0, 0.0]) + rng.normal(0, 0.0005, (5, 3))
+    positions = np.concatenate([crowd_a, [[0.0, 0.1, 0.0]], crowd_b]).astype(np.float32)
+    p = np.array([0.9, 0.89, 0.88, 0.87, 0.86, 0.95, 0.85, 0.84, 0.83, 0.82, 0.81])
+    logits = jnp.asarray(np.log(p / (1 - p)), jnp.float32)
+    spread = np.asarray(experts.spread_top_k(jnp.asarray(positions), logits, 2, 0.02))
+    cover = np.asarray(experts.coverage_top_k(jnp.asarray(positions), logits, 2, 0.02))
+    assert list(spread) == [5, 0] and list(cover) == [0, 6]
+    assert list(cover) == greedy_coverage(positions, p, 2, 0.02)
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_coverage_top_k_matches_the_greedy_reference(seed):
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(20, 200))
+    k = int(rng.integers(1, n))
+    positions = rng.uniform(-0.05, 0.05, (n, 3)).astype(np.float32)
+    positions[: n // 3] = positions[0] + rng.normal(0, 0.004, (n // 3, 3))  # a crowded mode
+    logits = rng.normal(0, 2, n).astype(np.float32)
+    finite = rng.random(n) >= 0.2
+    logits[~finite] = -np.inf  # dropped by a filter
+    got = np.asarray(experts.coverage_top_k(jnp.asarray(positions), jnp.asarray(logits), k, 0.02))
+    assert len(set(got.tolist())) == k  # no candidate twice
+    chosen = got[np.isfinite(logits[got])]
+    assert len(chosen) == min(k, finite.sum())  # a dropped one only when fewer than k are finite
+    idx = np.flatnonzero(finite)
+    want = idx[greedy_coverage(positions[idx], 1 / (1 + np.exp(-logits[idx].astype(np.float64))), len(chosen), 0.02)]
+    assert set(chosen.tolist()) == set(want.tolist())
+    assert np.all(np.diff(logits[chosen]) <= 0)  # best-scored first
+    plain = experts.coverage_top_k(jnp.asarray(positions), jnp.asarray(logits), k, 0.0)
+    assert set(np.asarray(plain).tolist()) == set(np.asarray(jax.lax.top_k(jnp.asarray(logits), k)[1]).tolist())
+
+
 def test_spread_top_k_public_pads_and_refuses_bad_input():
     import gxjax
 

@@ -132,8 +132,11 @@ def test_spread_keeps_the_greedy_spread_of_all_candidates(model):
     every = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400, min_separation=0.0)
     plain = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, min_separation=0.0)
     np.testing.assert_allclose(np.asarray(plain.poses), np.asarray(every.poses)[:8], atol=1e-6)
+    spread = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, min_separation=0.02,
+                          selection="spread")
     before = sample_mod._core._cache_size()
-    spread = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, min_separation=0.03)
+    spread = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8, min_separation=0.03,
+                          selection="spread")
     assert sample_mod._core._cache_size() == before
     want = gxjax.spread_top_k(every.poses, every.scores, 8, 0.03)
     np.testing.assert_allclose(np.asarray(spread.poses), np.asarray(every.poses)[want], atol=1e-6)
@@ -141,6 +144,21 @@ def test_spread_keeps_the_greedy_spread_of_all_candidates(model):
     assert not np.allclose(np.asarray(spread.poses), np.asarray(plain.poses))  # the box expert's yaws crowd
     with pytest.raises(ValueError, match="min_separation"):
         gxjax.sample(model, cloud, DESCRIPTOR, key, min_separation=-0.01)
+    with pytest.raises(ValueError, match="unknown selection"):
+        gxjax.sample(model, cloud, DESCRIPTOR, key, selection="nms")
+
+
+def test_coverage_is_the_default_top_k_over_all_candidates(model):
+    """The default top-k is `experts.coverage_top_k` over every candidate the experts proposed
+    (their success probabilities and base origins), best-scored first."""
+    from test_gxjax_experts import greedy_coverage
+
+    cloud, key = _box_cloud(), jax.random.key(2)
+    every = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400, min_separation=0.0)
+    cover = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=8)
+    want = greedy_coverage(np.asarray(every.poses)[:, :3, 3], np.asarray(every.scores), 8, sample_mod.MIN_SEPARATION)
+    np.testing.assert_allclose(np.asarray(cover.poses), np.asarray(every.poses)[want], atol=1e-5)
+    assert np.all(np.diff(np.asarray(cover.scores)) <= 0)
 
 
 def test_bad_input_is_refused(model):

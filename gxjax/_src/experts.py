@@ -39,6 +39,8 @@ COARSE_ANGLES = 90  # grid over [0, pi/2) for the footprint rectangle's orientat
 FINE_ANGLES = 41  # refinement grid within +-1 coarse step of the coarse optimum
 PERCENTILES = (2.0, 98.0)  # extents are percentile ranges (REFERENCE.md: 2nd-98th)
 DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
+COVERAGE_POOL = 1024  # candidates `coverage_top_k` considers (the validation pools: 1,000 give what all give)
+COVERAGE_SHARPNESS = 4.0  # `coverage_top_k`'s exponent on the success probability (chosen on the validation pools)
 SPREAD_POOL = 4096  # candidates `spread_top_k` always considers (a (4096, 4096) mask at most, for k <= 512)
 
 
@@ -350,6 +352,54 @@ def spread_top_k(positions: jax.Array, logits: jax.Array, k: int, min_separation
         return pool[slots].astype(jnp.int32)
 
     return lax.cond(limit > 0, spread, lambda: pool[:k].astype(jnp.int32))
+
+
+def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.Array,
+                   sharpness: float = COVERAGE_SHARPNESS) -> jax.Array:
+    """Indices of k candidates chosen greedily to cover the likely successes, best-scored first.
+
+    Why: mAUC, and a motion planner, reward k grasps that are both likely to hold and spread over
+    the object's graspable regions. `spread_top_k` spreads by a hard distance in score order, which
+    still spends most slots next to the best mode. Here the candidate pool itself stands in for
+    where successes lie: each candidate i carries its success probability p_i = sigmoid(logit_i).
+    Step t picks the j maximising p_j ** `sharpness` x (the p-mass of not yet covered candidates
+    within `radius` of j, its own included), then marks that neighbourhood covered. `sharpness`
+    trades precision (high: the best-scored first) against coverage (low). Once everything is
+    covered, the best-scored rest fill the slots; a -inf logit (p = 0) is taken only when fewer
+    than k are finite. `radius` <= 0 gives `lax.top_k`'s set. On the validation pools (twenty-eighth
+    session) this raised the offline mAUC of the spread's 0.289 to 0.307, most for 3-finger hands.
+
+    Only the top M = min(N, max(`COVERAGE_POOL`, k)) by logit take part: k sequential steps of an
+    (M, M) mask-vector product.
+
+    Args:
+      positions: (N, 3) the candidates' base-frame origins, metres.
+      logits: (N,) scores; -inf marks a candidate that must not be taken.
+      k: static, 1 <= k <= N.
+      radius: () metres, data (one compile for every value).
+      sharpness: static exponent on p.
+
+    Returns:
+      (k,) int32 indices into the candidates, ordered by logit (best first).
+    """
+    n = logits.shape[0]
+    m = min(n, max(COVERAGE_POOL, k))
+    pool_logits, pool = lax.top_k(logits, m)  # rank order: argmax ties go to the better-scored
+    p = jax.nn.sigmoid(pool_logits)  # -inf -> 0
+    weight = p ** sharpness
+    pts = positions[pool]
+    limit = jnp.asarray(radius, jnp.float32) ** 2
+    near = (jnp.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1) < limit).astype(jnp.float32)
+
+    def pick(t, state):
+        uncovered, available, chosen = state
+        gain = near @ (p * uncovered)
+        j = jnp.argmax(jnp.where(available, weight * gain, -1.0))
+        return uncovered * (1.0 - near[j]), available.at[j].set(False), chosen.at[t].set(j)
+
+    init = (jnp.ones(m, jnp.float32), jnp.ones(m, bool), jnp.zeros(k, jnp.int32))
+    _, _, chosen = lax.fori_loop(0, k, pick, init)
+    return pool[jnp.sort(chosen)].astype(jnp.int32)  # back to rank order
 
 
 def remove_target(scene: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray:

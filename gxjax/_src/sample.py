@@ -45,6 +45,13 @@ validation set the spread raised mAUC from 0.125 to 0.149 over the same candidat
 of top-100 success (BUILD_NOTES.md, twelfth session). The best grasp is always the same.
 `min_separation=0` gives the plain top-k of the official release.
 
+Selection (`selection`, ours): "coverage" (the default since the twenty-eighth session) picks the
+top-k greedily for covered success instead (`experts.coverage_top_k`): each pick maximises its
+success probability to the 4th power times the probability mass of the not yet covered candidates
+within `min_separation` of it. On labelled pools of the validation pairs it scored 0.307 mAUC
+against the spread's 0.289 (3-finger hands 0.177 -> 0.213); "spread" is the rule above. Both
+return the kept grasps best-scored first, and both give the plain top-k at `min_separation=0`.
+
 Scene filter (`scene_points`): the scene cloud minus the points within `TARGET_RADIUS` of the
 target cloud (the target is what the fingers must touch), subsampled or padded (by repetition, which
 changes no distance) to `SCENE_POINTS`, against `GRIPPER_POINTS` points on the gripper's collision
@@ -106,6 +113,8 @@ OBJECT_MARGIN = 0.001  # m: the object filter's tolerated penetration (cloud noi
 OCCUPANCY_SIZE = 128  # voxels per axis of the object filter's gripper grid (~1 mm for a 13 cm hand)
 MIN_SEPARATION = 0.02  # m between kept grasps' base origins (chosen on the validation set, twelfth session)
 DEFAULT_TOPK = 100  # grasps kept (the official default)
+SELECTIONS = ("coverage", "spread")  # how the top-k is chosen (module docstring, "Selection")
+SELECTION = "coverage"
 # diffusion samples per kept grasp (module docstring, "Samples"; chosen on the validation set, twenty-first
 # session); the evaluation commands default to the same ratio
 SAMPLES_PER_KEPT = 10
@@ -375,9 +384,9 @@ def antipodal_count(planner: str, num_grasps: int, family: int) -> int:
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to",
-                                             "num_antipodal"))
+                                             "num_antipodal", "selection"))
 def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk,
-          planner, gravity, resample_to=0, num_antipodal=0):
+          planner, gravity, resample_to=0, num_antipodal=0, selection=SELECTION):
     """points (P, 3), count (), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,),
     voxel (3,), on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
     candidates inside the grid are dropped. The switch is data, not static (a `lax.cond`): one
@@ -423,7 +432,8 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
                         lambda: jnp.ones(poses.shape[0], bool))
     keep = jnp.concatenate(valid) & free
     logits = jnp.where(keep, logits, -jnp.inf)
-    order = experts.spread_top_k(poses[:, :3, 3], logits, min(topk, poses.shape[0]), min_separation)
+    choose = experts.coverage_top_k if selection == "coverage" else experts.spread_top_k
+    order = choose(poses[:, :3, 3], logits, min(topk, poses.shape[0]), min_separation)
     return poses[order], logits[order], jnp.concatenate(source)[order]
 
 
@@ -443,6 +453,7 @@ def sample(
     object_collision: bool | None = None,
     object_margin: float = OBJECT_MARGIN,
     min_separation: float = MIN_SEPARATION,
+    selection: str = SELECTION,
 ) -> Grasps:
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
@@ -457,9 +468,11 @@ def sample(
     m (module docstring); None: on for a Gripper, off for a raw descriptor.
     min_separation: m, the kept grasps' base-frame origins are at least this far apart where the
     candidates allow (module docstring); 0 keeps the plain top-k by score.
+    selection: "coverage" (default) or "spread", how the top-k is chosen (module docstring); with
+    "coverage", `min_separation` is the radius a kept grasp covers.
     Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
     """
-    _check_call(planner, num_grasps, topk, min_separation)
+    _check_call(planner, num_grasps, topk, min_separation, selection)
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     # numpy arguments, not jnp.asarray: the jitted call's own transfer of them took 18 us on this
     # CPU where five jnp conversions first took 187 us (BUILD_NOTES.md, twenty-third session)
@@ -467,7 +480,7 @@ def sample(
         model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
         one.occupancy, np.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
         gravity=tuple(float(g) for g in gravity), resample_to=one.resample_to,
-        num_antipodal=antipodal_count(planner, int(num_grasps), one.family),
+        num_antipodal=antipodal_count(planner, int(num_grasps), one.family), selection=selection,
     )
     collision_free = None
     if scene_points is not None:
@@ -476,9 +489,11 @@ def sample(
     return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
 
 
-def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float) -> None:
+def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float, selection: str) -> None:
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
+    if selection not in SELECTIONS:
+        raise ValueError(f"unknown selection {selection!r}; use one of {SELECTIONS}")
     if num_grasps < 1 or topk < 1:
         raise ValueError("num_grasps and topk must be >= 1")
     _check_separation(min_separation)
@@ -620,12 +635,13 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to",
-                                             "num_antipodal"))
+                                             "num_antipodal", "selection"))
 def _core_batch(params, cfg, points, counts, descriptor, family, keys, occupancy, min_separation, *, num_grasps,
-                topk, planner, gravity, resample_to=0, num_antipodal=0):
+                topk, planner, gravity, resample_to=0, num_antipodal=0, selection=SELECTION):
     def one(p, c, d, f, k, o):
         return _core(params, cfg, p, c, d, f, k, o, min_separation, num_grasps=num_grasps, topk=topk,
-                     planner=planner, gravity=gravity, resample_to=resample_to, num_antipodal=num_antipodal)
+                     planner=planner, gravity=gravity, resample_to=resample_to, num_antipodal=num_antipodal,
+                     selection=selection)
 
     return jax.vmap(one)(points, counts, descriptor, family, keys, occupancy)
 
@@ -646,6 +662,7 @@ def sample_batch(
     object_collision: bool | None = None,
     object_margin: float = OBJECT_MARGIN,
     min_separation: float = MIN_SEPARATION,
+    selection: str = SELECTION,
 ) -> list[Grasps]:
     """`sample` for B (cloud, gripper) pairs in one jitted, vmapped call.
 
@@ -658,10 +675,10 @@ def sample_batch(
     own cloud is removed from it as its target), or a sequence of B clouds, or None;
     gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own);
     object_collision, object_margin: as in `sample`, per pair (None: on for the pairs with a Gripper);
-    min_separation: as in `sample`, one value for every pair.
+    min_separation, selection: as in `sample`, one value for every pair.
     Returns B `Grasps`.
     """
-    _check_call(planner, num_grasps, topk, min_separation)
+    _check_call(planner, num_grasps, topk, min_separation, selection)
     clouds = [points] if isinstance(points, np.ndarray) and np.ndim(points) == 2 else list(points)
     grips = list(grippers) if isinstance(grippers, (list, tuple)) else [grippers]
     b = max(len(clouds), len(grips))
@@ -689,6 +706,7 @@ def sample_batch(
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
         resample_to=prepared[0].resample_to,
         num_antipodal=max(antipodal_count(planner, int(num_grasps), p.family) for p in prepared),
+        selection=selection,
     )
     # the scene filter runs on the device, per pair; then every pair's rows come over at once
     free = [None if scenes[i] is None else
