@@ -13,8 +13,9 @@ Methods (tags):
              moe_antipodal; moe before the twenty-sixth session), conditioned on the test gripper.
              gxjax, dtr and rtg sample through `gxjax.sample` with the object filter of
              `--object-margin` (test gripper's geometry vs the object's cloud) unless
-             `--no-object-filter`, and keep a top-k spread `--min-separation` apart (the test
-             gripper's base origins; 0: the plain top-k); obb and antipodal are the experts alone.
+             `--no-object-filter`, and keep gxjax.sample's top-k (`gxjax.top_k`: its coverage rule,
+             radius `--min-separation`, on the test gripper's base origins; 0: the plain top-k);
+             obb and antipodal are the experts alone.
   dtr        "direct transfer": `--dtr`, the same architecture trained on one gripper only, used as is:
              it is conditioned on its own training gripper's descriptor (what it knows), never on
              the test gripper's, and its grasps are labelled with the test gripper. Planner
@@ -210,9 +211,9 @@ def _dtr_methods(dtr_dir, train_gripper, dtr_planner, object_margin, samples, mi
 
     def dtr_grasps(gripper, obj, cloud, k, key, delta: float):
         # used as is: the test gripper is hidden from the model; only the labeller, the object filter
-        # and the spread see it: the filter must test the hand that will grasp and the spread must
+        # and the top-k see it: the filter must test the hand that will grasp and the top-k must
         # space the bases it will move to, so both run here on the (retargeted) proposals, where
-        # gxjax.sample would use DTR's own hand
+        # gxjax.sample would use DTR's own hand; `top_k` chooses as gxjax.sample does
         n = k if samples is None else samples
         plain = object_margin is None and min_separation == 0
         g = gxjax.sample(dtr_model, cloud, train_gripper, key, num_grasps=n, topk=k if plain else ALL_CANDIDATES,
@@ -224,7 +225,7 @@ def _dtr_methods(dtr_dir, train_gripper, dtr_planner, object_margin, samples, mi
         keep = np.arange(len(poses))
         if object_margin is not None:
             keep = np.flatnonzero(gxjax.object_collision_free(poses, cloud, gripper, object_margin))
-        keep = keep[gxjax.spread_top_k(poses[keep], scores[keep], k, min_separation)] if len(keep) else keep
+        keep = keep[gxjax.top_k(poses[keep], scores[keep], k, min_separation)] if len(keep) else keep
         return poses[keep], scores[keep], None
 
     def dtr_predict(gripper, obj, cloud, k, key):

@@ -18,9 +18,10 @@ Public surface (metres, radians; grasps are 4x4 `T_frame_grasp`, the gripper bas
                        and bounding-box experts ranked by the discriminator, top-k, opening;
                        `load()` is the shipped default model, `save_model` exports one; the
                        object filter drops grasps whose open hand penetrates the cloud
-  object_collision_free, spread_top_k
-                       that filter, and the spread-out top-k (kept grasps at least
-                       `min_separation` apart), alone, for grasps from any source
+  object_collision_free, top_k, spread_top_k
+                       that filter, and `sample`'s top-k (the coverage rule by default; the
+                       spread: kept grasps at least `min_separation` apart), alone, for grasps
+                       from any source
   pose_to_vector, vector_to_pose
                        the 6-d diffusion vector [t * kappa, so(3) log / pi]
 """
@@ -43,15 +44,16 @@ from gxjax._src.sample import (
     sample_batch,
     save_model,
     spread_top_k,
+    top_k,
 )
 from gxjax._src.se3 import pose_to_vector, vector_to_pose
 from gxjax._src.train import TrainConfig, TrainState, load_state, train
 
 __all__ = [
     "DataConfig",
+    "GraspDataset",
     "Grasps",
     "Model",
-    "GraspDataset",
     "ModelConfig",
     "TrainConfig",
     "TrainState",
@@ -68,6 +70,7 @@ __all__ = [
     "save_model",
     "score",
     "spread_top_k",
+    "top_k",
     "train",
     "vector_to_pose",
 ]

@@ -360,3 +360,11 @@ def test_spread_top_k_public_pads_and_refuses_bad_input():
     for bad in ({"k": 0}, {"min_separation": -0.01}, {"min_separation": float("nan")}):
         with pytest.raises(ValueError):
             gxjax.spread_top_k(poses, scores, **{"k": 5, **bad})
+    # the coverage rule, sample's default, for grasps from anywhere: probabilities in, best first
+    cover = gxjax.top_k(poses, scores, 10, 0.03)
+    finite = np.flatnonzero(~np.isnan(scores))
+    assert list(cover) == [int(finite[i]) for i in greedy_coverage(poses[finite, :3, 3], scores[finite], 10, 0.03)]
+    with pytest.raises(ValueError, match="probabilities"):
+        gxjax.top_k(poses, scores * 3.0, 10, 0.03)
+    with pytest.raises(ValueError, match="unknown selection"):
+        gxjax.top_k(poses, scores, 10, 0.03, selection="nms")

@@ -164,6 +164,7 @@ def test_rtg_predictions_are_dtr_predictions_shifted(run, ci_model_dir):
     filter tests the test gripper on each method's own (shifted) proposals, so both keep only grasps
     free of the object."""
     import gxjax
+    from gxjax._src import sample as sample_mod
 
     out, _, result = run
     test_gripper, train_gripper = procgrip.generate("parallel_2f", 28), procgrip.generate("parallel_2f", 0)
@@ -180,13 +181,15 @@ def test_rtg_predictions_are_dtr_predictions_shifted(run, ci_model_dir):
     assert len(d) > 0
     np.testing.assert_allclose(r, zero_shot.rtg_shift(d, delta), atol=1e-12)
     np.testing.assert_array_equal(rs, ds)
-    # the spread runs on the test gripper's bases: RTG spreads its own shifted grasps
+    # the top-k runs on the test gripper's bases, by gxjax.sample's rule: RTG chooses among its own
+    # shifted grasps
     spread = zero_shot.make_methods(ci_model_dir, ci_model_dir, train_gripper, samples=samples, min_separation=0.05)
     assert spread["rtg"][1]["min_separation"] == 0.05 and "min_separation" not in plain["rtg"][1]
+    assert spread["rtg"][1]["selection"] == sample_mod.SELECTION
     for tag in ("dtr", "rtg"):
         p, ps, _ = plain[tag][0](test_gripper, obj, cloud, everything, evaluate._pair_key(0, 0, 0))
         q, qs, _ = spread[tag][0](test_gripper, obj, cloud, 8, evaluate._pair_key(0, 0, 0))
-        want = gxjax.spread_top_k(p, ps, 8, 0.05)
+        want = gxjax.top_k(p, ps, 8, 0.05)
         np.testing.assert_allclose(q, p[want], atol=1e-12)
         np.testing.assert_array_equal(qs, ps[want])
     for oi, obj in enumerate(evaluate.test_objects(2)):

@@ -582,18 +582,37 @@ _object_free = jax.jit(experts.object_collision_free)
 def spread_top_k(poses, scores, k: int, min_separation: float = MIN_SEPARATION) -> np.ndarray:
     """Indices of up to k of the grasps `poses` (K, 4, 4) (m) with `scores` (K,), best first, whose
     base origins lie at least `min_separation` m apart where the grasps allow: `sample`'s top-k
-    (`experts.spread_top_k`), for grasps from anywhere (another planner, a filtered or retargeted
-    baseline). A non-finite score is never taken. Returns (min(k, finite count),) int64."""
+    with selection "spread" (`experts.spread_top_k`), for grasps from anywhere (another planner, a
+    filtered or retargeted baseline). A non-finite score is never taken. Returns (min(k, finite
+    count),) int64."""
+    return top_k(poses, scores, k, min_separation, "spread")
+
+
+def top_k(poses, scores, k: int, min_separation: float = MIN_SEPARATION, selection: str = SELECTION) -> np.ndarray:
+    """Indices of up to k of the grasps `poses` (K, 4, 4) (m), best-scored first, chosen as `sample`
+    chooses its top-k (`selection`, module docstring), for grasps from anywhere (another planner, a
+    filtered or retargeted baseline). `scores` (K,): success probabilities in [0, 1], as `sample`
+    returns them (the spread needs only their order); a non-finite score is never taken. Returns
+    (min(k, finite count),) int64."""
     poses = np.asarray(poses, np.float32).reshape(-1, 4, 4)
-    logits = np.asarray(scores, np.float32).reshape(-1)
-    if len(logits) != len(poses):
-        raise ValueError(f"{len(poses)} poses but {len(logits)} scores")
+    scores = np.asarray(scores, np.float64).reshape(-1)
+    if len(scores) != len(poses):
+        raise ValueError(f"{len(poses)} poses but {len(scores)} scores")
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     _check_separation(min_separation)
-    logits = np.where(np.isfinite(logits), logits, -np.inf)
+    if selection not in SELECTIONS:
+        raise ValueError(f"unknown selection {selection!r}; use one of {SELECTIONS}")
+    finite = np.isfinite(scores)
+    if selection == "coverage":
+        if np.any((scores[finite] < 0) | (scores[finite] > 1)):
+            raise ValueError("the coverage top-k needs scores that are success probabilities in [0, 1]")
+        p = np.clip(scores, 1e-7, 1 - 1e-7)
+        logits = np.where(finite, np.log(p) - np.log1p(-p), -np.inf).astype(np.float32)
+    else:
+        logits = np.where(finite, scores, -np.inf).astype(np.float32)
     n = len(poses)
-    keep = min(int(k), int(np.isfinite(logits).sum()))
+    keep = min(int(k), int(finite.sum()))
     if keep == 0:
         return np.zeros(0, np.int64)
     # padded to a multiple of 256 (with -inf, never taken): each caller's count differs, and every
@@ -601,10 +620,12 @@ def spread_top_k(poses, scores, k: int, min_separation: float = MIN_SEPARATION) 
     pad = (-n) % 256
     positions = np.concatenate([poses[:, :3, 3], np.zeros((pad, 3), np.float32)])
     logits = np.concatenate([logits, np.full(pad, -np.inf, np.float32)])
-    idx = _spread(jnp.asarray(positions), jnp.asarray(logits), min(int(k), n + pad), jnp.float32(min_separation))
+    choose = _coverage if selection == "coverage" else _spread
+    idx = choose(jnp.asarray(positions), jnp.asarray(logits), min(int(k), n + pad), jnp.float32(min_separation))
     return np.asarray(idx, np.int64)[:keep]
 
 
+_coverage = jax.jit(experts.coverage_top_k, static_argnums=2)
 _spread = jax.jit(experts.spread_top_k, static_argnums=2)
 
 
