@@ -366,8 +366,9 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
     within `radius` of j, its own included), then marks that neighbourhood covered. `sharpness`
     trades precision (high: the best-scored first) against coverage (low). Once everything is
     covered, the best-scored rest fill the slots; a -inf logit (p = 0) is taken only when fewer
-    than k are finite. `radius` <= 0 gives `lax.top_k`'s set. On the validation pools (twenty-eighth
-    session) this raised the offline mAUC of the spread's 0.289 to 0.307, most for 3-finger hands.
+    than k are finite. `radius` <= 0 gives `lax.top_k`'s set. On the validation set (twenty-eighth
+    session) this raised the default planner's mAUC from the spread's 0.279 to 0.300, most for
+    3-finger hands.
 
     Only the top M = min(N, max(`COVERAGE_POOL`, k)) by logit take part: k sequential steps of an
     (M, M) mask-vector product.

@@ -48,8 +48,8 @@ of top-100 success (BUILD_NOTES.md, twelfth session). The best grasp is always t
 Selection (`selection`, ours): "coverage" (the default since the twenty-eighth session) picks the
 top-k greedily for covered success instead (`experts.coverage_top_k`): each pick maximises its
 success probability to the 4th power times the probability mass of the not yet covered candidates
-within `min_separation` of it. On labelled pools of the validation pairs it scored 0.307 mAUC
-against the spread's 0.289 (3-finger hands 0.177 -> 0.213); "spread" is the rule above. Both
+within `min_separation` of it. On the validation set it scored 0.300 mAUC against the spread's
+0.279 (3-finger hands 0.198 -> 0.227; BUILD_NOTES.md); "spread" is the rule above. Both
 return the kept grasps best-scored first, and both give the plain top-k at `min_separation=0`.
 
 Scene filter (`scene_points`): the scene cloud minus the points within `TARGET_RADIUS` of the
