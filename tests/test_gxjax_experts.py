@@ -272,15 +272,24 @@ def greedy_spread(positions, scores, k, separation):
     return sorted((kept + skipped)[:k], key=lambda i: -scores[i])
 
 
+def crowded_candidates(seed, max_n, half_width, crowd_divisor, crowd_sigma, score_sigma):
+    """n random candidates (20 <= n < max_n) in a box of +-half_width m, the first n // crowd_divisor
+    of them a crowded mode (crowd_sigma m around one), logits N(0, score_sigma) with a fifth -inf
+    (dropped by a filter), and a k in [1, n): (k, positions (n, 3), logits (n,)) float32."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(20, max_n))
+    k = int(rng.integers(1, n))
+    positions = rng.uniform(-half_width, half_width, (n, 3)).astype(np.float32)
+    crowd = n // crowd_divisor
+    positions[:crowd] = positions[0] + rng.normal(0, crowd_sigma, (crowd, 3))
+    scores = (score_sigma * rng.normal(size=n)).astype(np.float32)
+    scores[rng.random(n) < 0.2] = -np.inf
+    return k, positions, scores
+
+
 @pytest.mark.parametrize("seed", range(4))
 def test_spread_top_k_is_greedy_suppression_with_refill(seed):
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(20, 300))
-    k = int(rng.integers(1, n))
-    positions = rng.uniform(-0.1, 0.1, (n, 3)).astype(np.float32)
-    positions[: n // 4] = positions[0] + rng.normal(0, 0.003, (n // 4, 3))  # a crowded mode
-    scores = rng.normal(size=n).astype(np.float32)
-    scores[rng.random(n) < 0.2] = -np.inf  # dropped by a filter
+    k, positions, scores = crowded_candidates(seed, 300, 0.1, 4, 0.003, 1.0)
     for separation in (0.01, 0.04):
         got = np.asarray(experts.spread_top_k(jnp.asarray(positions), jnp.asarray(scores), k, separation))
         want = greedy_spread(positions, scores, k, separation)
@@ -325,14 +334,8 @@ def test_coverage_top_k_prefers_a_second_region_to_an_isolated_best():
 
 @pytest.mark.parametrize("seed", range(3))
 def test_coverage_top_k_matches_the_greedy_reference(seed):
-    rng = np.random.default_rng(seed)
-    n = int(rng.integers(20, 200))
-    k = int(rng.integers(1, n))
-    positions = rng.uniform(-0.05, 0.05, (n, 3)).astype(np.float32)
-    positions[: n // 3] = positions[0] + rng.normal(0, 0.004, (n // 3, 3))  # a crowded mode
-    logits = rng.normal(0, 2, n).astype(np.float32)
-    finite = rng.random(n) >= 0.2
-    logits[~finite] = -np.inf  # dropped by a filter
+    k, positions, logits = crowded_candidates(seed, 200, 0.05, 3, 0.004, 2.0)
+    finite = np.isfinite(logits)
     got = np.asarray(experts.coverage_top_k(jnp.asarray(positions), jnp.asarray(logits), k, 0.02))
     assert len(set(got.tolist())) == k  # no candidate twice
     chosen = got[np.isfinite(logits[got])]

@@ -492,16 +492,20 @@ def sample(
 def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float, selection: str) -> None:
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
-    if selection not in SELECTIONS:
-        raise ValueError(f"unknown selection {selection!r}; use one of {SELECTIONS}")
     if num_grasps < 1 or topk < 1:
         raise ValueError("num_grasps and topk must be >= 1")
     _check_separation(min_separation)
+    _check_selection(selection)
 
 
 def _check_separation(min_separation: float) -> None:
     if not (np.isfinite(min_separation) and min_separation >= 0):
         raise ValueError(f"min_separation must be a finite distance >= 0 m, got {min_separation}")
+
+
+def _check_selection(selection: str) -> None:
+    if selection not in SELECTIONS:
+        raise ValueError(f"unknown selection {selection!r}; use one of {SELECTIONS}")
 
 
 def _as_key(key) -> jax.Array:
@@ -601,8 +605,7 @@ def top_k(poses, scores, k: int, min_separation: float = MIN_SEPARATION, selecti
     if k < 1:
         raise ValueError(f"k must be >= 1, got {k}")
     _check_separation(min_separation)
-    if selection not in SELECTIONS:
-        raise ValueError(f"unknown selection {selection!r}; use one of {SELECTIONS}")
+    _check_selection(selection)
     finite = np.isfinite(scores)
     if selection == "coverage":
         if np.any((scores[finite] < 0) | (scores[finite] > 1)):
