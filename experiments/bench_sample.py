@@ -23,7 +23,8 @@ a latency above target says which stage to work on. The core is split further (`
 generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
 moe candidate count, the generator's conditioning alone (its PointNet++ pass and gripper MLP,
 computed once per call before the reverse chain), the spread-out top-k alone on the real moe
-candidates (`gxjax.sample`'s default `min_separation`), and the encoder's first
+candidates (`gxjax.sample`'s default `min_separation`), the coverage top-k (the default selection) on
+the same, and the encoder's first
 farthest-point-sampling level alone at a few loop unrolls. The host preparation is split too
 (`host_parts_seconds`: the input checks, and the host path's parts: the key's seed, the outlier
 filter's neighbour search on the device and on the host, the whole of `prepare_points`).
@@ -124,6 +125,8 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
     logits = jax.numpy.where(jax.numpy.concatenate([jax.numpy.ones(n, bool), box_ok]), logits, -jax.numpy.inf)
     spread = jax.jit(lambda k: experts.spread_top_k(union[:, :3, 3] + 0.0 * k, logits, n, sample_mod.MIN_SEPARATION))
     parts["spread_top_k"] = _median_call(lambda r: spread(float(r)), repeats)
+    coverage = jax.jit(lambda k: experts.coverage_top_k(union[:, :3, 3] + 0.0 * k, logits, n, sample_mod.MIN_SEPARATION))
+    parts["coverage_top_k"] = _median_call(lambda r: coverage(float(r)), repeats)
     if gripper is not None:
         grid, lower, voxel, _ = sample_mod._occupancy(gripper, sample_mod.OBJECT_MARGIN)
         free = jax.jit(lambda k: experts.object_collision_free(cand[0], pts[0] + 0.0 * k, grid, lower, voxel))

@@ -1,5 +1,7 @@
 """Tests for the oriented-bounding-box grasp expert and the scene collision filter."""
 
+from unittest import mock
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -346,6 +348,23 @@ def test_coverage_top_k_matches_the_greedy_reference(seed):
     assert np.all(np.diff(logits[chosen]) <= 0)  # best-scored first
     plain = experts.coverage_top_k(jnp.asarray(positions), jnp.asarray(logits), k, 0.0)
     assert set(np.asarray(plain).tolist()) == set(np.asarray(jax.lax.top_k(jnp.asarray(logits), k)[1]).tolist())
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_coverage_top_k_stops_early_with_the_same_picks(seed):
+    """Once the pool is covered the loop stops and the best-scored rest fill the slots: the picks
+    of a loop that runs every step, for any unroll, with k near the pool (most slots filled)."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(40, 120))
+    positions = rng.uniform(-0.03, 0.03, (n, 3)).astype(np.float32)
+    logits = jnp.asarray(np.where(rng.random(n) < 0.2, -np.inf, rng.normal(size=n)), jnp.float32)
+    k = n - int(rng.integers(0, 5))
+    _, every, _ = experts._coverage_picks(jnp.asarray(positions), logits, k, 0.02, 4.0, stop_when_covered=False)
+    for unroll in (1, 3, 8):
+        with mock.patch.object(experts, "COVERAGE_UNROLL", unroll):
+            _, early, steps = experts._coverage_picks(jnp.asarray(positions), logits, k, 0.02, 4.0)
+        assert int(steps) < k  # it did stop early: the rest came from the fill
+        np.testing.assert_array_equal(np.asarray(early), np.asarray(every))
 
 
 def test_spread_top_k_public_pads_and_refuses_bad_input():

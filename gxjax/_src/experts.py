@@ -40,6 +40,7 @@ FINE_ANGLES = 41  # refinement grid within +-1 coarse step of the coarse optimum
 PERCENTILES = (2.0, 98.0)  # extents are percentile ranges (REFERENCE.md: 2nd-98th)
 DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
 COVERAGE_POOL = 1024  # candidates `coverage_top_k` considers (the validation pools: 1,000 give what all give)
+COVERAGE_UNROLL = 8  # `coverage_top_k`'s picks per loop test (any value gives the same picks)
 COVERAGE_SHARPNESS = 4.0  # `coverage_top_k`'s exponent on the success probability (chosen on the validation pools)
 SPREAD_POOL = 4096  # candidates `spread_top_k` always considers (a (4096, 4096) mask at most, for k <= 512)
 
@@ -383,6 +384,16 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
     Returns:
       (k,) int32 indices into the candidates, ordered by logit (best first).
     """
+    pool, chosen, _ = _coverage_picks(positions, logits, k, radius, sharpness)
+    return pool[jnp.sort(chosen)].astype(jnp.int32)  # back to rank order
+
+
+def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_when_covered: bool = True):
+    """`coverage_top_k`'s picks before sorting: (pool (M,) candidate indices in rank order,
+    chosen (k,) positions in the pool in pick order, steps () the greedy picks made before the
+    pool was all covered (the rest are filled in rank order without the loop)).
+    `stop_when_covered` False (static) runs the loop for all k picks: the same picks, slower (the
+    loop before the twenty-ninth session; tests and tools/diagnostics/coverage_parts.py)."""
     n = logits.shape[0]
     m = min(n, max(COVERAGE_POOL, k))
     pool_logits, pool = lax.top_k(logits, m)  # rank order: argmax ties go to the better-scored
@@ -391,16 +402,32 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
     pts = positions[pool]
     limit = jnp.asarray(radius, jnp.float32) ** 2
     near = (jnp.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1) < limit).astype(jnp.float32)
+    block = max(1, min(COVERAGE_UNROLL, k))
 
-    def pick(t, state):
-        uncovered, available, chosen = state
-        gain = near @ (p * uncovered)
-        j = jnp.argmax(jnp.where(available, weight * gain, -1.0))
-        return uncovered * (1.0 - near[j]), available.at[j].set(False), chosen.at[t].set(j)
+    def pick(state):
+        t, uncovered, available, chosen, _ = state
+        value = jnp.where(available, weight * (near @ (p * uncovered)), -1.0)
+        j = jnp.argmax(value)
+        # value[j] <= 0: nothing left to cover, so this and every later pick is the best-scored
+        # still available, which the fill below gives without a step each
+        return t + 1, uncovered * (1.0 - near[j]), available.at[j].set(False), chosen.at[t].set(j), value[j] <= 0.0
 
-    init = (jnp.ones(m, jnp.float32), jnp.ones(m, bool), jnp.zeros(k, jnp.int32))
-    _, _, chosen = lax.fori_loop(0, k, pick, init)
-    return pool[jnp.sort(chosen)].astype(jnp.int32)  # back to rank order
+    def picks(state):
+        for _ in range(block):  # unrolled: one loop test per block, which a GPU pays for in a round trip
+            state = pick(state)
+        return state
+
+    def going(state):
+        t, *_, covered = state
+        return (t < k) & ~(covered & stop_when_covered)
+
+    # a block may run past k; its extra picks land in the padding and are dropped
+    init = (jnp.int32(0), jnp.ones(m, jnp.float32), jnp.ones(m, bool), jnp.zeros(k + block - 1, jnp.int32),
+            jnp.bool_(False))
+    steps, _, available, chosen, _ = lax.while_loop(going, picks, init)
+    slot = steps + jnp.cumsum(available) - 1  # the i-th still available (rank order) fills slot steps + i
+    chosen = chosen.at[jnp.where(available & (slot < k), slot, k + block)].set(jnp.arange(m), mode="drop")
+    return pool, chosen[:k], steps
 
 
 def remove_target(scene: np.ndarray, target: np.ndarray, radius: float) -> np.ndarray:

@@ -1,0 +1,89 @@
+"""What `gxjax.sample`'s coverage top-k costs, on whatever backend JAX has: `experts.coverage_top_k`
+jitted alone on a real call's candidates, by loop unroll, beside `experts.spread_top_k`, median of
+20 warm calls.
+
+  python tools/diagnostics/coverage_parts.py [--cases 1000:100 200:200 2000:2000]
+
+Each case N:K takes every candidate (the filtered ones at -inf) of a `gxjax.sample` call of N
+samples with the shipped model, on `experiments.bench_sample`'s box cloud and its procedural hands
+(`--hands`), and times the choice of K of them. Row "every_step" runs the loop for all K picks
+(`stop_when_covered=False`: the same picks, as before the twenty-ninth session's early stop);
+"steps" is how many greedy picks were made before the pool was covered. One JSON line per case.
+"""
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gxjax
+import procgrip
+from experiments.bench_sample import box_cloud
+from gxjax._src import experts
+from gxjax._src import sample as sample_mod
+
+UNROLLS = (1, 8, 16)
+
+
+def median_ms(fn, repeats=20):
+    jax.block_until_ready(fn(0.0))
+    times = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(float(r + 1) * 1e-9))
+        times.append(time.perf_counter() - t0)
+    return 1e3 * float(np.median(times))
+
+
+def candidates(model, hand, num_grasps):
+    """(positions (C, 3), logits (C,)): every candidate of one default call, best first, those its
+    filters drop at -inf (they take part in the loop's pool, at p = 0, as in the call)."""
+    one = sample_mod._prepare(model, box_cloud(), hand, jax.random.key(0))
+    poses, logits, _ = sample_mod._core(
+        model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
+        one.occupancy, np.float32(0.0), num_grasps=num_grasps, topk=1_000_000, planner=sample_mod.DEFAULT_PLANNER,
+        gravity=(0.0, 0.0, -1.0), resample_to=one.resample_to,
+        num_antipodal=sample_mod.antipodal_count(sample_mod.DEFAULT_PLANNER, num_grasps, one.family))
+    return poses[:, :3, 3], logits
+
+
+def timings(positions, logits, k: int, radius: float) -> dict:
+    """Median ms of the coverage loop (early stop and every step) by unroll, and of the spread."""
+    row = {}
+    for unroll in UNROLLS:
+        experts.COVERAGE_UNROLL = unroll  # read when traced: a fresh jit per value
+        for name, stop in (("coverage", True), ("every_step", False)):
+            fn = jax.jit(lambda d, s=stop: experts._coverage_picks(positions + d, logits, k, radius,
+                                                                   experts.COVERAGE_SHARPNESS, s)[1])
+            row[f"{name}_unroll{unroll}_ms"] = median_ms(fn)
+    row["spread_ms"] = median_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
+    return row
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--cases", nargs="+", default=["1000:100", "200:200", "2000:2000"])
+    parser.add_argument("--hands", nargs="+", default=["parallel_2f", "revolute_3f"])
+    args = parser.parse_args()
+    model = gxjax.load()
+    radius = sample_mod.MIN_SEPARATION
+    for family, case in ((f, c) for f in args.hands for c in args.cases):
+        hand = procgrip.generate(family, 0)
+        num_grasps, k = (int(v) for v in case.split(":"))
+        positions, logits = candidates(model, hand, num_grasps)
+        k = min(k, int(positions.shape[0]))
+        row = {"device": jax.devices()[0].device_kind, "hand": family, "samples": num_grasps, "k": k,
+               "candidates": int(positions.shape[0]),
+               "finite": int(jnp.isfinite(logits).sum())}
+        _, _, steps = jax.jit(experts._coverage_picks, static_argnums=(2, 4))(positions, logits, k, radius,
+                                                                             experts.COVERAGE_SHARPNESS)
+        row["steps"] = int(steps)
+        row.update(timings(positions, logits, k, radius))
+        print(json.dumps(row), flush=True)
+
+
+if __name__ == "__main__":
+    main()
