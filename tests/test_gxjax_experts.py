@@ -351,20 +351,27 @@ def test_coverage_top_k_matches_the_greedy_reference(seed):
 
 
 @pytest.mark.parametrize("seed", range(3))
-def test_coverage_top_k_stops_early_with_the_same_picks(seed):
-    """Once the pool is covered the loop stops and the best-scored rest fill the slots: the picks
-    of a loop that runs every step, for any unroll, with k near the pool (most slots filled)."""
+def test_coverage_top_k_batched_steps_make_the_plain_greedy_picks(seed):
+    """Several picks per loop step and the stop once all is covered change nothing: the picks, in
+    order, are those of the plain loop (one pick per step, every step), with k near the pool (most
+    slots filled after the stop) and with crowded candidates (most picks share their mass)."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(40, 120))
     positions = rng.uniform(-0.03, 0.03, (n, 3)).astype(np.float32)
-    logits = jnp.asarray(np.where(rng.random(n) < 0.2, -np.inf, rng.normal(size=n)), jnp.float32)
-    k = n - int(rng.integers(0, 5))
-    _, every, _ = experts._coverage_picks(jnp.asarray(positions), logits, k, 0.02, 4.0, stop_when_covered=False)
-    for unroll in (1, 3, 8):
-        with mock.patch.object(experts, "COVERAGE_UNROLL", unroll):
-            _, early, steps = experts._coverage_picks(jnp.asarray(positions), logits, k, 0.02, 4.0)
-        assert int(steps) < k  # it did stop early: the rest came from the fill
-        np.testing.assert_array_equal(np.asarray(early), np.asarray(every))
+    logits = np.where(rng.random(n) < 0.2, -np.inf, rng.normal(size=n)).astype(np.float32)
+    cases = [(n - int(rng.integers(0, 5)), positions, logits), crowded_candidates(seed, 200, 0.05, 3, 0.004, 2.0)]
+    for case, (k, pos, lg) in enumerate(cases):
+        pos, lg = jnp.asarray(pos), jnp.asarray(lg)
+        with mock.patch.object(experts, "COVERAGE_BATCH", 1):
+            _, plain, _ = experts._coverage_picks(pos, lg, k, 0.02, 4.0, stop_when_covered=False)
+        for batch in (1, 3, 16):
+            with mock.patch.object(experts, "COVERAGE_BATCH", batch):
+                _, early, steps = experts._coverage_picks(pos, lg, k, 0.02, 4.0)
+                _, every, _ = experts._coverage_picks(pos, lg, k, 0.02, 4.0, stop_when_covered=False)
+            np.testing.assert_array_equal(np.asarray(early), np.asarray(plain))
+            np.testing.assert_array_equal(np.asarray(every), np.asarray(plain))
+        if case == 0:
+            assert int(steps) < k  # the loop stopped before the last slot: the fill made the rest
 
 
 def test_spread_top_k_public_pads_and_refuses_bad_input():

@@ -40,7 +40,7 @@ FINE_ANGLES = 41  # refinement grid within +-1 coarse step of the coarse optimum
 PERCENTILES = (2.0, 98.0)  # extents are percentile ranges (REFERENCE.md: 2nd-98th)
 DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
 COVERAGE_POOL = 1024  # candidates `coverage_top_k` considers (the validation pools: 1,000 give what all give)
-COVERAGE_UNROLL = 8  # `coverage_top_k`'s picks per loop test (any value gives the same picks)
+COVERAGE_BATCH = 16  # `coverage_top_k`'s most greedy picks per loop step (any value gives the same picks)
 COVERAGE_SHARPNESS = 4.0  # `coverage_top_k`'s exponent on the success probability (chosen on the validation pools)
 SPREAD_POOL = 4096  # candidates `spread_top_k` always considers (a (4096, 4096) mask at most, for k <= 512)
 
@@ -392,41 +392,50 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     """`coverage_top_k`'s picks before sorting: (pool (M,) candidate indices in rank order,
     chosen (k,) positions in the pool in pick order, steps () the greedy picks made before the
     pool was all covered (the rest are filled in rank order without the loop)).
-    `stop_when_covered` False (static) runs the loop for all k picks: the same picks, slower (the
-    loop before the twenty-ninth session; tests and tools/diagnostics/coverage_parts.py)."""
+
+    Each loop step makes up to `COVERAGE_BATCH` of the greedy's picks at once, exactly: taking the
+    best-valued candidate a changes the value of b only if some uncovered mass lies within the
+    radius of both, and values only fall, so the next greedy pick is the next in value order as
+    long as it shares no uncovered mass with any pick before it in the step. The step takes that
+    prefix of its top `COVERAGE_BATCH` (on the validation candidates, 3-6 picks per step where the
+    candidates spread out). `stop_when_covered` False (static) runs the loop until all k picks,
+    one per step once the pool is covered; with `COVERAGE_BATCH` 1 it is the plain greedy loop
+    (tests and tools/diagnostics/coverage_parts.py)."""
     n = logits.shape[0]
     m = min(n, max(COVERAGE_POOL, k))
-    pool_logits, pool = lax.top_k(logits, m)  # rank order: argmax ties go to the better-scored
+    pool_logits, pool = lax.top_k(logits, m)  # rank order: value ties go to the better-scored
     p = jax.nn.sigmoid(pool_logits)  # -inf -> 0
     weight = p ** sharpness
     pts = positions[pool]
     limit = jnp.asarray(radius, jnp.float32) ** 2
     near = (jnp.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1) < limit).astype(jnp.float32)
-    block = max(1, min(COVERAGE_UNROLL, k))
-
-    def pick(state):
-        t, uncovered, available, chosen, _ = state
-        value = jnp.where(available, weight * (near @ (p * uncovered)), -1.0)
-        j = jnp.argmax(value)
-        # value[j] <= 0: nothing left to cover, so this and every later pick is the best-scored
-        # still available, which the fill below gives without a step each
-        return t + 1, uncovered * (1.0 - near[j]), available.at[j].set(False), chosen.at[t].set(j), value[j] <= 0.0
+    batch = max(1, min(COVERAGE_BATCH, m))
 
     def picks(state):
-        for _ in range(block):  # unrolled: one loop test per block, which a GPU pays for in a round trip
-            state = pick(state)
-        return state
+        t, uncovered, available, chosen, _ = state
+        mass = p * uncovered
+        best, top = lax.top_k(jnp.where(available, weight * (near @ mass), -1.0), batch)
+        rows = near[top]  # (batch, M)
+        shares = (rows * mass) @ rows.T > 0.0  # [a, b]: taking a changes b's value
+        # the best is the greedy's pick even at value 0 (nothing left to cover: then it is the
+        # best-scored still available, which the fill below gives for the rest without the loop)
+        taken = jnp.cumprod(~jnp.any(jnp.tril(shares, -1), axis=1) & (best > 0.0)).astype(bool).at[0].set(True)
+        covered_now = taken.astype(jnp.float32) @ rows > 0.0
+        # all `batch` are written at t; the untaken ones are overwritten by the next step or the fill
+        chosen = lax.dynamic_update_slice(chosen, top.astype(jnp.int32), (t,))
+        return (t + jnp.sum(taken, dtype=jnp.int32), uncovered * (1.0 - covered_now),
+                available.at[top].set(available[top] & ~taken), chosen, best[0] <= 0.0)
 
     def going(state):
         t, *_, covered = state
         return (t < k) & ~(covered & stop_when_covered)
 
-    # a block may run past k; its extra picks land in the padding and are dropped
-    init = (jnp.int32(0), jnp.ones(m, jnp.float32), jnp.ones(m, bool), jnp.zeros(k + block - 1, jnp.int32),
+    # a step may run past k; its extra picks land in the padding and are dropped
+    init = (jnp.int32(0), jnp.ones(m, jnp.float32), jnp.ones(m, bool), jnp.zeros(k + batch, jnp.int32),
             jnp.bool_(False))
     steps, _, available, chosen, _ = lax.while_loop(going, picks, init)
     slot = steps + jnp.cumsum(available) - 1  # the i-th still available (rank order) fills slot steps + i
-    chosen = chosen.at[jnp.where(available & (slot < k), slot, k + block)].set(jnp.arange(m), mode="drop")
+    chosen = chosen.at[jnp.where(available & (slot < k), slot, k + batch)].set(jnp.arange(m), mode="drop")
     return pool, chosen[:k], steps
 
 

@@ -1,14 +1,15 @@
 """What `gxjax.sample`'s coverage top-k costs, on whatever backend JAX has: `experts.coverage_top_k`
-jitted alone on a real call's candidates, by loop unroll, beside `experts.spread_top_k`, median of
+jitted alone on a real call's candidates, by most picks per loop step, beside `experts.spread_top_k`, median of
 20 warm calls.
 
   python tools/diagnostics/coverage_parts.py [--cases 1000:100 200:200 2000:2000]
 
 Each case N:K takes every candidate (the filtered ones at -inf) of a `gxjax.sample` call of N
 samples with the shipped model, on `experiments.bench_sample`'s box cloud and its procedural hands
-(`--hands`), and times the choice of K of them. Row "every_step" runs the loop for all K picks
-(`stop_when_covered=False`: the same picks, as before the twenty-ninth session's early stop);
-"steps" is how many greedy picks were made before the pool was covered. One JSON line per case.
+(`--hands`), and times the choice of K of them, for `experts.COVERAGE_BATCH` in BATCHES.
+"every_step" runs the loop until all K picks (`stop_when_covered=False`; with batch 1, the loop of
+the twenty-eighth session); "steps" is how many greedy picks were made before the pool was
+covered. The same picks in every row (tests/test_gxjax_experts.py). One JSON line per case.
 """
 
 import argparse
@@ -25,7 +26,7 @@ from experiments.bench_sample import box_cloud
 from gxjax._src import experts
 from gxjax._src import sample as sample_mod
 
-UNROLLS = (1, 8, 16)
+BATCHES = (1, 4, 16)
 
 
 def median_ms(fn, repeats=20):
@@ -51,14 +52,14 @@ def candidates(model, hand, num_grasps):
 
 
 def timings(positions, logits, k: int, radius: float) -> dict:
-    """Median ms of the coverage loop (early stop and every step) by unroll, and of the spread."""
+    """Median ms of the coverage loop (early stop and every step) by batch, and of the spread."""
     row = {}
-    for unroll in UNROLLS:
-        experts.COVERAGE_UNROLL = unroll  # read when traced: a fresh jit per value
+    for batch in BATCHES:
+        experts.COVERAGE_BATCH = batch  # read when traced: a fresh jit per value
         for name, stop in (("coverage", True), ("every_step", False)):
             fn = jax.jit(lambda d, s=stop: experts._coverage_picks(positions + d, logits, k, radius,
                                                                    experts.COVERAGE_SHARPNESS, s)[1])
-            row[f"{name}_unroll{unroll}_ms"] = median_ms(fn)
+            row[f"{name}_batch{batch}_ms"] = median_ms(fn)
     row["spread_ms"] = median_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
     return row
 
