@@ -501,8 +501,11 @@ def main(argv=None) -> dict:
     suffix = ev.sample_suffix(args.seed, [args.sample_seed])
     stem += suffix
     (out / f"{stem}.json").write_text(json.dumps(ev.json_safe(result), indent=1) + "\n")
+    from gxjax._src.sample import SELECTION
+
+    separation = {"min_separation": args.min_separation, "selection": SELECTION} if args.min_separation > 0 else {}
     sampling = ev.sampling_note({"model": None, "samples": args.pred_samples, "object_margin": args.object_margin,
-                                 **({"min_separation": args.min_separation} if args.min_separation > 0 else {})})
+                                 **separation})
     header = (
         f"# Zero-shot: {len(grippers)} novel grippers x {len(objects)} held-out objects\n\n"
         f"{args.gt_grasps} GT candidates and {args.pred_grasps} predictions per pair, "

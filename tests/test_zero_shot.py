@@ -16,6 +16,7 @@ import pytest
 import mjx_label
 import procgrip
 from experiments import evaluate, zero_shot
+from gxjax._src.sample import SELECTION
 
 ARGS = [
     "--grippers",
@@ -113,6 +114,8 @@ def test_outputs_hold_every_method_in_range(run):
     # the defaults: each model method keeps the top 8 of SAMPLES_PER_KEPT x 8 diffusion samples, object filter on
     want = f"the top of {evaluate.SAMPLES_PER_KEPT * 8} diffusion samples, object filter 1 mm"
     assert want in (out / "zero_shot.md").read_text()
+    # and names the top-k rule the three model methods share (gxjax.sample's, not the old spread's)
+    assert f"kept grasps chosen for {SELECTION} within 20 mm" in (out / "zero_shot.md").read_text()
     assert "object filter 1 mm" in (out / "gxjax.md").read_text() and "object filter" not in (out / "obb.md").read_text()
     saved = json.loads((out / "zero_shot.json").read_text())
     assert list(saved["methods"]) == list(zero_shot.METHODS)
