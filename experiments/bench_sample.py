@@ -11,8 +11,11 @@ antipodal candidates (`ANTIPODAL_SHARES`).
   python -m experiments.bench_sample --workdir runs/small --out out/bench_sample
   python -m experiments.bench_sample --preset full --out out/bench_sample   # untrained weights
 
-Speed does not depend on the weights, so without --workdir the preset's networks are initialised
-at random (kappa 4). The cloud is a 3000-point box surface. Median of --repeats calls after one
+Without --workdir the preset's networks are initialised at random (kappa 4). Speed depends on the
+weights only through the coverage top-k (`gxjax.sample`'s default selection), whose loop ends once
+the candidates are covered: a trained generator's samples crowd onto graspable regions and are
+covered in fewer steps than random networks' scattered ones, so the random rows bound the
+shipped model's (`--workdir gxjax/weights/default`; twenty-ninth session, BUILD_NOTES.md). The cloud is a 3000-point box surface. Median of --repeats calls after one
 warm-up call per configuration; results to <out>/bench_sample.json and a Markdown table.
 
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):

@@ -1,22 +1,28 @@
 #!/usr/bin/env bash
-# One device-tool call (~5 minutes): gxjax.sample's latency (experiments.bench_sample, 2,000 then
-# 200 grasps) for this checkout and, on the same machine, for an older tree in .base, so the two
-# are a before/after pair (machines of one kind differ: BUILD_NOTES.md, twenty-third session).
+# One device-tool call (~6-8 minutes): gxjax.sample's latency (experiments.bench_sample, 2,000
+# grasps, the target's size; GRASPS="2000 200" with BENCH_S=260 adds the 200 rows, for one tree)
+# for this checkout (random and shipped weights) and, on the same machine, for an older tree in
+# .base, so the two are a before/after pair (machines of one kind differ: BUILD_NOTES.md, twenty-third session).
 #   mkdir -p .base && git archive REV gxjax experiments procgrip mjx_label ':(exclude)gxjax/weights' \
 #     | tar -x -C .base   (1 MB: the bench's networks are random, so no weights)
 #   (with .base/ in .git/info/exclude; leave .base out for this checkout alone)
-#   run(command="bash tools/gpu_latency.sh", carry=[".devsite", ".base"], timeout_s=400)
-# Results under $OUT: bench_sample/ and bench_sample_base/ (JSON written after every row).
+#   run(command="bash tools/gpu_latency.sh", carry=[".devsite", ".base"], timeout_s=560)
+# Results under $OUT: bench_sample/, bench_sample_shipped/ (the shipped model) and bench_sample_base/
+# (JSON written after every row).
 set -o pipefail
 # LOCAL=1: a smoke run on the build machine (its own venv), e.g. GRASPS=16 BENCH_ARGS="--preset ci --repeats 1"
 source tools/device_start.sh gpu_latency || exit 1
 step 20 devices nvidia-smi --query-gpu=name,memory.total --format=csv
 # shellcheck disable=SC2086  # GRASPS is a list
-step "${BENCH_S:-150}" bench_sample python3 -m experiments.bench_sample --grasps ${GRASPS:-2000 200} \
+step "${BENCH_S:-150}" bench_sample python3 -m experiments.bench_sample --grasps ${GRASPS:-2000} \
   ${BENCH_ARGS:-} --out "$OUT/bench_sample"
+# the shipped model too: the coverage top-k's loop length depends on the weights (bench_sample's docstring)
+# shellcheck disable=SC2086
+step "${BENCH_S:-150}" bench_sample_shipped python3 -m experiments.bench_sample --workdir gxjax/weights/default \
+  --grasps ${GRASPS:-2000} ${BENCH_ARGS:-} --out "$OUT/bench_sample_shipped"
 if [ -d .base/gxjax ]; then
   # `python -m` puts the working folder first on sys.path, so the old tree runs from its own folder
   # shellcheck disable=SC2086
   step "${BENCH_S:-150}" bench_sample_base bash -c "cd .base && PYTHONPATH=/tmp/site python3 -m \
-    experiments.bench_sample --grasps ${GRASPS:-2000 200} ${BENCH_ARGS:-} --out '$OUT/bench_sample_base'"
+    experiments.bench_sample --grasps ${GRASPS:-2000} ${BENCH_ARGS:-} --out '$OUT/bench_sample_base'"
 fi
