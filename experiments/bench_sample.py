@@ -14,9 +14,10 @@ antipodal candidates (`ANTIPODAL_SHARES`).
 Without --workdir the preset's networks are initialised at random (kappa 4). Speed depends on the
 weights only through the coverage top-k (`gxjax.sample`'s default selection), whose loop ends once
 the candidates are covered: a trained generator's samples crowd onto graspable regions and are
-covered in fewer steps than random networks' scattered ones, so the random rows bound the
-shipped model's (`--workdir gxjax/weights/default`; twenty-ninth session, BUILD_NOTES.md). The cloud is a 3000-point box surface. Median of --repeats calls after one
-warm-up call per configuration; results to <out>/bench_sample.json and a Markdown table.
+covered in fewer steps than random networks' scattered ones, so the random rows were the slower
+in the twenty-ninth session (BUILD_NOTES.md); `--workdir gxjax/weights/default` times the shipped
+model. The cloud is a 3000-point box surface. Median of --repeats calls after one warm-up call per
+configuration; results to <out>/bench_sample.json and a Markdown table.
 
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):
 host preparation (on the CPU backend: checks, outlier filter, resampling, numpy/scipy; on an

@@ -2,9 +2,10 @@
 # One device-tool call (~6-8 minutes): gxjax.sample's latency (experiments.bench_sample, 2,000
 # grasps, the target's size; GRASPS="2000 200" with BENCH_S=260 adds the 200 rows, for one tree)
 # for this checkout (random and shipped weights) and, on the same machine, for an older tree in
-# .base, so the two are a before/after pair (machines of one kind differ: BUILD_NOTES.md, twenty-third session).
+# .base (random weights), so the two are a before/after pair (machines of one kind differ:
+# BUILD_NOTES.md, twenty-third session).
 #   mkdir -p .base && git archive REV gxjax experiments procgrip mjx_label ':(exclude)gxjax/weights' \
-#     | tar -x -C .base   (1 MB: the bench's networks are random, so no weights)
+#     | tar -x -C .base   (1 MB: its bench's networks are random, so no weights)
 #   (with .base/ in .git/info/exclude; leave .base out for this checkout alone)
 #   run(command="bash tools/gpu_latency.sh", carry=[".devsite", ".base"], timeout_s=560)
 # Results under $OUT: bench_sample/, bench_sample_shipped/ (the shipped model) and bench_sample_base/

@@ -371,8 +371,10 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
     session) this raised the default planner's mAUC from the spread's 0.279 to 0.300, most for
     3-finger hands.
 
-    Only the top M = min(N, max(`COVERAGE_POOL`, k)) by logit take part: k sequential steps of an
-    (M, M) mask-vector product.
+    Only the top M = min(N, max(`COVERAGE_POOL`, k)) by logit take part. The greedy loop makes up
+    to `COVERAGE_BATCH` exact picks per step of an (M, M) mask-vector product and stops once all
+    is covered (`_coverage_picks`): on the shipped model's candidates 7-65 steps where k = 100-2,000
+    took 100-2,000 before (BUILD_NOTES.md, twenty-ninth session).
 
     Args:
       positions: (N, 3) the candidates' base-frame origins, metres.
@@ -397,8 +399,8 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     best-valued candidate a changes the value of b only if some uncovered mass lies within the
     radius of both, and values only fall, so the next greedy pick is the next in value order as
     long as it shares no uncovered mass with any pick before it in the step. The step takes that
-    prefix of its top `COVERAGE_BATCH` (on the validation candidates, 3-6 picks per step where the
-    candidates spread out). `stop_when_covered` False (static) runs the loop until all k picks,
+    prefix of its top `COVERAGE_BATCH` (on the shipped model's candidates for a box, 3-9 picks per
+    step). `stop_when_covered` False (static) runs the loop until all k picks,
     one per step once the pool is covered; with `COVERAGE_BATCH` 1 it is the plain greedy loop
     (tests and tools/diagnostics/coverage_parts.py)."""
     n = logits.shape[0]

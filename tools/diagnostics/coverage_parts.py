@@ -1,6 +1,6 @@
 """What `gxjax.sample`'s coverage top-k costs, on whatever backend JAX has: `experts.coverage_top_k`
-jitted alone on a real call's candidates, by most picks per loop step, beside `experts.spread_top_k`, median of
-20 warm calls.
+jitted alone on a real call's candidates, by most picks per loop step, beside
+`experts.spread_top_k`, median of 20 warm calls.
 
   python tools/diagnostics/coverage_parts.py [--cases 1000:100 200:200 2000:2000]
 
@@ -53,13 +53,16 @@ def candidates(model, hand, num_grasps):
 
 def timings(positions, logits, k: int, radius: float) -> dict:
     """Median ms of the coverage loop (early stop and every step) by batch, and of the spread."""
-    row = {}
-    for batch in BATCHES:
-        experts.COVERAGE_BATCH = batch  # read when traced: a fresh jit per value
-        for name, stop in (("coverage", True), ("every_step", False)):
-            fn = jax.jit(lambda d, s=stop: experts._coverage_picks(positions + d, logits, k, radius,
-                                                                   experts.COVERAGE_SHARPNESS, s)[1])
-            row[f"{name}_batch{batch}_ms"] = median_ms(fn)
+    row, default = {}, experts.COVERAGE_BATCH
+    try:
+        for batch in BATCHES:
+            experts.COVERAGE_BATCH = batch  # read when traced: a fresh jit per value
+            for name, stop in (("coverage", True), ("every_step", False)):
+                fn = jax.jit(lambda d, s=stop: experts._coverage_picks(positions + d, logits, k, radius,
+                                                                       experts.COVERAGE_SHARPNESS, s)[1])
+                row[f"{name}_batch{batch}_ms"] = median_ms(fn)
+    finally:
+        experts.COVERAGE_BATCH = default
     row["spread_ms"] = median_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
     return row
 
