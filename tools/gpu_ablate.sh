@@ -19,6 +19,9 @@
 # a variant's training continues from its last checkpoint and the evaluation keeps its ground truth
 # and finished predictions. Training waits until the labels are complete, so every variant sees the
 # same data. $OUT gets one archive of the small outputs (the tool returns only a few files).
+# A second training seed of either: SEED=1 OUT_NAME=ablate_seed1 KIND=... (the same labels; the
+# test pairs' ground truth is labelled again for the new folder, ~1 minute on the host). The
+# 50-gripper set at twice the steps: KIND=grippers SUBSETS=proc:50 STEPS=16000 OUT_NAME=ablate_p50_16k.
 # LOCAL=1 with small sizes is a smoke run on the build machine:
 #   LOCAL=1 GRIPPERS=3 OBJECTS=2 GRASPS=8 PRESET=ci STEPS=4 TEST=procedural:28:1 EVAL_OBJECTS=1 \
 #     GT=16 PRED=8 THREADS=2 SAMPLERS=1 DATA_WORKERS=0 ROOT=/tmp/abl_smoke bash tools/gpu_ablate.sh
@@ -29,8 +32,10 @@ left() { echo $(( deadline - $(date +%s) - ${1:-0} )); }
 complete() { python3 -c "import json,sys; sys.exit(not json.load(open('$1/manifest.json'))['complete'])" 2> /dev/null; }
 KIND=${KIND:-encoding}
 ROOT=${ROOT:-/tmp/ablation}
-# one --out for both kinds: the variants share the ground truth of the test pairs
-out=$ROOT/ablate
+# one --out for both kinds: the variants share the ground truth of the test pairs. Another training
+# seed (SEED=1) or step count needs its own (OUT_NAME=ablate_seed1): a workdir refuses a changed run
+name=${OUT_NAME:-ablate}
+out=$ROOT/$name
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv 2>/dev/null; nproc'
 label_args=(--objects "${OBJECTS:-64}" --grasps "${GRASPS:-32}" --backend c --threads "${THREADS:-12}"
   --sample-workers "${SAMPLERS:-4}" --no-progress)
@@ -63,7 +68,7 @@ if [ $ready = 1 ]; then
   # shellcheck disable=SC2206  # SUBSETS is a list of words
   [ "$KIND" = grippers ] && variants=(--subsets ${SUBSETS:-real proc:25 proc:50})
   step "$(left 25)" ablate python3 -m experiments.ablate "$KIND" --data "${data[@]}" --out "$out" "${variants[@]}" \
-    --preset "${PRESET:-small}" --steps "${STEPS:-8000}" --translation-schedule cosine \
+    --preset "${PRESET:-small}" --steps "${STEPS:-8000}" --seed "${SEED:-0}" --translation-schedule cosine \
     --checkpoint-every "${CHECKPOINT_EVERY:-2000}" --data-workers "${DATA_WORKERS:-8}" \
     --test-grippers "$test_hands" --objects "${EVAL_OBJECTS:-6}" --gt-grasps "${GT:-200}" \
     --pred-grasps "${PRED:-100}" --backend c --threads "${EVAL_THREADS:-16}" --no-progress --no-variant-plots
@@ -72,6 +77,6 @@ else
 fi
 # the records, the per-variant evaluations and training metrics, in one archive
 archive=$(cd "$OUT" && pwd)/ablation.tar.gz
-(cd "$ROOT" && { ls ablate/ablate_*.* ablate/eval/*.json ablate/eval/*.md ablate/runs/*/metrics.jsonl \
-  ablate/runs/*/config.json 2> /dev/null; } | tar czf "$archive" -T -)
+(cd "$ROOT" && { ls "$name"/ablate_*.* "$name"/eval/*.json "$name"/eval/*.md "$name"/runs/*/metrics.jsonl \
+  "$name"/runs/*/config.json 2> /dev/null; } | tar czf "$archive" -T -)
 ls -la "$OUT"
