@@ -366,6 +366,49 @@ def test_sigterm_ends_the_sampling_workers_and_keeps_the_shards(tmp_path):
     assert summary["shards"]["skipped"] == len(done) and summary["shards"]["labelled"] == 6 - len(done)
 
 
+_SIGTERM_MID_SUBMIT = """
+import os, signal, time
+from mjx_label._src.run import _sampling_pool
+
+with _sampling_pool(2) as pool:
+    pool.submit(time.sleep, 0).result()  # the workers are up
+    # where pool.submit holds it: a SIGTERM landing there used to hang the handler on this lock
+    with pool._shutdown_lock:
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(60)
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/environ").exists(), reason="reads /proc")
+def test_sigterm_while_the_main_thread_is_inside_submit_still_ends_the_workers():
+    """The race behind an intermittent failure of the test above: SIGTERM handled while the main
+    thread is inside `ProcessPoolExecutor.submit` (which the labeller calls right after writing a
+    shard, when a `timeout` is likely to land) must still end the workers and the process."""
+    import concurrent.futures
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    import uuid
+
+    if not hasattr(concurrent.futures.ProcessPoolExecutor(1), "_shutdown_lock"):
+        pytest.skip("this Python's ProcessPoolExecutor has no _shutdown_lock to hold")
+    marker = uuid.uuid4().hex
+    env = dict(os.environ, JAX_PLATFORMS="cpu", GX_SIGTERM_TEST=marker)
+    try:
+        # the hang this guards against never ends: the timeout fails the test
+        proc = subprocess.run([sys.executable, "-c", _SIGTERM_MID_SUBMIT], env=env, capture_output=True,
+                              text=True, timeout=90, check=False)
+        time.sleep(1.0)  # a terminated worker's exit is asynchronous
+    finally:
+        survivors = _processes_with(f"GX_SIGTERM_TEST={marker}")
+        for pid in survivors:  # not to leave them to the rest of the suite
+            os.kill(pid, signal.SIGKILL)
+    assert proc.returncode == -signal.SIGTERM, proc.stderr[-2000:]
+    assert survivors == []
+
+
 def test_distributed_flags_are_checked():
     from experiments import distributed, label
 

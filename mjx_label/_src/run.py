@@ -172,13 +172,21 @@ def _sampling_pool(workers: int):
     # spawn, not fork: this process may hold JAX's threads and an accelerator
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn"), initializer=_worker_init)
 
-    def end_workers():
-        pool.shutdown(wait=False, cancel_futures=True)
+    def terminate_workers():
         for process in set(multiprocessing.active_children()) - others:
             process.terminate()
 
+    def end_workers():
+        pool.shutdown(wait=False, cancel_futures=True)
+        terminate_workers()
+
     def on_sigterm(signum, frame):
-        end_workers()
+        # No pool.shutdown here: the handler runs between two bytecodes of the main thread, which
+        # may be inside pool.submit holding the pool's non-reentrant shutdown lock, and shutdown
+        # takes that lock: the handler hung there and the labeller outlived `timeout` with its
+        # workers (an intermittent CI failure, twenty-ninth session). This process is about to
+        # die by the signal, so its pool needs no orderly shutdown; only the workers must end.
+        terminate_workers()
         signal.signal(signum, previous)
         os.kill(os.getpid(), signum)
 
