@@ -44,14 +44,14 @@ def _franka_urdf():
 # ---- every shipped gripper ----------------------------------------------------------------------
 def test_names():
     shipped = {"franka_panda", "wsg_50", "xarm_gripper", "robosuite_panda", "robosuite_rethink"}
-    assert set(NAMES) >= shipped | {"robotiq_2f85", "fourier_right_hand"}
+    assert set(NAMES) >= shipped | {"robotiq_2f85", "fourier_right_hand", "inspire_right_hand"}
 
 
 @pytest.mark.parametrize("name", PARAMS)
 def test_imports_with_conventions(name):
     g = _gripper(name)
     assert g.name == name and g.family == CONFIGS[name].family
-    # the shipped set: slide jaws and linkages (symmetric about Z), and the five-finger hand
+    # the shipped set: slide jaws and linkages (symmetric about Z), and the five-finger hands
     assert g.family in ("parallel_2f", "revolute_2f", "other")
     assert g.symmetric == (g.family in ("parallel_2f", "revolute_2f"))
     model = g.model()
@@ -192,6 +192,41 @@ def test_fourier_hand_thumb_against_fingers():
     q_open, q_closed = dict(zip(g.joints, g.open)), dict(zip(g.joints, g.closed))
     for joint in g.joints:
         if joint != "R_thumb_proximal_yaw_joint":  # held, turned to oppose the fingers
+            assert q_closed[joint] > q_open[joint], joint
+
+
+@needs_robosuite
+def test_inspire_hand_thumb_against_fingers():
+    """The five-finger Inspire hand, as the Fourier hand: one thumb pad on +X against the four
+    fingertips on -X (the sampler's thumb mode), a human-sized opening in front of the palm, one
+    actuator driving all 12 joints, and closing brings the thumb and the fingertips together along X."""
+    from mjx_label._src.candidates import grasp_mode
+
+    g = _gripper("inspire_right_hand")
+    assert g.family == "other" and not g.symmetric and len(g.joints) == 12 and g.actuators == ("close",)
+    sides = dict(zip(g.pad_geoms, g.pad_sides))
+    assert sides.pop("r_thumb_distal_col") == 1
+    assert set(sides) == {f"r_{f}_distal_col" for f in ("index", "middle", "ring", "pinky")}
+    assert set(sides.values()) == {-1} and grasp_mode(g) == "thumb"
+    ext, ctr = g.open_box
+    assert 0.06 <= ext[0] <= 0.12 and np.all(ext[1:] >= 0.01), ext  # opening 6-12 cm
+    assert 0.06 < ctr[2] < g.depth, ctr  # the box sits in front of the palm, below the fingertips
+    model = g.model()
+    pads = np.array([model.geom(p).id for p in g.pad_geoms])
+    thumb = np.asarray(g.pad_sides) > 0
+
+    def gap(s):  # thumb pad centre X minus the fingertips' mean centre X
+        x = geometry.forward(model, g.joint_qpos_indices(model), g.q(s)).geom_xpos[pads, 0]
+        return x[thumb].mean() - x[~thumb].mean()
+
+    gaps = [gap(s) for s in np.linspace(0.0, 1.0, 11)]
+    assert np.all(np.diff(gaps) < 0) and gaps[0] > 0.08 and gaps[-1] < 0.03, gaps
+    # one leader: the closed posture is the config's, every finger curls and the thumb flexes
+    q_open, q_closed = dict(zip(g.joints, g.open)), dict(zip(g.joints, g.closed))
+    for joint in g.joints:
+        if joint == "joint_r_thumb_proximal_1":  # held, turned to oppose the fingers
+            assert q_closed[joint] == q_open[joint] > 1.2, joint
+        else:
             assert q_closed[joint] > q_open[joint], joint
 
 

@@ -64,6 +64,39 @@ FOURIER_QUAT = (
     float(np.cos((np.pi / 2 + FOURIER_TILT) / 2)), 0.0, float(np.sin((np.pi / 2 + FOURIER_TILT) / 2)), 0.0
 )  # asset -> base: 110 degrees about Y (asset -X, the palm normal, -> base +Z tilted 20 degrees)
 
+# Inspire right hand (robosuite): 12 hinges (the fingers' proximal and distal links, the thumb's
+# opposition yaw `joint_r_thumb_proximal_1` and three flexion joints), no equality constraints:
+# each joint had its own position actuator; one leader here. The asset's world frame (the root body
+# turns the hand 90 degrees about X) has the fingers along -Z, the palm facing -X, the fingers spread
+# along Y (index +Y) and, at yaw 0, the thumb folded out sideways along +Y from the wrist end of the
+# palm. The yaw turns it about the finger axis into the space in front of the palm; held near its
+# 1.3 rad limit it points out of the palm between the index and middle fingertips and flexes towards
+# them. Base frame: +Z = the palm normal tilted 46 degrees towards the fingers, thumb on +X,
+# Y = asset Y: a 136-degree turn about Y; the origin stays at the asset's wrist. At this open
+# posture the thumb pad faces the fingertip pads over its whole 30 mm along Z only for tilts of 40-52
+# degrees (at 20 degrees they miss each other by 7 mm; from 54 the fingertips rise past the thumb),
+# and below ~38 degrees the thumb pad's centre lies on -X of the wrist (no pad on +X): 46 is the
+# middle of that band.
+INSPIRE_LEADER = "joint_r_index_proximal"
+INSPIRE_FINGERS = ("index", "middle", "ring", "pinky")
+INSPIRE_THUMB_FLEX = ("joint_r_thumb_proximal_2", "joint_r_thumb_middle", "joint_r_thumb_distal")
+INSPIRE_OPEN = {
+    **{f"joint_r_{f}_proximal": 0.5 for f in INSPIRE_FINGERS},
+    **{f"joint_r_{f}_distal": 0.0 for f in INSPIRE_FINGERS},
+    "joint_r_thumb_proximal_1": 1.28,
+    **{j: 0.0 for j in INSPIRE_THUMB_FLEX},
+}
+INSPIRE_CLOSED = {
+    **{f"joint_r_{f}_proximal": 1.2 for f in INSPIRE_FINGERS},
+    **{f"joint_r_{f}_distal": 0.6 for f in INSPIRE_FINGERS},
+    "joint_r_thumb_proximal_1": 1.28,
+    **{j: 0.3 for j in INSPIRE_THUMB_FLEX},
+}
+INSPIRE_TILT = np.deg2rad(46.0)
+INSPIRE_QUAT = (
+    float(np.cos((np.pi / 2 + INSPIRE_TILT) / 2)), 0.0, float(np.sin((np.pi / 2 + INSPIRE_TILT) / 2)), 0.0
+)  # asset -> base: 136 degrees about Y (asset -X, the palm normal, -> base +Z tilted 46 degrees)
+
 CONFIGS: dict[str, RealGripperConfig] = {
     c.name: c
     for c in (
@@ -229,6 +262,53 @@ CONFIGS: dict[str, RealGripperConfig] = {
             "(the pads close about 0.17 m per leader radian; 11.7 N per side measured on a centred box "
             "at the end of closing); kp saturates it 0.03 rad before the target, damping = torque / "
             "2 rad/s. The asset gives every link 0.5 kg; kept as is.",
+        ),
+        RealGripperConfig(
+            name="inspire_right_hand",
+            family="other",
+            asset=("robosuite", "models/assets/grippers/inspire_right_hand.xml"),
+            format="mjcf",
+            angle="radian",
+            open={INSPIRE_LEADER: INSPIRE_OPEN[INSPIRE_LEADER]},
+            closed={INSPIRE_LEADER: INSPIRE_CLOSED[INSPIRE_LEADER]},
+            couplings=_affine_couplings(
+                INSPIRE_LEADER, INSPIRE_OPEN, INSPIRE_CLOSED, [j for j in INSPIRE_OPEN if j != INSPIRE_LEADER]
+            ),
+            quat=INSPIRE_QUAT,
+            pad_geoms=(
+                "r_thumb_distal_col",
+                *(f"r_{f}_distal_col" for f in INSPIRE_FINGERS),
+            ),
+            # Most of the hand's collision meshes are non-convex (vol/hull 0.22 for the thumb's
+            # proximal_2 link, 0.35 thumb middle, 0.40 palm, 0.43 finger proximal links, 0.77-0.81
+            # fingertips): one hull each. Decomposing the worst one (8 CoACD parts, 7 more MJX geoms,
+            # 30 s of CoACD on a cold cache) changed neither the descriptor nor any label of 128
+            # candidates on procedural objects 0, 1 and 5.
+            convex_threshold=None,
+            force_limit=2.0,
+            kp=65.0,
+            damping=1.0,
+            follower_damping=0.05,
+            notes="robosuite's Inspire right hand (five fingers, 12 hinges, no equality constraints in "
+            "the asset; its 12 position actuators are dropped). One closing actuator on "
+            "joint_r_index_proximal; the other eleven joints follow it through affine couplings "
+            "(follower = ratio * leader + offset) that take every joint from its open to its closed "
+            "value; the thumb's opposition yaw joint_r_thumb_proximal_1 is held at 1.28 rad (ratio 0; "
+            "0.02 rad inside its limit), turned so the thumb points out of the palm between the index "
+            "and middle fingertips. Open: fingers bent 0.5 rad at the knuckle and straight at the distal "
+            "joint (fingertips standing in front of the palm), thumb straight; closed: knuckles 1.2, "
+            "distal joints 0.6, the three thumb flexion joints 0.3 rad each, so the thumb tip closes "
+            "onto the index and middle fingertips along X (it meets the index at s = 0.875 and is "
+            "within 2 mm of the middle fingertip's edge at s = 1; the ring and pinky tips stay 2 and 4 "
+            "cm off and close on larger objects). Frame: +Z the palm normal tilted 46 degrees towards the fingers (from "
+            "40 to 52 degrees the thumb pad faces the fingertips over its whole 30 mm along Z; below ~38 "
+            "its centre is on -X of the wrist), thumb on +X, origin at the asset's wrist. Pads: the "
+            "thumb's distal link (+X) and the four fingertips (-X), so the sampler uses its thumb "
+            "mode. The leader's torque limit (2 N m) squeezes 10-13 N between thumb and fingertips "
+            "(measured at the end of closing on 2, 4 and 6 cm wide boxes on an X slide at the open "
+            "box's centre: 12.2, 12.2 and 12.6 N); kp saturates it 0.03 rad before the target, "
+            "damping = torque / 2 rad/s. Masses as the asset gives them (0.1 kg per collision geom, "
+            "plus its visual meshes at the default density: 0.10-0.14 kg a link, palm 0.50 kg).",
         ),
     )
 }
