@@ -90,7 +90,9 @@ INSPIRE_CLOSED = {
     **{f"joint_r_{f}_proximal": 1.2 for f in INSPIRE_FINGERS},
     **{f"joint_r_{f}_distal": 0.6 for f in INSPIRE_FINGERS},
     "joint_r_thumb_proximal_1": 1.28,
-    **{j: 0.3 for j in INSPIRE_THUMB_FLEX},
+    "joint_r_thumb_proximal_2": 0.4,
+    "joint_r_thumb_middle": 0.3,
+    "joint_r_thumb_distal": 0.2,
 }
 INSPIRE_TILT = np.deg2rad(46.0)
 INSPIRE_QUAT = (
@@ -282,8 +284,8 @@ CONFIGS: dict[str, RealGripperConfig] = {
             # Most of the hand's collision meshes are non-convex (vol/hull 0.22 for the thumb's
             # proximal_2 link, 0.35 thumb middle, 0.40 palm, 0.43 finger proximal links, 0.77-0.81
             # fingertips): one hull each. Decomposing the worst one (8 CoACD parts, 7 more MJX geoms,
-            # 30 s of CoACD on a cold cache) changed neither the descriptor nor any label of 128
-            # candidates on procedural objects 0, 1 and 5.
+            # 30 s of CoACD on a cold cache) left the descriptor and the labels of procedural objects
+            # 0 and 1 (96 candidates) unchanged, and turned one of 31 on object 5 into a hold.
             convex_threshold=None,
             force_limit=2.0,
             kp=65.0,
@@ -297,16 +299,19 @@ CONFIGS: dict[str, RealGripperConfig] = {
             "0.02 rad inside its limit), turned so the thumb points out of the palm between the index "
             "and middle fingertips. Open: fingers bent 0.5 rad at the knuckle and straight at the distal "
             "joint (fingertips standing in front of the palm), thumb straight; closed: knuckles 1.2, "
-            "distal joints 0.6, the three thumb flexion joints 0.3 rad each, so the thumb tip closes "
-            "onto the index and middle fingertips along X (it meets the index at s = 0.875 and is "
-            "within 2 mm of the middle fingertip's edge at s = 1; the ring and pinky tips stay 2 and 4 "
-            "cm off and close on larger objects). Frame: +Z the palm normal tilted 46 degrees towards the fingers (from "
-            "40 to 52 degrees the thumb pad faces the fingertips over its whole 30 mm along Z; below ~38 "
-            "its centre is on -X of the wrist), thumb on +X, origin at the asset's wrist. Pads: the "
+            "distal joints 0.6, thumb flexion 0.4 / 0.3 / 0.2 rad (proximal_2 / middle / distal), so the "
+            "thumb tip closes onto the index and middle fingertips along X (it meets the index at s = "
+            "0.81 and is within 2 mm of the middle fingertip's edge at s = 1; the ring and pinky tips "
+            "stay 2 and 4 cm off and close on larger objects). With the thumb flexed 0.3 rad at every "
+            "joint instead, 39 rather than 48 of 61 simulated grasps held on the thin procedural convex "
+            "hull (object 5, seeds 0 and 1), the other objects unchanged. Frame: +Z the palm normal "
+            "tilted 46 degrees towards the fingers (from 40 to 52 degrees the thumb pad faces the "
+            "fingertips over its whole 30 mm along Z; below ~38 its centre is on -X of the wrist), "
+            "thumb on +X, origin at the asset's wrist. Pads: the "
             "thumb's distal link (+X) and the four fingertips (-X), so the sampler uses its thumb "
-            "mode. The leader's torque limit (2 N m) squeezes 10-13 N between thumb and fingertips "
+            "mode. The leader's torque limit (2 N m) squeezes 11-12 N between thumb and fingertips "
             "(measured at the end of closing on 2, 4 and 6 cm wide boxes on an X slide at the open "
-            "box's centre: 12.2, 12.2 and 12.6 N); kp saturates it 0.03 rad before the target, "
+            "box's centre: 11.4, 11.1 and 12.0 N); kp saturates it 0.03 rad before the target, "
             "damping = torque / 2 rad/s. Masses as the asset gives them (0.1 kg per collision geom, "
             "plus its visual meshes at the default density: 0.10-0.14 kg a link, palm 0.50 kg).",
         ),
