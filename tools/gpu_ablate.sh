@@ -5,8 +5,9 @@
 #   bash tools/pack_device_site.sh   # once, on the build machine
 #   run(command="bash tools/gpu_ablate.sh", carry=[".devsite"], timeout_s=600)   # again until done
 # KIND=grippers also labels the 25 more procedural grippers of the 50-gripper mix
-# (`--grow-from 25`), and for the subset "real" needs the real grippers' labels, made on the build
-# machine (their assets come from pybullet_data and robosuite, which the device lacks) and packed:
+# (`--grow-from 25`) and, for the subset "real", the 6 real grippers (REAL; the packed site carries
+# their asset files since the thirtieth session, tools/device_assets.py). Their labels may instead
+# come from the build machine, made by the same command and packed:
 #   python -m experiments.label --grippers 0 --real franka_panda wsg_50 xarm_gripper robotiq_2f85 \
 #     robosuite_panda robosuite_rethink --objects 64 --grasps 32 --backend c --out /tmp/labels_real
 #   tar -C /tmp -cf - labels_real | xz -9e > .devdata/labels_real.tar.xz  # the grippers share the
@@ -57,7 +58,16 @@ if [ "$KIND" = grippers ]; then
     --grippers "${GROW_TO:-50}" --grow-from "${GRIPPERS:-25}" --seed 1 "${label_args[@]}" --out "$ROOT/labels_grow"
   cp "$ROOT/labels_grow/summary.json" "$OUT/label_grow_summary.json" 2> /dev/null
   data+=("$ROOT/labels_grow")
-  unpack labels_real && data+=("$ROOT/labels_real")
+  # the real grippers' labels: carried, or made here (the packed site holds their asset files,
+  # tools/device_assets.py); the same command as on the build machine, so the same labels
+  # (REAL="" skips them)
+  real=${REAL-franka_panda wsg_50 xarm_gripper robotiq_2f85 robosuite_panda robosuite_rethink}
+  if ! unpack labels_real && [ -n "$real" ]; then
+    # shellcheck disable=SC2086  # a list
+    complete "$ROOT/labels_real" || step "$(left 30)" label_real python3 -m experiments.label --grippers 0 \
+      --real $real "${label_args[@]}" --out "$ROOT/labels_real"
+  fi
+  [ -d "$ROOT/labels_real" ] && data+=("$ROOT/labels_real")
 fi
 ready=1
 for d in "${data[@]}"; do complete "$d" || ready=0; done

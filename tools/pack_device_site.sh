@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Pack the device machine's missing packages as one installed tree, xz-compressed:
-#   bash tools/pack_device_site.sh     # -> .devsite/site.tar.xz (~26 MB; the wheels are ~54 MB)
+#   bash tools/pack_device_site.sh     # -> .devsite/site.tar.xz (~30 MB; the wheels are ~54 MB)
+# (run it in the build machine's venv with the grippers extra: it copies the real grippers' files)
 # then run(command="source tools/device_env.sh && ...", carry=[".devsite"]).
 # A device call carries at most 64 MiB with the repo (12 MB); the wheels' zip compression leaves
 # the mujoco library nearly raw, xz halves it, which leaves room for label shards or checkpoints.
@@ -20,6 +21,9 @@ python3 -m pip install -q --no-deps --no-index --no-compile --target "$site" --p
   --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 \
   --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform manylinux1_x86_64 \
   --only-binary=:all: .whl/*.whl
+# the real grippers' asset files (~4 MB packed), which the device's missing pybullet and
+# robosuite would otherwise hold: the device then builds every shipped real gripper itself
+python3 tools/device_assets.py "$site"
 mkdir -p .devsite
 tar cf - -C "$site" . | xz -T0 -9 > .devsite/site.tar.xz.tmp
 mv .devsite/site.tar.xz.tmp .devsite/site.tar.xz
