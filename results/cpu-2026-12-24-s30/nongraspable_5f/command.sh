@@ -1,0 +1,1 @@
+cd /work/scratch/s30/ng && PYTHONPATH=/work/main JAX_PLATFORMS=cpu python -m experiments.nongraspable --model /work/main/gxjax/weights/default --families '' --real fourier_right_hand,inspire_right_hand --simulate --threads 2 --out ng5
