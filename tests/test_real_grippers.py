@@ -162,18 +162,26 @@ def test_two_franka_sources_agree():
     assert np.allclose(a.open_box[0], b.open_box[0], atol=0.003)
 
 
+# (name, joints, the thumb's pad, the fingertip pads' pattern, the joint held to oppose the thumb)
+FIVE_FINGER_HANDS = [
+    ("fourier_right_hand", 11, "R_thumb_distal_link_col", "R_{}_intermediate_link_col", "R_thumb_proximal_yaw_joint"),
+    ("inspire_right_hand", 12, "r_thumb_distal_col", "r_{}_distal_col", "joint_r_thumb_proximal_1"),
+]
+
+
 @needs_robosuite
-def test_fourier_hand_thumb_against_fingers():
-    """The five-finger Fourier hand: one thumb pad on +X against the four fingertips on -X (the
+@pytest.mark.parametrize("name, joints, thumb_pad, finger_pad, held", FIVE_FINGER_HANDS)
+def test_five_finger_hand_thumb_against_fingers(name, joints, thumb_pad, finger_pad, held):
+    """robosuite's five-finger hands: one thumb pad on +X against the four fingertips on -X (the
     candidate sampler's thumb mode), a human-sized opening in front of the palm, one actuator
-    driving all 11 joints, and closing brings the thumb and the fingertips together along X."""
+    driving every joint, and closing brings the thumb and the fingertips together along X."""
     from mjx_label._src.candidates import grasp_mode
 
-    g = _gripper("fourier_right_hand")
-    assert g.family == "other" and not g.symmetric and len(g.joints) == 11 and g.actuators == ("close",)
+    g = _gripper(name)
+    assert g.family == "other" and not g.symmetric and len(g.joints) == joints and g.actuators == ("close",)
     sides = dict(zip(g.pad_geoms, g.pad_sides))
-    assert sides.pop("R_thumb_distal_link_col") == 1
-    assert set(sides) == {f"R_{f}_intermediate_link_col" for f in ("index", "middle", "ring", "pinky")}
+    assert sides.pop(thumb_pad) == 1
+    assert set(sides) == {finger_pad.format(f) for f in ("index", "middle", "ring", "pinky")}
     assert set(sides.values()) == {-1} and grasp_mode(g) == "thumb"
     ext, ctr = g.open_box
     assert 0.06 <= ext[0] <= 0.12 and np.all(ext[1:] >= 0.01), ext  # opening 6-12 cm
@@ -191,40 +199,7 @@ def test_fourier_hand_thumb_against_fingers():
     # one leader: the closed posture is the config's, every finger curls and the thumb flexes
     q_open, q_closed = dict(zip(g.joints, g.open)), dict(zip(g.joints, g.closed))
     for joint in g.joints:
-        if joint != "R_thumb_proximal_yaw_joint":  # held, turned to oppose the fingers
-            assert q_closed[joint] > q_open[joint], joint
-
-
-@needs_robosuite
-def test_inspire_hand_thumb_against_fingers():
-    """The five-finger Inspire hand, as the Fourier hand: one thumb pad on +X against the four
-    fingertips on -X (the sampler's thumb mode), a human-sized opening in front of the palm, one
-    actuator driving all 12 joints, and closing brings the thumb and the fingertips together along X."""
-    from mjx_label._src.candidates import grasp_mode
-
-    g = _gripper("inspire_right_hand")
-    assert g.family == "other" and not g.symmetric and len(g.joints) == 12 and g.actuators == ("close",)
-    sides = dict(zip(g.pad_geoms, g.pad_sides))
-    assert sides.pop("r_thumb_distal_col") == 1
-    assert set(sides) == {f"r_{f}_distal_col" for f in ("index", "middle", "ring", "pinky")}
-    assert set(sides.values()) == {-1} and grasp_mode(g) == "thumb"
-    ext, ctr = g.open_box
-    assert 0.06 <= ext[0] <= 0.12 and np.all(ext[1:] >= 0.01), ext  # opening 6-12 cm
-    assert 0.06 < ctr[2] < g.depth, ctr  # the box sits in front of the palm, below the fingertips
-    model = g.model()
-    pads = np.array([model.geom(p).id for p in g.pad_geoms])
-    thumb = np.asarray(g.pad_sides) > 0
-
-    def gap(s):  # thumb pad centre X minus the fingertips' mean centre X
-        x = geometry.forward(model, g.joint_qpos_indices(model), g.q(s)).geom_xpos[pads, 0]
-        return x[thumb].mean() - x[~thumb].mean()
-
-    gaps = [gap(s) for s in np.linspace(0.0, 1.0, 11)]
-    assert np.all(np.diff(gaps) < 0) and gaps[0] > 0.08 and gaps[-1] < 0.03, gaps
-    # one leader: the closed posture is the config's, every finger curls and the thumb flexes
-    q_open, q_closed = dict(zip(g.joints, g.open)), dict(zip(g.joints, g.closed))
-    for joint in g.joints:
-        if joint == "joint_r_thumb_proximal_1":  # held, turned to oppose the fingers
+        if joint == held:  # turned to oppose the fingers
             assert q_closed[joint] == q_open[joint] > 1.2, joint
         else:
             assert q_closed[joint] > q_open[joint], joint
