@@ -36,6 +36,14 @@ def _affine_couplings(leader, open_, closed, followers):
     return tuple(out)
 
 
+def _one_leader(leader, open_, closed) -> dict:
+    """A hand's `open`, `closed` and `couplings` config fields when one joint drives it: every other
+    joint of the `open_` / `closed` postures follows the leader affinely (`_affine_couplings`)."""
+    followers = [j for j in open_ if j != leader]
+    return {"open": {leader: open_[leader]}, "closed": {leader: closed[leader]},
+            "couplings": _affine_couplings(leader, open_, closed, followers)}
+
+
 # Fourier right hand (robosuite): 11 hinges, one leader. The asset's world frame has the fingers
 # along -Z, the palm facing -X and the fingers spread along Y (index +Y); the thumb sits at the
 # wrist end of the palm. Base frame: +Z = the palm normal tilted 20 degrees towards the fingers,
@@ -231,11 +239,7 @@ CONFIGS: dict[str, RealGripperConfig] = {
             asset=("robosuite", "models/assets/grippers/fourier_right_hand.xml"),
             format="mjcf",
             angle="radian",
-            open={FOURIER_LEADER: FOURIER_OPEN[FOURIER_LEADER]},
-            closed={FOURIER_LEADER: FOURIER_CLOSED[FOURIER_LEADER]},
-            couplings=_affine_couplings(
-                FOURIER_LEADER, FOURIER_OPEN, FOURIER_CLOSED, [j for j in FOURIER_OPEN if j != FOURIER_LEADER]
-            ),
+            **_one_leader(FOURIER_LEADER, FOURIER_OPEN, FOURIER_CLOSED),
             quat=FOURIER_QUAT,
             pad_geoms=(
                 "R_thumb_distal_link_col",
@@ -271,11 +275,7 @@ CONFIGS: dict[str, RealGripperConfig] = {
             asset=("robosuite", "models/assets/grippers/inspire_right_hand.xml"),
             format="mjcf",
             angle="radian",
-            open={INSPIRE_LEADER: INSPIRE_OPEN[INSPIRE_LEADER]},
-            closed={INSPIRE_LEADER: INSPIRE_CLOSED[INSPIRE_LEADER]},
-            couplings=_affine_couplings(
-                INSPIRE_LEADER, INSPIRE_OPEN, INSPIRE_CLOSED, [j for j in INSPIRE_OPEN if j != INSPIRE_LEADER]
-            ),
+            **_one_leader(INSPIRE_LEADER, INSPIRE_OPEN, INSPIRE_CLOSED),
             quat=INSPIRE_QUAT,
             pad_geoms=(
                 "r_thumb_distal_col",
