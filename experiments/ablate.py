@@ -115,8 +115,22 @@ def winners(variants: dict) -> dict:
     return {c: names[0] if len(names) == 1 else None for c, names in best_variants(variants).items()}
 
 
-def _fmt(x) -> str:
+def format_mauc(x) -> str:
     return "nan" if x is None or math.isnan(x) else f"{x:.3f}"
+
+
+def format_interval(d, missing: str = "") -> str:
+    """A `paired_difference` record as "+mean [low, high]"; `missing` for None."""
+    return missing if d is None else f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
+
+
+def winners_line(record: dict, label: str = "Winners") -> str:
+    """"Winners: category: variant; ..." of a record's "winners" and "best" (ties named)."""
+    shown = {
+        c: w or ("tie: " + ", ".join(record["best"][c]) if record["best"][c] else "none")
+        for c, w in record["winners"].items()
+    }
+    return f"{label}: " + "; ".join(f"{c}: {w}" for c, w in shown.items())
 
 
 def report(record: dict) -> str:
@@ -135,22 +149,18 @@ def report(record: dict) -> str:
     ]
     for name, v in record["variants"].items():
         cells = [
-            _fmt(v["categories"].get(c)) + (" **best**" if name in record["best"][c] else "") for c in cats
+            format_mauc(v["categories"].get(c)) + (" **best**" if name in record["best"][c] else "") for c in cats
         ]
-        d = v.get("vs_reference")
-        vs = "" if d is None else f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
-        lines.append(f"| {name} | " + " | ".join(cells) + f" | {vs} |")
-    shown = {
-        c: w or ("tie: " + ", ".join(record["best"][c]) if record["best"][c] else "none")
-        for c, w in record["winners"].items()
-    }
+        lines.append(f"| {name} | " + " | ".join(cells) + f" | {format_interval(v.get('vs_reference'))} |")
     caveat = (f"A variant whose interval against {record['reference']} contains 0 is not told apart from it "
               "by these test grippers.")
-    lines += ["", "Winners: " + "; ".join(f"{c}: {w}" for c, w in shown.items()), "", caveat, ""]
+    lines += ["", winners_line(record), "", caveat, ""]
     return "\n".join(lines)
 
 
-def plot(path: Path, record: dict) -> None:
+def plot(path: Path, record: dict, title: str | None = None, overlays=(), ylim_top: float = 1.0) -> None:
+    """Grouped bars: mAUC per category, one bar per variant; `overlays` ({variant: {category:
+    mAUC}} each, e.g. one per training seed) are drawn on the bars as dots."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -161,11 +171,14 @@ def plot(path: Path, record: dict) -> None:
     width = 0.8 / max(1, len(names))
     fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(cats), 3.6))
     for i, name in enumerate(names):
+        x = np.arange(len(cats)) + (i - (len(names) - 1) / 2) * width
         vals = [record["variants"][name]["categories"].get(c) for c in cats]
-        vals = [np.nan if v is None else v for v in vals]
-        ax.bar(np.arange(len(cats)) + (i - (len(names) - 1) / 2) * width, vals, width, label=name)
+        ax.bar(x, [np.nan if v is None else v for v in vals], width, label=name)
+        for overlay in overlays:
+            dots = [overlay[name].get(c) for c in cats]
+            ax.plot(x, [np.nan if y is None else y for y in dots], "k.", markersize=3)
     ax.set_xticks(np.arange(len(cats)), cats)
-    ax.set(ylabel="mAUC", ylim=(0, 1), title=f"ablation: {record['kind']}")
+    ax.set(ylabel="mAUC", ylim=(0, ylim_top), title=title or f"ablation: {record['kind']}")
     ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=100)

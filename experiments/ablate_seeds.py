@@ -33,7 +33,8 @@ import json
 import math
 from pathlib import Path
 
-from experiments.ablate import KINDS, best_variants, winners
+from experiments import ablate
+from experiments.ablate import KINDS, best_variants, format_interval, format_mauc, winners, winners_line
 
 # what must match between runs for their seeds to be pooled (the seed itself must differ)
 _SAME_CONFIG = ("preset", "steps", "translation_schedule", "test_grippers", "objects", "object_source",
@@ -153,14 +154,6 @@ def pool(runs, kind: str, out, view: str = "full") -> dict:
     return result
 
 
-def _fmt(x) -> str:
-    return "nan" if x is None or not math.isfinite(x) else f"{x:.3f}"
-
-
-def _interval(d) -> str:
-    return "-" if d is None else f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}]"
-
-
 def report(result: dict) -> str:
     cats, ref, seeds = list(result["winners"]), result["reference"], result["seeds"]
     cfg = result["config"]
@@ -177,55 +170,34 @@ def report(result: dict) -> str:
     for name, v in result["variants"].items():
         cells = []
         for c in cats:
-            per_seed = " / ".join(_fmt(v["per_seed"][str(s)].get(c)) for s in seeds)
+            per_seed = " / ".join(format_mauc(v["per_seed"][str(s)].get(c)) for s in seeds)
             best = " **best**" if name in result["best"][c] else ""
-            cells.append(f"{_fmt(v['categories'].get(c))}{best} ({per_seed})")
+            cells.append(f"{format_mauc(v['categories'].get(c))}{best} ({per_seed})")
         lines.append(f"| {name} | " + " | ".join(cells) + f" | {v['seed_wins'].get('all', 0)} of {len(seeds)} |")
     lines += ["", f"Pooled difference to {ref} (90%, grippers resampled):", "",
               "| variant | " + " | ".join(cats) + " |", "|---|" + "---:|" * len(cats)]
     for name, v in result["variants"].items():
         if name != ref:
-            lines.append(f"| {name} | " + " | ".join(_interval(v["vs_reference"].get(c)) for c in cats) + " |")
+            lines.append(f"| {name} | " + " | ".join(format_interval(v["vs_reference"].get(c), "-") for c in cats) + " |")
     lines += ["", f"Training noise: {ref} under one seed minus another (same data and test pairs):", "",
               "| seeds | " + " | ".join(cats) + " |", "|---|" + "---:|" * len(cats)]
     for n in result["seed_noise"]:
         lines.append(f"| {n['seeds'][1]} - {n['seeds'][0]} | "
-                     + " | ".join(_interval(n["categories"].get(c)) for c in cats) + " |")
-    shown = {c: w or ("tie: " + ", ".join(result["best"][c]) if result["best"][c] else "none")
-             for c, w in result["winners"].items()}
-    lines += ["", "Winners (pooled): " + "; ".join(f"{c}: {w}" for c, w in shown.items()), "",
+                     + " | ".join(format_interval(n["categories"].get(c), "-") for c in cats) + " |")
+    lines += ["", winners_line(result, "Winners (pooled)"), "",
               (f"A pooled difference whose interval contains 0, or that is no larger than the seed-to-seed "
                f"difference of {ref}, is not told apart by these runs."), ""]
     return "\n".join(lines)
 
 
 def plot(path: Path, result: dict) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    import numpy as np
-
-    cats, names = list(result["winners"]), list(result["variants"])
-    width = 0.8 / max(1, len(names))
-    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(cats), 3.6))
-    for i, name in enumerate(names):
-        v = result["variants"][name]
-        x = np.arange(len(cats)) + (i - (len(names) - 1) / 2) * width
-        vals = [v["categories"].get(c) for c in cats]
-        ax.bar(x, [np.nan if y is None else y for y in vals], width, label=name)
-        for s in result["seeds"]:
-            dots = [v["per_seed"][str(s)].get(c) for c in cats]
-            ax.plot(x, [np.nan if y is None else y for y in dots], "k.", markersize=3)
-    ax.set_xticks(np.arange(len(cats)), cats)
-    top = max((y for v in result["variants"].values() for s in v["per_seed"].values() for y in s.values()
+    """`experiments.ablate.plot`'s bars of the pooled mAUC, every seed's value a dot on its bar."""
+    variants = result["variants"]
+    top = max((y for v in variants.values() for s in v["per_seed"].values() for y in s.values()
                if y is not None and math.isfinite(y)), default=1.0)
-    ax.set(ylabel="mAUC", ylim=(0, min(1.0, 1.25 * top + 1e-3)),
-           title=f"ablation: {result['kind']}, {len(result['seeds'])} seeds (dots: each seed)")
-    ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    overlays = [{name: v["per_seed"][str(s)] for name, v in variants.items()} for s in result["seeds"]]
+    ablate.plot(path, result, title=f"ablation: {result['kind']}, {len(result['seeds'])} seeds (dots: each seed)",
+                overlays=overlays, ylim_top=min(1.0, 1.25 * top + 1e-3))
 
 
 def parse_args(argv=None) -> argparse.Namespace:
