@@ -7,10 +7,11 @@ there, and every experiment with a real gripper (the zero-shot table's 6 real ha
 training-gripper ablation's "real" set) had to be labelled on the build machine and carried. This
 builds every gripper of `procgrip`'s catalog once while an audit hook records which files under
 the asset packages Python opens (the importers read every mesh and MJCF in Python and hand MuJoCo
-the bytes; a URDF itself, which lxml reads in C, is added from the catalog's config), then copies exactly those files to SITE/<package>/<same path>, with an empty
-`__init__.py` so `importlib.util.find_spec` (how `procgrip` finds a package without importing it)
-finds the copy. SITE comes first on the device's PYTHONPATH. A few MB of meshes, not the 60 MB of
-robosuite's gripper folder or pybullet_data's 1000 objects.
+the bytes; a URDF itself, which lxml reads in C, is added from the catalog's config), then copies
+exactly those files to SITE/<package>/<same path>, with an empty `__init__.py` so
+`importlib.util.find_spec` (how `procgrip` finds a package without importing it) finds the copy.
+SITE comes first on the device's PYTHONPATH. A few MB of meshes, not the 60 MB of robosuite's
+gripper folder or pybullet_data's 1000 objects.
 """
 
 from __future__ import annotations

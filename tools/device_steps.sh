@@ -9,3 +9,9 @@ step() {
   timeout "$limit" "$@" 2>&1 | grep -v "^$\|warp" | tail -n 25 | tee -a "$log"
   echo "== $name: rc ${PIPESTATUS[0]}" | tee -a "$log"
 }
+# The call's own limit, for scripts that split one call into steps: `left S` is the seconds from
+# now to CALL_S (default 555) after this was sourced, less S.
+deadline=$(( $(date +%s) + ${CALL_S:-555} ))
+left() { echo $(( deadline - $(date +%s) - ${1:-0} )); }
+# `complete DIR`: the labeller's output folder DIR is finished (its manifest says so)
+complete() { python3 -c "import json,sys; sys.exit(not json.load(open('$1/manifest.json'))['complete'])" 2> /dev/null; }

@@ -28,9 +28,6 @@
 #     GT=16 PRED=8 THREADS=2 SAMPLERS=1 DATA_WORKERS=0 ROOT=/tmp/abl_smoke bash tools/gpu_ablate.sh
 set -o pipefail
 source tools/device_start.sh gpu_ablate || exit 1
-deadline=$(( $(date +%s) + ${CALL_S:-555} ))
-left() { echo $(( deadline - $(date +%s) - ${1:-0} )); }
-complete() { python3 -c "import json,sys; sys.exit(not json.load(open('$1/manifest.json'))['complete'])" 2> /dev/null; }
 KIND=${KIND:-encoding}
 ROOT=${ROOT:-/tmp/ablation}
 # one --out for both kinds: the variants share the ground truth of the test pairs. Another training

@@ -16,9 +16,6 @@
 #     OBJECTS=1 GT=16 PRED=8 SAMPLES=16 THREADS=2 DATA_WORKERS=0 ROOT=/tmp/zs_smoke bash tools/gpu_zero_shot.sh
 set -o pipefail
 source tools/device_start.sh gpu_zero_shot || exit 1
-deadline=$(( $(date +%s) + ${CALL_S:-555} ))
-left() { echo $(( deadline - $(date +%s) - ${1:-0} )); }
-complete() { python3 -c "import json,sys; sys.exit(not json.load(open('$1/manifest.json'))['complete'])" 2> /dev/null; }
 ROOT=${ROOT:-/tmp/zero_shot}
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv 2>/dev/null; nproc'
 # DTR's data: one real gripper, labelled by the build machine's command of the earlier sessions
