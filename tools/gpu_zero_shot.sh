@@ -33,6 +33,16 @@ if complete "$ROOT/labels_dtr"; then
     dtrs+=(--dtr "$ROOT/run_dtr$seed")
   done
 fi
+# EXPORT=1: each finished DTR run exported (experiments.ship, ~10 MB, one tar each) and the table's
+# ground truth, so the build machine can score more predictions against the same labels
+if [ -n "${EXPORT:-}" ]; then
+  for seed in ${DTR_SEEDS:-0 1 2}; do
+    [ -f "$ROOT/run_dtr$seed/metrics.jsonl" ] || continue
+    [ -f "$ROOT/export/dtr$seed/params.msgpack" ] || step 120 "export_dtr$seed" python3 -m experiments.ship --workdir "$ROOT/run_dtr$seed" \
+      --out "$ROOT/export/dtr$seed" --note "DTR seed $seed, tools/gpu_zero_shot.sh on $(hostname)"
+    [ -f "$ROOT/export/dtr$seed/params.msgpack" ] && tar cf "$OUT/dtr$seed.tar" -C "$ROOT/export" "dtr$seed"
+  done
+fi
 if [ ${#dtrs[@]} -gt 0 ]; then
   grippers=${TEST:-procedural:25:5,franka_panda,wsg_50,xarm_gripper,robotiq_2f85,robosuite_panda,robosuite_rethink,revolute_3f_0026,revolute_3f_0027}
   step "$(left 25)" zero_shot python3 -m experiments.zero_shot --model "${MODEL:-gxjax/weights/default}" \
@@ -42,6 +52,8 @@ if [ ${#dtrs[@]} -gt 0 ]; then
 else
   echo "DTR's labels not complete yet: the next call goes on labelling" | tee -a "$OUT/all.log"
 fi
+[ -n "${EXPORT:-}" ] && [ -f "$ROOT/out/ground_truth/manifest.json" ] && \
+  tar czf "$OUT/ground_truth.tar.gz" -C "$ROOT/out" ground_truth
 # the tables, records and plots (not the prediction caches or the ground truth's shards)
 archive=$(cd "$OUT" && pwd)/zero_shot.tar.gz
 (cd "$ROOT" && { ls out/*.json out/*.md out/*.png run_dtr*/metrics.jsonl run_dtr*/config.json \
