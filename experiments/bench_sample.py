@@ -16,7 +16,8 @@ weights only through the coverage top-k (`gxjax.sample`'s default selection), wh
 the candidates are covered: a trained generator's samples crowd onto graspable regions and are
 covered in fewer steps than random networks' scattered ones, so the random rows were the slower
 in the twenty-ninth session (BUILD_NOTES.md); `--workdir gxjax/weights/default` times the shipped
-model. The cloud is a 3000-point box surface. Median of --repeats calls after one warm-up call per
+model. `--matmul-precision` is `gxjax.sample`'s (full float32 by default; "tensorfloat32" is JAX's
+own default on an Ampere-or-later GPU). The cloud is a 3000-point box surface. Median of --repeats calls after one warm-up call per
 configuration; results to <out>/bench_sample.json and a Markdown table.
 
 Each row also splits a call into its three stages, timed apart on the same inputs (medians):
@@ -66,7 +67,8 @@ def box_cloud(n: int = 3000, seed: int = 0) -> np.ndarray:
     return p
 
 
-def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
+def stages(model, cloud, gripper, n: int, planner: str, repeats: int,
+           matmul_precision: str = sample_mod.MATMUL_PRECISION) -> dict:
     """Median seconds of `gxjax.sample`'s three stages (module docstring), called as `sample` calls them."""
     times = {"host_prepare": [], "core": [], "result_filter": []}
     for r in range(repeats):
@@ -77,7 +79,8 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int) -> dict:
                                np.int32(one.family), one.key, one.occupancy, np.float32(sample_mod.MIN_SEPARATION),
                                num_grasps=n, topk=n, planner=planner, gravity=(0.0, 0.0, -1.0),
                                resample_to=one.resample_to,
-                               num_antipodal=sample_mod.antipodal_count(planner, n, one.family))
+                               num_antipodal=sample_mod.antipodal_count(planner, n, one.family),
+                               matmul_precision=matmul_precision)
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)
@@ -173,7 +176,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--grasps", type=int, nargs="+", default=[200, 2000])
     parser.add_argument("--repeats", type=int, default=10)
     parser.add_argument("--out", type=Path, default=Path("out/bench_sample"))
+    parser.add_argument("--matmul-precision", default=sample_mod.MATMUL_PRECISION, choices=sample_mod.MATMUL_PRECISIONS,
+                        help="gxjax.sample's matmul_precision; the core's parts run under the same")
     args = parser.parse_args(argv)
+    with jax.default_matmul_precision(args.matmul_precision):
+        return _bench(args)
+
+
+def _bench(args) -> int:
     if args.workdir is not None:
         model = gxjax.load(args.workdir)
     else:
@@ -194,19 +204,21 @@ def main(argv: list[str] | None = None) -> int:
                                        ("moe+object", "moe", hand), ("moe_antipodal+object", "moe_antipodal", hand),
                                        ("moe_antipodal+object_3f", "moe_antipodal", three_finger)):
             t0 = time.perf_counter()
-            jax.block_until_ready(gxjax.sample(model, cloud, gripper, 0, num_grasps=n, topk=n, planner=planner).poses)
+            precision = args.matmul_precision
+            jax.block_until_ready(gxjax.sample(model, cloud, gripper, 0, num_grasps=n, topk=n, planner=planner,
+                                               matmul_precision=precision).poses)
             first = time.perf_counter() - t0
             times = []
             for r in range(args.repeats):
                 t0 = time.perf_counter()
                 jax.block_until_ready(gxjax.sample(model, cloud, gripper, r + 1, num_grasps=n, topk=n,
-                                                   planner=planner).poses)
+                                                   planner=planner, matmul_precision=precision).poses)
                 times.append(time.perf_counter() - t0)
             median = float(np.median(times))
             rows.append({"grasps": n, "planner": name, "first_call_seconds": first, "median_seconds": median,
                          "grasps_per_second": n / median, "device": str(jax.devices()[0].device_kind),
-                         "model": model.source, "points": model.num_points,
-                         "stages_seconds": stages(model, cloud, gripper, n, planner, args.repeats)})
+                         "model": model.source, "points": model.num_points, "matmul_precision": precision,
+                         "stages_seconds": stages(model, cloud, gripper, n, planner, args.repeats, precision)})
             if name == "moe+object":
                 rows[-1]["object_grid_seconds"] = grid_seconds
                 rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats, hand)

@@ -176,6 +176,33 @@ def test_bad_input_is_refused(model):
         gxjax.sample(model, _box_cloud(), DESCRIPTOR, 0, planner="dtr")
 
 
+def _dot_precisions(model, matmul_precision: str) -> set[str]:
+    """The precision attributes of every matrix product in `gxjax.sample`'s jitted core (traced, not
+    compiled), as `sample` calls it for the default planner."""
+    import re
+
+    one = sample_mod._prepare(model, _box_cloud(), DESCRIPTOR, jax.random.key(0))
+    lowered = sample_mod._core.lower(
+        model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
+        one.occupancy, np.float32(sample_mod.MIN_SEPARATION), num_grasps=16, topk=8,
+        planner=sample_mod.DEFAULT_PLANNER, gravity=(0.0, 0.0, -1.0), resample_to=one.resample_to,
+        num_antipodal=sample_mod.antipodal_count(sample_mod.DEFAULT_PLANNER, 16, one.family),
+        selection=sample_mod.SELECTION, matmul_precision=matmul_precision)
+    text = lowered.as_text()
+    assert "dot_general" in text
+    return set(re.findall(r"dot_general.*?precision = \[(\w+), \w+\]", text))
+
+
+def test_networks_multiply_in_float32_unless_asked(model):
+    """On a GPU, JAX's default lets float32 products run in TF32, which cost the shipped model 0.011
+    mAUC on an H100 (BUILD_NOTES.md, thirty-first session): `gxjax.sample` asks for full float32
+    products unless told otherwise, and refuses a precision it does not know."""
+    assert _dot_precisions(model, sample_mod.MATMUL_PRECISION) == {"HIGHEST"}
+    assert "HIGHEST" not in _dot_precisions(model, "tensorfloat32")
+    with pytest.raises(ValueError, match="matmul_precision"):
+        gxjax.sample(model, _box_cloud(), DESCRIPTOR, 0, matmul_precision="float64")
+
+
 def test_outliers_are_removed():
     cloud = _box_cloud(n=3000)  # the official 1.4 cm filter assumes a depth-camera density
     noisy = np.concatenate([cloud, [[1.0, 1.0, 1.0], [-1.0, 0.5, 0.2]]])

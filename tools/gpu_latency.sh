@@ -14,13 +14,23 @@ set -o pipefail
 # LOCAL=1: a smoke run on the build machine (its own venv), e.g. GRASPS=16 BENCH_ARGS="--preset ci --repeats 1"
 source tools/device_start.sh gpu_latency || exit 1
 step 20 devices nvidia-smi --query-gpu=name,memory.total --format=csv
-# shellcheck disable=SC2086  # GRASPS is a list
-step "${BENCH_S:-150}" bench_sample python3 -m experiments.bench_sample --grasps ${GRASPS:-2000} \
-  ${BENCH_ARGS:-} --out "$OUT/bench_sample"
-# the shipped model too: the coverage top-k's loop length depends on the weights (bench_sample's docstring)
-# shellcheck disable=SC2086
-step "${BENCH_S:-150}" bench_sample_shipped python3 -m experiments.bench_sample --workdir gxjax/weights/default \
-  --grasps ${GRASPS:-2000} ${BENCH_ARGS:-} --out "$OUT/bench_sample_shipped"
+# RANDOM_WEIGHTS=0 skips the random networks' rows
+if [ "${RANDOM_WEIGHTS:-1}" != 0 ]; then
+  # shellcheck disable=SC2086  # GRASPS is a list
+  step "${BENCH_S:-150}" bench_sample python3 -m experiments.bench_sample --grasps ${GRASPS:-2000} \
+    ${BENCH_ARGS:-} --out "$OUT/bench_sample"
+fi
+# the shipped model too: the coverage top-k's loop length depends on the weights (bench_sample's
+# docstring); once per PRECISIONS entry (gxjax.sample's matmul_precision; folders past the first
+# get the precision's name: bench_sample_shipped_tensorfloat32)
+first=1
+for precision in ${PRECISIONS:-float32}; do
+  folder=bench_sample_shipped$([ $first = 1 ] || echo "_$precision")
+  first=0
+  # shellcheck disable=SC2086
+  step "${BENCH_S:-150}" "$folder" python3 -m experiments.bench_sample --workdir gxjax/weights/default \
+    --grasps ${GRASPS:-2000} --matmul-precision "$precision" ${BENCH_ARGS:-} --out "$OUT/$folder"
+done
 if [ -d .base/gxjax ]; then
   # `python -m` puts the working folder first on sys.path, so the old tree runs from its own folder
   # shellcheck disable=SC2086

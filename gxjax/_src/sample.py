@@ -52,6 +52,12 @@ within `min_separation` of it. On the validation set it scored 0.300 mAUC agains
 0.279 (3-finger hands 0.198 -> 0.227; BUILD_NOTES.md); "spread" is the rule above. Both
 return the kept grasps best-scored first, and both give the plain top-k at `min_separation=0`.
 
+Precision (`matmul_precision`, ours): the networks' matrix products run in full float32 by
+default. On an Ampere-or-later GPU, JAX's default lets XLA use TF32 (10-bit mantissa inputs) for
+float32 products; the zero-shot test set on an H100 lost 0.011 mAUC [0.004, 0.017] to it against
+"float32" (BUILD_NOTES.md, thirty-first session). "tensorfloat32" (or "bfloat16") trades that for
+speed; on a CPU every choice computes in float32.
+
 Scene filter (`scene_points`): the scene cloud minus the points within `TARGET_RADIUS` of the
 target cloud (the target is what the fingers must touch), subsampled or padded (by repetition, which
 changes no distance) to `SCENE_POINTS`, against `GRIPPER_POINTS` points on the gripper's collision
@@ -115,6 +121,9 @@ MIN_SEPARATION = 0.02  # m between kept grasps' base origins (chosen on the vali
 DEFAULT_TOPK = 100  # grasps kept (the official default)
 SELECTIONS = ("coverage", "spread")  # how the top-k is chosen (module docstring, "Selection")
 SELECTION = "coverage"
+# the networks' matmul precision inside `sample` (module docstring, "Precision"); JAX's names
+MATMUL_PRECISIONS = ("float32", "tensorfloat32", "bfloat16")
+MATMUL_PRECISION = "float32"
 # diffusion samples per kept grasp (module docstring, "Samples"; chosen on the validation set, twenty-first
 # session); the evaluation commands default to the same ratio
 SAMPLES_PER_KEPT = 10
@@ -384,9 +393,10 @@ def antipodal_count(planner: str, num_grasps: int, family: int) -> int:
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to",
-                                             "num_antipodal", "selection"))
+                                             "num_antipodal", "selection", "matmul_precision"))
 def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_separation, *, num_grasps, topk,
-          planner, gravity, resample_to=0, num_antipodal=0, selection=SELECTION):
+          planner, gravity, resample_to=0, num_antipodal=0, selection=SELECTION,
+          matmul_precision=MATMUL_PRECISION):
     """points (P, 3), count (), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,),
     voxel (3,), on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
     candidates inside the grid are dropped. The switch is data, not static (a `lax.cond`): one
@@ -395,46 +405,48 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
     padded raw cloud (M, 3) of `count` points, filtered and resampled to (P, 3) here with the key
     fold_in(key, 1) (`_device_points`); 0: `points` is prepared and `count` unused. `num_antipodal`:
     the antipodal expert's rows (`antipodal_count`; a batch's largest over its pairs), of which the
-    first `antipodal_count(planner, num_grasps, family)` stay valid."""
-    if resample_to:
-        points = _device_points(points, count, jax.random.fold_in(key, 1), resample_to)
-    pts, desc, fam = points[None], descriptor[None], family[None]
-    candidates, valid, source = [], [], []
-    # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
-    centres = models.shared_centres(params, cfg, pts) if planner != "obb" else None
-    if planner in ("moe", "moe_antipodal", "diffusion"):
-        gen = models.generate(params, cfg, pts, desc, fam, key, num_grasps, centres)[0]
-        candidates.append(gen)
-        valid.append(jnp.ones(num_grasps, bool))
-        source.append(jnp.zeros(num_grasps, jnp.int32))
-    if planner in ("moe", "moe_antipodal", "obb"):
-        box, ok = experts.obb_candidates(points, descriptor, gravity=gravity)
-        candidates.append(box)
-        valid.append(ok)
-        source.append(jnp.ones(box.shape[0], jnp.int32))
-    if (num_antipodal > 0) != (planner in ANTIPODAL_PLANNERS):
-        raise ValueError(f"planner {planner!r} with num_antipodal={num_antipodal}")
-    if num_antipodal:
-        # its own key (fold_in 2; 1 is the device resampling's), so the diffusion draws stay as without it
-        pairs, ok = antipodal.antipodal_candidates(points, descriptor, family, jax.random.fold_in(key, 2),
-                                                   num_antipodal)
-        # row i depends on (key, i) alone, so a batch padded to its largest family's count keeps each
-        # pair's own rows as a single call draws them, and drops the rest
-        family_counts = jnp.asarray([antipodal_count(planner, num_grasps, f) for f in range(len(FAMILIES))])
-        ok = ok & (jnp.arange(num_antipodal) < family_counts[family])
-        candidates.append(pairs)
-        valid.append(ok)
-        source.append(jnp.full(num_antipodal, 2, jnp.int32))
-    poses = jnp.concatenate(candidates)
-    logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
-    grid, lower, voxel, on = occupancy
-    free = jax.lax.cond(on, lambda: experts.object_collision_free(poses, points, grid, lower, voxel),
-                        lambda: jnp.ones(poses.shape[0], bool))
-    keep = jnp.concatenate(valid) & free
-    logits = jnp.where(keep, logits, -jnp.inf)
-    choose = experts.coverage_top_k if selection == "coverage" else experts.spread_top_k
-    order = choose(poses[:, :3, 3], logits, min(topk, poses.shape[0]), min_separation)
-    return poses[order], logits[order], jnp.concatenate(source)[order]
+    first `antipodal_count(planner, num_grasps, family)` stay valid. `matmul_precision`: the
+    `jax.default_matmul_precision` the whole call is traced under (module docstring, "Precision")."""
+    with jax.default_matmul_precision(matmul_precision):
+        if resample_to:
+            points = _device_points(points, count, jax.random.fold_in(key, 1), resample_to)
+        pts, desc, fam = points[None], descriptor[None], family[None]
+        candidates, valid, source = [], [], []
+        # one FPS pass for both encoders: the encoders' only sequential part, a loop of ~300 steps
+        centres = models.shared_centres(params, cfg, pts) if planner != "obb" else None
+        if planner in ("moe", "moe_antipodal", "diffusion"):
+            gen = models.generate(params, cfg, pts, desc, fam, key, num_grasps, centres)[0]
+            candidates.append(gen)
+            valid.append(jnp.ones(num_grasps, bool))
+            source.append(jnp.zeros(num_grasps, jnp.int32))
+        if planner in ("moe", "moe_antipodal", "obb"):
+            box, ok = experts.obb_candidates(points, descriptor, gravity=gravity)
+            candidates.append(box)
+            valid.append(ok)
+            source.append(jnp.ones(box.shape[0], jnp.int32))
+        if (num_antipodal > 0) != (planner in ANTIPODAL_PLANNERS):
+            raise ValueError(f"planner {planner!r} with num_antipodal={num_antipodal}")
+        if num_antipodal:
+            # its own key (fold_in 2; 1 is the device resampling's), so the diffusion draws stay as without it
+            pairs, ok = antipodal.antipodal_candidates(points, descriptor, family, jax.random.fold_in(key, 2),
+                                                       num_antipodal)
+            # row i depends on (key, i) alone, so a batch padded to its largest family's count keeps each
+            # pair's own rows as a single call draws them, and drops the rest
+            family_counts = jnp.asarray([antipodal_count(planner, num_grasps, f) for f in range(len(FAMILIES))])
+            ok = ok & (jnp.arange(num_antipodal) < family_counts[family])
+            candidates.append(pairs)
+            valid.append(ok)
+            source.append(jnp.full(num_antipodal, 2, jnp.int32))
+        poses = jnp.concatenate(candidates)
+        logits = models.score(params, cfg, pts, desc, fam, poses[None], centres)[0]
+        grid, lower, voxel, on = occupancy
+        free = jax.lax.cond(on, lambda: experts.object_collision_free(poses, points, grid, lower, voxel),
+                            lambda: jnp.ones(poses.shape[0], bool))
+        keep = jnp.concatenate(valid) & free
+        logits = jnp.where(keep, logits, -jnp.inf)
+        choose = experts.coverage_top_k if selection == "coverage" else experts.spread_top_k
+        order = choose(poses[:, :3, 3], logits, min(topk, poses.shape[0]), min_separation)
+        return poses[order], logits[order], jnp.concatenate(source)[order]
 
 
 def sample(
@@ -454,6 +466,7 @@ def sample(
     object_margin: float = OBJECT_MARGIN,
     min_separation: float = MIN_SEPARATION,
     selection: str = SELECTION,
+    matmul_precision: str = MATMUL_PRECISION,
 ) -> Grasps:
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
@@ -470,9 +483,11 @@ def sample(
     candidates allow (module docstring); 0 keeps the plain top-k by score.
     selection: "coverage" (default) or "spread", how the top-k is chosen (module docstring); with
     "coverage", `min_separation` is the radius a kept grasp covers.
+    matmul_precision: "float32" (default), "tensorfloat32" or "bfloat16", the networks' matrix
+    products on a GPU (module docstring, "Precision").
     Repeated calls with the same sizes reuse one compile (the cloud is resampled to a fixed size).
     """
-    _check_call(planner, num_grasps, topk, min_separation, selection)
+    _check_call(planner, num_grasps, topk, min_separation, selection, matmul_precision)
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     # numpy arguments, not jnp.asarray: the jitted call's own transfer of them took 18 us on this
     # CPU where five jnp conversions first took 187 us (BUILD_NOTES.md, twenty-third session)
@@ -481,6 +496,7 @@ def sample(
         one.occupancy, np.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
         gravity=tuple(float(g) for g in gravity), resample_to=one.resample_to,
         num_antipodal=antipodal_count(planner, int(num_grasps), one.family), selection=selection,
+        matmul_precision=matmul_precision,
     )
     collision_free = None
     if scene_points is not None:
@@ -489,7 +505,10 @@ def sample(
     return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
 
 
-def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float, selection: str) -> None:
+def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float, selection: str,
+                matmul_precision: str) -> None:
+    if matmul_precision not in MATMUL_PRECISIONS:
+        raise ValueError(f"unknown matmul_precision {matmul_precision!r}; use one of {MATMUL_PRECISIONS}")
     if planner not in PLANNERS:
         raise ValueError(f"unknown planner {planner!r}; use one of {PLANNERS}")
     if num_grasps < 1 or topk < 1:
@@ -659,13 +678,14 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
 
 
 @functools.partial(jax.jit, static_argnames=("cfg", "num_grasps", "topk", "planner", "gravity", "resample_to",
-                                             "num_antipodal", "selection"))
+                                             "num_antipodal", "selection", "matmul_precision"))
 def _core_batch(params, cfg, points, counts, descriptor, family, keys, occupancy, min_separation, *, num_grasps,
-                topk, planner, gravity, resample_to=0, num_antipodal=0, selection=SELECTION):
+                topk, planner, gravity, resample_to=0, num_antipodal=0, selection=SELECTION,
+                matmul_precision=MATMUL_PRECISION):
     def one(p, c, d, f, k, o):
         return _core(params, cfg, p, c, d, f, k, o, min_separation, num_grasps=num_grasps, topk=topk,
                      planner=planner, gravity=gravity, resample_to=resample_to, num_antipodal=num_antipodal,
-                     selection=selection)
+                     selection=selection, matmul_precision=matmul_precision)
 
     return jax.vmap(one)(points, counts, descriptor, family, keys, occupancy)
 
@@ -687,6 +707,7 @@ def sample_batch(
     object_margin: float = OBJECT_MARGIN,
     min_separation: float = MIN_SEPARATION,
     selection: str = SELECTION,
+    matmul_precision: str = MATMUL_PRECISION,
 ) -> list[Grasps]:
     """`sample` for B (cloud, gripper) pairs in one jitted, vmapped call.
 
@@ -699,10 +720,10 @@ def sample_batch(
     own cloud is removed from it as its target), or a sequence of B clouds, or None;
     gripper_points: (M, 3) for every pair, or a sequence of B (None: each Gripper's own);
     object_collision, object_margin: as in `sample`, per pair (None: on for the pairs with a Gripper);
-    min_separation, selection: as in `sample`, one value for every pair.
+    min_separation, selection, matmul_precision: as in `sample`, one value for every pair.
     Returns B `Grasps`.
     """
-    _check_call(planner, num_grasps, topk, min_separation, selection)
+    _check_call(planner, num_grasps, topk, min_separation, selection, matmul_precision)
     clouds = [points] if isinstance(points, np.ndarray) and np.ndim(points) == 2 else list(points)
     grips = list(grippers) if isinstance(grippers, (list, tuple)) else [grippers]
     b = max(len(clouds), len(grips))
@@ -730,7 +751,7 @@ def sample_batch(
         num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
         resample_to=prepared[0].resample_to,
         num_antipodal=max(antipodal_count(planner, int(num_grasps), p.family) for p in prepared),
-        selection=selection,
+        selection=selection, matmul_precision=matmul_precision,
     )
     # the scene filter runs on the device, per pair; then every pair's rows come over at once
     free = [None if scenes[i] is None else
