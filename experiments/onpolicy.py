@@ -279,6 +279,7 @@ def make_sampler(cfg, params, objects: int, surface_points: int, points: int, gr
     import jax.numpy as jnp
 
     from gxjax._src import models
+    from gxjax._src.sample import MATMUL_PRECISION
 
     def one(p, surface, descriptor, family, key):
         k_cloud, k_sample = jax.random.split(key)
@@ -288,9 +289,12 @@ def make_sampler(cfg, params, objects: int, surface_points: int, points: int, gr
     batched = jax.vmap(one, in_axes=(None, 0, 0, 0, 0))
     keys = jnp.stack([pair_key(0, 0, i) for i in range(objects)])  # only their type and shape matter
     start = time.perf_counter()
-    fn = jax.jit(batched).lower(params, jnp.zeros((objects, surface_points, 3), jnp.float32),
-                                jnp.zeros((objects, 12), jnp.float32), jnp.zeros((objects,), jnp.int32),
-                                keys).compile()
+    # the precision `gxjax.sample` generates at, so that the discriminator trains on the samples
+    # users get (on a GPU, JAX's own default would let the products run in TF32)
+    with jax.default_matmul_precision(MATMUL_PRECISION):
+        fn = jax.jit(batched).lower(params, jnp.zeros((objects, surface_points, 3), jnp.float32),
+                                    jnp.zeros((objects, 12), jnp.float32), jnp.zeros((objects,), jnp.int32),
+                                    keys).compile()
     return fn, time.perf_counter() - start
 
 
