@@ -24,6 +24,9 @@ Methods (tags):
              its approach axis by the fingertip-depth difference (below).
   obb        the bounding-box expert alone, in its fixed order (`evaluate.make_method("obb")`).
   antipodal  the labeller's antipodal sampler alone, randomly scored.
+  `--no-experts` leaves obb and antipodal out: they do not depend on the models, and at a large
+  --pred-grasps (the paper ranks 2,000 grasps per pair) the antipodal row costs as much
+  simulation as a model's.
 
 RTG shift, sign convention: the grasp frame is the gripper's base frame, +Z the approach (base ->
 fingertips), and `Gripper.depth` is the base-to-fingertip distance along +Z (m). A grasp of the
@@ -80,6 +83,7 @@ import procgrip
 from experiments import evaluate as ev
 
 METHODS = ("gxjax", "dtr", "rtg", "obb", "antipodal")
+EXPERT_METHODS = ("obb", "antipodal")  # the experts alone: `--no-experts` leaves them out
 RTG_TARGET = 1.25  # gxjax / RTG, all pairs
 DTR_TARGET = 3.0  # gxjax / DTR, every category
 _RUN_TAG = re.compile(r"(dtr|rtg)_\d+")  # one of several DTR runs' methods (module docstring)
@@ -419,6 +423,8 @@ def parse_args(argv=None) -> argparse.Namespace:
     p.add_argument(
         "--no-method-plots", action="store_true", help="skip each method's own pc / gallery figures"
     )
+    p.add_argument("--no-experts", action="store_true",
+                   help="leave out the experts-alone rows (obb, antipodal; module docstring)")
     p.add_argument("--no-progress", action="store_true")
     args = p.parse_args(argv)
     ev.check_test_set_arguments(p, args)
@@ -454,10 +460,11 @@ def main(argv=None) -> dict:
     objects = ev.test_objects(args.objects, args.object_source)
     out = Path(args.out)
     records = {}
-    for tag, (predict, identity) in make_methods(
-        args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin, args.pred_samples,
-        args.min_separation, args.planner,
-    ).items():
+    methods = make_methods(args.model, args.dtr, train_gripper, args.dtr_planner, args.object_margin,
+                           args.pred_samples, args.min_separation, args.planner)
+    if args.no_experts:
+        methods = {tag: m for tag, m in methods.items() if tag not in EXPERT_METHODS}
+    for tag, (predict, identity) in methods.items():
         records[tag] = ev.evaluate(
             out,
             grippers,

@@ -292,3 +292,13 @@ def test_sample_seed_rescores_every_method_beside_the_default(run, monkeypatch):
     assert set(again["methods"]) == set(result["methods"])
     moved = [again["methods"][m]["mAUC"] != result["methods"][m]["mAUC"] for m in ("gxjax", "dtr", "rtg", "antipodal")]
     assert any(moved)  # other draws (obb's fixed order does not sample)
+
+
+def test_no_experts_leaves_out_only_the_expert_rows(run, monkeypatch):
+    """--no-experts: the model methods' table (ratios and targets) without simulating the experts alone."""
+    out, argv, result = run
+    monkeypatch.setattr("mjx_label._src.run.label_batch", lambda *a, **k: pytest.fail("nothing to relabel"))
+    again = zero_shot.main([*argv, "--no-experts"])
+    assert set(again["methods"]) == set(result["methods"]) - set(zero_shot.EXPERT_METHODS)
+    assert again["ratios"] == result["ratios"] and again["targets"] == result["targets"]
+    assert "| obb |" not in (out / "zero_shot.md").read_text()
