@@ -11,6 +11,9 @@
 # objects, 200 ground-truth candidates and 100 of 1,000 samples per pair, every prediction labelled
 # on the host. MODEL (default the shipped one) is the cross-embodiment model. $OUT gets one archive
 # of the tables, records and plots (the tool returns only a few files).
+# The paper's protocol ranks every generated grasp (REFERENCE.md "Evaluation"): e.g.
+#   TABLE=out_k1000 PRED=1000 NO_EXPERTS=1 DTR_SEEDS=0 bash tools/gpu_zero_shot.sh
+# (~130k labelled grasps per method; NO_EXPERTS skips the experts-alone rows).
 # LOCAL=1 with small sizes is a smoke run on the build machine:
 #   LOCAL=1 DTR_OBJECTS=4 DTR_GRASPS=16 PRESET=ci DTR_STEPS=4 DTR_SEEDS=0 TEST=procedural:28:1 \
 #     OBJECTS=1 GT=16 PRED=8 SAMPLES=16 THREADS=2 DATA_WORKERS=0 ROOT=/tmp/zs_smoke bash tools/gpu_zero_shot.sh
@@ -43,19 +46,31 @@ if [ -n "${EXPORT:-}" ]; then
     [ -f "$ROOT/export/dtr$seed/params.msgpack" ] && tar cf "$OUT/dtr$seed.tar" -C "$ROOT/export" "dtr$seed"
   done
 fi
+# TABLE: the table's folder under ROOT (default out); another one (e.g. for PRED=1000, the paper's
+# many grasps per pair) starts from out's ground truth, or from the archive GT_TAR (a ground_truth
+# folder, as EXPORT=1 returns it), when it has none: the harness relabels only what does not match
+table=${TABLE:-out}
+if [ ! -d "$ROOT/$table/ground_truth" ]; then
+  mkdir -p "$ROOT/$table"
+  if [ "$table" != out ] && [ -d "$ROOT/out/ground_truth" ]; then
+    cp -al "$ROOT/out/ground_truth" "$ROOT/$table/"
+  elif [ -n "${GT_TAR:-}" ]; then
+    tar xzf "$GT_TAR" -C "$ROOT/$table"
+  fi
+fi
 if [ ${#dtrs[@]} -gt 0 ]; then
   grippers=${TEST:-procedural:25:5,franka_panda,wsg_50,xarm_gripper,robotiq_2f85,robosuite_panda,robosuite_rethink,revolute_3f_0026,revolute_3f_0027}
   step "$(left 25)" zero_shot python3 -m experiments.zero_shot --model "${MODEL:-gxjax/weights/default}" \
     "${dtrs[@]}" --grippers "$grippers" --objects "${OBJECTS:-10}" --gt-grasps "${GT:-200}" \
     --pred-grasps "${PRED:-100}" --pred-samples "${SAMPLES:-1000}" --backend c --threads "${THREADS:-16}" \
-    --out "$ROOT/out" --no-progress --no-method-plots
+    --out "$ROOT/$table" --no-progress --no-method-plots ${NO_EXPERTS:+--no-experts}
 else
   echo "DTR's labels not complete yet: the next call goes on labelling" | tee -a "$OUT/all.log"
 fi
-[ -n "${EXPORT:-}" ] && [ -f "$ROOT/out/ground_truth/manifest.json" ] && \
-  tar czf "$OUT/ground_truth.tar.gz" -C "$ROOT/out" ground_truth
+[ -n "${EXPORT:-}" ] && [ -f "$ROOT/$table/ground_truth/manifest.json" ] && \
+  tar czf "$OUT/ground_truth.tar.gz" -C "$ROOT/$table" ground_truth
 # the tables, records and plots (not the prediction caches or the ground truth's shards)
 archive=$(cd "$OUT" && pwd)/zero_shot.tar.gz
-(cd "$ROOT" && { ls out/*.json out/*.md out/*.png run_dtr*/metrics.jsonl run_dtr*/config.json \
+(cd "$ROOT" && { ls "$table"/*.json "$table"/*.md "$table"/*.png run_dtr*/metrics.jsonl run_dtr*/config.json \
   labels_dtr/summary.json 2> /dev/null; } | tar czf "$archive" -T -)
 ls -la "$OUT"
