@@ -54,7 +54,7 @@ return the kept grasps best-scored first, and both give the plain top-k at `min_
 
 Precision (`matmul_precision`, ours): the networks' matrix products run in full float32 by
 default. On an Ampere-or-later GPU, JAX's default lets XLA use TF32 (10-bit mantissa inputs) for
-float32 products; the zero-shot test set on an H100 lost 0.011 mAUC [0.004, 0.017] to it against
+float32 products; the zero-shot test set on an H100 lost 0.011 mAUC [0.004, 0.018] to it against
 "float32" (BUILD_NOTES.md, thirty-first session). "tensorfloat32" (or "bfloat16") trades that for
 speed; on a CPU every choice computes in float32.
 
