@@ -41,8 +41,9 @@ fi
 if [ -n "${EXPORT:-}" ]; then
   for seed in ${DTR_SEEDS:-0 1 2}; do
     [ -f "$ROOT/run_dtr$seed/metrics.jsonl" ] || continue
-    [ -f "$ROOT/export/dtr$seed/params.msgpack" ] || step 120 "export_dtr$seed" python3 -m experiments.ship --workdir "$ROOT/run_dtr$seed" \
-      --out "$ROOT/export/dtr$seed" --note "DTR seed $seed, tools/gpu_zero_shot.sh on $(hostname)"
+    [ -f "$ROOT/export/dtr$seed/params.msgpack" ] || step 120 "export_dtr$seed" python3 -m experiments.ship \
+      --workdir "$ROOT/run_dtr$seed" --out "$ROOT/export/dtr$seed" \
+      --note "DTR seed $seed, tools/gpu_zero_shot.sh on $(hostname)"
     [ -f "$ROOT/export/dtr$seed/params.msgpack" ] && tar cf "$OUT/dtr$seed.tar" -C "$ROOT/export" "dtr$seed"
   done
 fi
