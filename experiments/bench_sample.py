@@ -75,12 +75,8 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int,
         t0 = time.perf_counter()
         one = sample_mod._prepare(model, cloud, gripper, jax.random.key(r + 1))
         t1 = time.perf_counter()
-        out = sample_mod._core(model.params, model.config, one.cloud, np.int32(one.count), one.descriptor,
-                               np.int32(one.family), one.key, one.occupancy, np.float32(sample_mod.MIN_SEPARATION),
-                               num_grasps=n, topk=n, planner=planner, gravity=(0.0, 0.0, -1.0),
-                               resample_to=one.resample_to,
-                               num_antipodal=sample_mod.antipodal_count(planner, n, one.family),
-                               matmul_precision=matmul_precision)
+        args, kwargs = sample_mod._core_arguments(model, one, n, n, planner, matmul_precision=matmul_precision)
+        out = sample_mod._core(*args, **kwargs)
         jax.block_until_ready(out)
         t2 = time.perf_counter()
         jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)
@@ -199,12 +195,12 @@ def _bench(args) -> int:
     sample_mod._occupancy(three_finger, sample_mod.OBJECT_MARGIN)
     rows = []
     args.out.mkdir(parents=True, exist_ok=True)
+    precision = args.matmul_precision
     for n in args.grasps:
         for name, planner, gripper in (("diffusion", "diffusion", DESCRIPTOR), ("moe", "moe", DESCRIPTOR),
                                        ("moe+object", "moe", hand), ("moe_antipodal+object", "moe_antipodal", hand),
                                        ("moe_antipodal+object_3f", "moe_antipodal", three_finger)):
             t0 = time.perf_counter()
-            precision = args.matmul_precision
             jax.block_until_ready(gxjax.sample(model, cloud, gripper, 0, num_grasps=n, topk=n, planner=planner,
                                                matmul_precision=precision).poses)
             first = time.perf_counter() - t0

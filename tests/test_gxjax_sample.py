@@ -182,13 +182,9 @@ def _dot_precisions(model, matmul_precision: str) -> set[str]:
     import re
 
     one = sample_mod._prepare(model, _box_cloud(), DESCRIPTOR, jax.random.key(0))
-    lowered = sample_mod._core.lower(
-        model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
-        one.occupancy, np.float32(sample_mod.MIN_SEPARATION), num_grasps=16, topk=8,
-        planner=sample_mod.DEFAULT_PLANNER, gravity=(0.0, 0.0, -1.0), resample_to=one.resample_to,
-        num_antipodal=sample_mod.antipodal_count(sample_mod.DEFAULT_PLANNER, 16, one.family),
-        selection=sample_mod.SELECTION, matmul_precision=matmul_precision)
-    text = lowered.as_text()
+    args, kwargs = sample_mod._core_arguments(model, one, 16, 8, sample_mod.DEFAULT_PLANNER,
+                                              matmul_precision=matmul_precision)
+    text = sample_mod._core.lower(*args, **kwargs).as_text()
     assert "dot_general" in text
     return set(re.findall(r"dot_general.*?precision = \[(\w+), \w+\]", text))
 

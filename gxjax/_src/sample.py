@@ -489,20 +489,30 @@ def sample(
     """
     _check_call(planner, num_grasps, topk, min_separation, selection, matmul_precision)
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
-    # numpy arguments, not jnp.asarray: the jitted call's own transfer of them took 18 us on this
-    # CPU where five jnp conversions first took 187 us (BUILD_NOTES.md, twenty-third session)
-    poses, logits, expert = _core(
-        model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
-        one.occupancy, np.float32(min_separation), num_grasps=int(num_grasps), topk=int(topk), planner=planner,
-        gravity=tuple(float(g) for g in gravity), resample_to=one.resample_to,
-        num_antipodal=antipodal_count(planner, int(num_grasps), one.family), selection=selection,
-        matmul_precision=matmul_precision,
-    )
+    args, kwargs = _core_arguments(model, one, num_grasps, topk, planner, min_separation, gravity, selection,
+                                   matmul_precision)
+    poses, logits, expert = _core(*args, **kwargs)
     collision_free = None
     if scene_points is not None:
         collision_free = _collision_free(poses, gripper, gripper_points, scene_points, points, collision_threshold,
                                          one.key)
     return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
+
+
+def _core_arguments(model: Model, one, num_grasps: int, topk: int, planner: str,
+                    min_separation: float = MIN_SEPARATION, gravity=(0.0, 0.0, -1.0), selection: str = SELECTION,
+                    matmul_precision: str = MATMUL_PRECISION) -> tuple[tuple, dict]:
+    """(positional, keyword) arguments of `_core` for one prepared pair `one` (`_prepare`), as `sample`
+    calls it; benchmarks and tests that time or lower the core alone build their call here too."""
+    # numpy arguments, not jnp.asarray: the jitted call's own transfer of them took 18 us on this
+    # CPU where five jnp conversions first took 187 us (BUILD_NOTES.md, twenty-third session)
+    args = (model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
+            one.occupancy, np.float32(min_separation))
+    kwargs = {"num_grasps": int(num_grasps), "topk": int(topk), "planner": planner,
+              "gravity": tuple(float(g) for g in gravity), "resample_to": one.resample_to,
+              "num_antipodal": antipodal_count(planner, int(num_grasps), one.family), "selection": selection,
+              "matmul_precision": matmul_precision}
+    return args, kwargs
 
 
 def _check_call(planner: str, num_grasps: int, topk: int, min_separation: float, selection: str,

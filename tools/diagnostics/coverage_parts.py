@@ -43,11 +43,9 @@ def candidates(model, hand, num_grasps):
     """(positions (C, 3), logits (C,)): every candidate of one default call, best first, those its
     filters drop at -inf (they take part in the loop's pool, at p = 0, as in the call)."""
     one = sample_mod._prepare(model, box_cloud(), hand, jax.random.key(0))
-    poses, logits, _ = sample_mod._core(
-        model.params, model.config, one.cloud, np.int32(one.count), one.descriptor, np.int32(one.family), one.key,
-        one.occupancy, np.float32(0.0), num_grasps=num_grasps, topk=1_000_000, planner=sample_mod.DEFAULT_PLANNER,
-        gravity=(0.0, 0.0, -1.0), resample_to=one.resample_to,
-        num_antipodal=sample_mod.antipodal_count(sample_mod.DEFAULT_PLANNER, num_grasps, one.family))
+    args, kwargs = sample_mod._core_arguments(model, one, num_grasps, 1_000_000, sample_mod.DEFAULT_PLANNER,
+                                              min_separation=0.0)
+    poses, logits, _ = sample_mod._core(*args, **kwargs)
     return poses[:, :3, 3], logits
 
 
