@@ -46,7 +46,11 @@ Methods (predictions per pair, on the object's 2048 surface samples in the objec
              is a separate stream from the ground truth's, so it does not replay the GT candidates.
 Every prediction is labelled by the same simulator and protocol as the ground truth
 (`mjx_label.label_batch`) and cached as <out>/predictions/<tag>/g{gi:04d}_{gripper}_o{oi:05d}.npz;
-a rerun reuses every cache whose metadata matches (no relabelling).
+a rerun reuses every cache whose metadata matches (no relabelling). A caller whose tags are only
+positions (`experiments.zero_shot`'s dtr_1..dtr_N) names the sibling tags in `adopt`: a pair missing
+under its own tag is taken from a sibling's cache whose metadata is the same but for the tag (the
+same model, keys and settings) and copied under its own, so one run listed elsewhere is not
+labelled again.
 
 Keys: the pair (gi, oi) samples its ground truth with `run.pair_key(seed, gi, oi)` (label_run's own
 rule) and its predictions with `fold_in(pair_key(seed, gi, oi), 1)`; the object cloud is the same
@@ -424,23 +428,39 @@ def _write_npz(path: Path, **arrays) -> None:
 def _read_cache(path: Path, meta: dict):
     """(poses, scores, success) of the cache at `path`, or None when it is missing, unreadable
     (a killed or corrupted write: redone, like a corrupted shard) or made with other settings."""
+    arrays = _read_arrays(path, meta)
+    return None if arrays is None else (arrays["poses"], arrays["scores"], arrays["success"])
+
+
+def _read_arrays(path: Path, meta: dict) -> dict | None:
+    """Every array of the cache at `path` but its meta, or None (as `_read_cache`)."""
     if not path.exists():
         return None
     try:
         with np.load(path, allow_pickle=False) as z:
             if json.loads(str(z["meta"])) != meta:
                 return None
-            return z["poses"], z["scores"], z["success"]
+            arrays = {name: z[name] for name in z.files if name != "meta"}
+            if not {"poses", "scores", "success"} <= set(arrays):
+                return None
+            return arrays
     except Exception:  # noqa: BLE001 - zipfile, EOF, missing-member and JSON errors alike
         return None
 
 
-def labelled_predictions(path: Path, meta: dict, predict, gripper, obj, cloud, k, key, backend, threads=None):
-    """The cached predictions of one pair at `path` if its meta matches, else predict, label, write.
-    Returns (poses, scores, success, reused)."""
+def labelled_predictions(path: Path, meta: dict, predict, gripper, obj, cloud, k, key, backend, threads=None,
+                         siblings=()):
+    """The cached predictions of one pair at `path` if its meta matches, else those of a sibling tag's
+    cache (`siblings`: (tag, path) pairs) whose meta matches but for "method", copied to `path`, else
+    predict, label, write. Returns (poses, scores, success, reused)."""
     cached = _read_cache(path, meta)
     if cached is not None:
         return (*cached, True)
+    for tag, sibling in siblings:
+        arrays = _read_arrays(sibling, {**meta, "method": tag})
+        if arrays is not None:
+            _write_npz(path, **{**arrays, "meta": np.asarray(json.dumps(meta, sort_keys=True))})
+            return arrays["poses"], arrays["scores"], arrays["success"], True
     poses, scores, collides = predict(gripper, obj, cloud, k, key)
     poses = np.asarray(poses, np.float64).reshape(-1, 4, 4)
     scores = np.asarray(scores, np.float64).reshape(len(poses))
@@ -556,9 +576,11 @@ def plot_gallery(path: Path, gripper, panels: list[tuple[str, np.ndarray, np.nda
 def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_grasps: int, seed: int = 0,
              backend: str = "c", threads=None, progress: bool = False, config: dict | None = None,
              identity: dict | None = None, plots: bool = True, view: str = "full",
-             sample_seed: int | None = None) -> dict:
+             sample_seed: int | None = None, adopt=()) -> dict:
     """The whole harness (module docstring); returns the <tag>.json record (plus "timing": seconds
-    for the ground truth and the predictions, and how many prediction caches were reused).
+    for the ground truth and the predictions, and how many prediction caches were reused, adopted
+    ones included). adopt: sibling tags (as `tag`, before the view and seed suffixes) whose caches
+    this method takes where their metadata matches but for the tag (module docstring).
     plots=False skips the <tag>_pc_*.png and <tag>_gallery_*.png figures (a caller that draws its
     own, as experiments.zero_shot can). view: the cloud the methods see (`view_cloud`); any view
     but "full" writes its outputs and caches as "<tag>_<view>" (one --out holds both, one ground
@@ -566,15 +588,16 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     default), outputs and caches as "<tag>_sample<S>"."""
     out = Path(out)
     clouds = [view_cloud(obj, view, seed, oi)[0] for oi, obj in enumerate(objects)]
+    seed_suffix = sample_suffix(seed, [sample_seed])
+    suffix = ("" if view == "full" else f"_{view}") + seed_suffix
+    siblings = [f"{a}{suffix}" for a in adopt if a != tag]
     if view != "full":
-        tag = f"{tag}_{view}"
         identity = {**(identity or {}), "view": view}
-    suffix = sample_suffix(seed, [sample_seed])
-    if suffix:
-        tag += suffix
+    if seed_suffix:
         identity = {**(identity or {}), "sample_seed": int(sample_seed)}
     else:
         sample_seed = seed
+    tag += suffix
     t0 = time.perf_counter()
     positives = ground_truth(out / "ground_truth", grippers, objects, gt_grasps, seed, backend, threads, progress)
     t_gt = time.perf_counter() - t0
@@ -589,9 +612,11 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
                     "backend": backend, "protocol_version": protocol_version, "gripper": g.name,
                     "gripper_index": gi, "object": obj.name, "object_hash": obj.hash, "object_index": oi,
                     **(identity or {})}
-            path = out / "predictions" / tag / f"g{gi:04d}_{g.name}_o{oi:05d}.npz"
+            name = f"g{gi:04d}_{g.name}_o{oi:05d}.npz"
+            path = out / "predictions" / tag / name
             poses, scores, success, hit = labelled_predictions(
-                path, meta, predict, g, obj, cloud, pred_grasps, _pair_key(sample_seed, gi, oi), backend, threads)
+                path, meta, predict, g, obj, cloud, pred_grasps, _pair_key(sample_seed, gi, oi), backend, threads,
+                siblings=[(t, out / "predictions" / t / name) for t in siblings])
             reused += hit
             row, curve = pair_metrics(poses, scores, success, positives.get((gi, oi), np.zeros((0, 4, 4))),
                                       is_symmetric(g))

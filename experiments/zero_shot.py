@@ -41,7 +41,10 @@ eighteenth session), so one run is a noisy baseline for a ratio target. With N >
 evaluated as its own methods dtr_1..dtr_N and rtg_1..rtg_N (own caches and records), and the dtr
 and rtg rows, ratios and targets use their mean: each pair's AUC averaged over the runs, then
 aggregated as any method's. The runs must share one training gripper (RTG's shift depends on it)
-and be distinct folders.
+and be distinct folders. A run's tag is its place in the list, so a run scored before under
+another tag (alone as dtr, or as dtr_2 of another list) keeps its predictions: a pair missing
+under the new tag is adopted from the old tag's cache when the model, keys and settings match
+(`sibling_runs`, `evaluate`'s `adopt`), and only new runs are labelled.
 
 DTR's training gripper: `--dtr-gripper NAME` (a real name or `{family}_{seed:04d}`), or else read
 from the DTR workdir: config.json names its data folders, whose manifests list the gripper of every
@@ -87,6 +90,7 @@ EXPERT_METHODS = ("obb", "antipodal")  # the experts alone: `--no-experts` leave
 RTG_TARGET = 1.25  # gxjax / RTG, all pairs
 DTR_TARGET = 3.0  # gxjax / DTR, every category
 _RUN_TAG = re.compile(r"(dtr|rtg)_\d+")  # one of several DTR runs' methods (module docstring)
+_RUN_KIND = re.compile(r"(dtr|rtg)(?:_\d+)?")  # any DTR run's method, alone or one of several
 _PROCEDURAL_NAME = re.compile(r"^(?P<family>[a-z0-9_]+)_(?P<seed>\d{4,})$")
 
 
@@ -437,6 +441,18 @@ def parse_args(argv=None) -> argparse.Namespace:
     return args
 
 
+def sibling_runs(predictions: Path, tag: str) -> list[str]:
+    """The other tags of `tag`'s kind (dtr or rtg, any run number) with caches under `predictions`;
+    none for other methods. Why: a run's tag is its place in `--dtr` (dtr, or dtr_i of several), so
+    adding or reordering runs renames it; `evaluate`'s `adopt` then takes its caches from the old
+    tag where the model, keys and settings match, instead of labelling the run again."""
+    kind = _RUN_KIND.fullmatch(tag)
+    if kind is None or not predictions.is_dir():
+        return []
+    found = {m.group(0) for d in predictions.iterdir() if (m := _RUN_KIND.match(d.name)) and m.group(1) == kind.group(1)}
+    return sorted(found - {tag})
+
+
 def dtr_runs_gripper(dtr_dirs, name: str | None = None):
     """The one gripper every DTR run was trained on (`dtr_gripper` of each); ValueError if they differ."""
     grippers = [dtr_gripper(d, name) for d in dtr_dirs]
@@ -482,6 +498,7 @@ def main(argv=None) -> dict:
             plots=not args.no_method_plots,
             view=args.view,
             sample_seed=args.sample_seed,
+            adopt=sibling_runs(out / "predictions", tag),
         )
     if len(args.dtr) > 1:
         runs = {tag: records.pop(tag) for tag in list(records) if _RUN_TAG.fullmatch(tag)}

@@ -269,6 +269,16 @@ def test_several_dtr_runs_are_scored_apart_and_averaged(run, ci_model_dir, tmp_p
     # the one run's own row equals the single-run table's dtr (same model, same keys)
     assert m["dtr_1"]["categories"]["all"] == pytest.approx(json.loads((out / "zero_shot.json").read_text())["methods"]["dtr"]["categories"]["all"])
     assert set(result["timing"]) == {"gxjax", "obb", "antipodal", "dtr_1", "rtg_1", "dtr_2", "rtg_2"}
+    # the first run was the single run's "dtr": its caches are adopted under the new tags, not
+    # labelled again; the second run (another folder, so another identity) adopts none of them
+    timing = result["timing"]
+    for tag in ("dtr_1", "rtg_1"):
+        assert timing[tag]["predictions_reused"] == timing[tag]["pairs"]
+    for tag in ("dtr_2", "rtg_2"):
+        assert timing[tag]["predictions_reused"] == 0
+    for tag in ("dtr_1", "rtg_1", "dtr_2", "rtg_2"):
+        for f in (out2 / "predictions" / tag).glob("*.npz"):
+            assert json.loads(str(np.load(f)["meta"]))["method"] == tag
 
     # one folder twice is refused; runs on different grippers are refused
     with pytest.raises(SystemExit):
