@@ -2,7 +2,7 @@
 #   source tools/device_env.sh || exit 1
 # It installs the carried wheels (`.whl/`, made by ../shared/tools/device_wheels.sh plus the pins in
 # pyproject.toml that the device image lacks: jaxlie, jax-dataclasses, tyro, tensorboardX, rtree,
-# embreex, manifold3d, coacd, yourdfpy) into /tmp/site and puts it and the repo on PYTHONPATH.
+# manifold3d, coacd, yourdfpy) into /tmp/site and puts it and the repo on PYTHONPATH.
 # Either the packed tree (`.devsite/site.tar.xz`, tools/pack_device_site.sh: half the bytes) or the
 # wheels themselves (`.whl/`), whichever the call carried.
 if [ -f .devsite/site.tar.xz ]; then

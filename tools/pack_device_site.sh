@@ -12,9 +12,12 @@ set -euo pipefail
 cd "$(git rev-parse --show-toplevel)"
 if ! ls .whl/mujoco-3.17.0-*.whl > /dev/null 2>&1; then
   bash ../shared/tools/device_wheels.sh jaxlie==1.5.0 jax-dataclasses==1.6.3 tyro==1.0.17 docstring-parser \
-    typeguard tensorboardX==2.6.5 rtree embreex manifold3d==3.5.5 coacd==1.0.14 yourdfpy==0.0.60 > /dev/null
+    typeguard tensorboardX==2.6.5 rtree manifold3d==3.5.5 coacd==1.0.14 yourdfpy==0.0.60 > /dev/null
   rm -f .whl/etils-* .whl/absl_py-* .whl/pyopengl-* .whl/glfw-*  # in the image, or never used there
 fi
+# embreex (trimesh's embree ray caster, 6 MB packed) is never used: the candidate sampler casts its
+# rays with trimesh's own `ray_triangle` on purpose, and nothing else casts any
+rm -f .whl/embreex-*
 site=$(mktemp -d)
 trap 'rm -rf "$site"' EXIT
 python3 -m pip install -q --no-deps --no-index --no-compile --target "$site" --python-version 3.12 \

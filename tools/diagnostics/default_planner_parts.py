@@ -1,0 +1,112 @@
+"""Where the default planner's time goes for a two- and a three-finger hand, on whatever backend JAX
+has: `gxjax.sample`'s whole call and its stages, the jitted core with one part changed at a time,
+each part of the core jitted alone on the candidate count the default call scores, and the
+host-device traffic around the core. Median of --repeats warm calls; one JSON line per hand.
+
+  python tools/diagnostics/default_planner_parts.py [--grasps 2000] [--repeats 20]
+
+Thirty-third session: the three-finger default call took 13.5 ms on an H200 where the parallel
+hand's took 10.1 (issue 5's target is 10 ms); `experiments.bench_sample` splits only the moe row's
+core, and the three-finger hand scores four times the antipodal candidates."""
+
+import argparse
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+import gxjax
+import procgrip
+from experiments.bench_sample import box_cloud
+from gxjax._src import antipodal, experts, models
+from gxjax._src import sample as S
+
+
+def median_ms(fn, repeats: int) -> float:
+    """fn(r) -> arrays; the median ms of `repeats` warm calls (r varies, so nothing is cached)."""
+    jax.block_until_ready(fn(0))
+    times = []
+    for r in range(repeats):
+        t0 = time.perf_counter()
+        jax.block_until_ready(fn(r + 1))
+        times.append(time.perf_counter() - t0)
+    return round(1000 * float(np.median(times)), 3)
+
+
+def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
+    row = {"hand": name, "grasps": n, "backend": jax.default_backend(), "device": str(jax.devices()[0].device_kind)}
+    row["sample"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses, repeats)
+    row["sample_top100"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=100).poses,
+                                     repeats)
+    one = S._prepare(model, cloud, hand, jax.random.key(0))
+    row["prepare"] = median_ms(lambda r: S._prepare(model, cloud, hand, jax.random.key(r)).cloud, repeats)
+    row["key_from_int"] = median_ms(lambda r: S._as_key(r), repeats)
+    args, kwargs = S._core_arguments(model, one, n, n, S.DEFAULT_PLANNER)
+    row["num_antipodal"] = kwargs["num_antipodal"]
+
+    def core(**change):
+        a = list(args)
+        for i, v in change.pop("args", {}).items():
+            a[i] = v
+        return lambda r: S._core(*a[:6], jax.random.key(r), *a[7:], **{**kwargs, **change})
+
+    row["core"] = median_ms(core(), repeats)
+    row["core_filter_off"] = median_ms(core(args={7: S._empty_occupancy()}), repeats)
+    row["core_antipodal_parallel_share"] = median_ms(core(num_antipodal=S.antipodal_count(S.DEFAULT_PLANNER, n, 0)),
+                                                 repeats)
+    row["core_top100"] = median_ms(core(topk=100), repeats)
+    row["core_spread"] = median_ms(core(selection="spread"), repeats)
+    # the core's arguments on the device first: what the per-call transfer of the numpy ones costs
+    on_device = [jax.device_put(a) if i in (2, 3, 4, 5, 8) else a for i, a in enumerate(args)]
+    row["core_arguments_on_device"] = median_ms(
+        lambda r: S._core(*on_device[:6], jax.random.key(r), *on_device[7:], **kwargs), repeats)
+
+    out = jax.block_until_ready(S._core(*args, **kwargs))
+    row["result_get_three"] = median_ms(lambda r: jax.device_get(out), repeats)
+    packed = jax.jit(lambda p, lg, e: jnp.concatenate(
+        [p.reshape(p.shape[0], 16), lg[:, None], e[:, None].astype(jnp.float32)], axis=1))(*out)
+    row["result_get_packed"] = median_ms(lambda r: jax.device_get(packed), repeats)
+    row["result_filter"] = median_ms(lambda r: S._grasps(*out, one.opening, None).poses, repeats)
+
+    # the parts alone, on the default call's candidate count
+    cfg, params = model.config, model.params
+    pts = jnp.asarray(S.prepare_points(cloud, model.num_points, np.random.default_rng(0)))
+    desc, fam = jnp.asarray(one.descriptor), jnp.int32(one.family)
+    centres = models.shared_centres(params, cfg, pts[None])
+    gen = jax.jit(lambda k: models.generate(params, cfg, pts[None], desc[None], fam[None], k, n, centres)[0])
+    box = jax.jit(lambda x: experts.obb_candidates(x, desc))
+    anti = jax.jit(lambda k: antipodal.antipodal_candidates(pts, desc, fam, k, kwargs["num_antipodal"]))
+    poses = jnp.concatenate([gen(jax.random.key(0)), box(pts)[0], anti(jax.random.key(1))[0]])
+    row["candidates"] = int(poses.shape[0])
+    row["generator"] = median_ms(lambda r: gen(jax.random.key(r)), repeats)
+    row["antipodal_expert"] = median_ms(lambda r: anti(jax.random.key(r)), repeats)
+    disc = jax.jit(lambda x: models.score(params, cfg, x[None], desc[None], fam[None], poses[None], centres)[0])
+    row["discriminator"] = median_ms(lambda r: disc(pts + 1e-9 * r), repeats)
+    grid, lower, voxel, _ = one.occupancy
+    free = jax.jit(lambda x: experts.object_collision_free(poses, x, grid, lower, voxel))
+    row["object_filter"] = median_ms(lambda r: free(pts + 1e-9 * r), repeats)
+    logits = jnp.where(free(pts), disc(pts), -jnp.inf)
+    cover = jax.jit(lambda x: experts.coverage_top_k(x, logits, n, S.MIN_SEPARATION))
+    row["coverage_top_k"] = median_ms(lambda r: cover(poses[:, :3, 3] + 1e-9 * r), repeats)
+    picks = jax.jit(lambda x: experts._coverage_picks(x, logits, n, S.MIN_SEPARATION, experts.COVERAGE_SHARPNESS)[2])
+    row["coverage_steps"] = int(picks(poses[:, :3, 3]))
+    return row
+
+
+def main() -> None:
+    p = argparse.ArgumentParser()
+    p.add_argument("--grasps", type=int, default=2000)
+    p.add_argument("--repeats", type=int, default=20)
+    p.add_argument("--workdir", default=None, help="default: the shipped model")
+    a = p.parse_args()
+    model = gxjax.load(a.workdir)
+    cloud = box_cloud()
+    for name, hand in (("parallel_2f_0", procgrip.generate("parallel_2f", 0)),
+                       ("revolute_3f_0", procgrip.generate("revolute_3f", 0))):
+        print(json.dumps(hand_row(model, cloud, name, hand, a.grasps, a.repeats)), flush=True)
+
+
+if __name__ == "__main__":
+    main()
