@@ -259,6 +259,14 @@ def test_grasp_occupancy_counts_points_in_the_hands_grid_and_moves_with_it():
     counts = np.expm1(np.asarray(grasp_occupancy(pts, grasp, desc, 2, 1.0)))[0, 0]
     # cells (x, y, z) in x-major order: (1, 1, 1) = 7, (0, 1, 1) = 3, (0, 0, 0) = 0
     np.testing.assert_allclose(counts, [1, 0, 0, 1, 0, 0, 0, 1], atol=1e-6)
+    # beside a grasp that sees none of the cloud, in a batch of two clouds: no count leaks between
+    # grasps or clouds (the points outside a grid are skipped, not parked in a cell)
+    away = jnp.eye(4).at[:3, 3].set(jnp.float32([1.0, 0.0, 0.0]))
+    grasps = jnp.stack([jnp.stack([away, jnp.eye(4)]), jnp.stack([jnp.eye(4), away])])
+    both = np.expm1(np.asarray(grasp_occupancy(jnp.concatenate([pts, pts]), grasps, jnp.concatenate([desc, desc]),
+                                               2, 1.0)))
+    np.testing.assert_allclose(both[[0, 1], [1, 0]], [counts, counts], atol=1e-6)
+    np.testing.assert_allclose(both[[0, 1], [0, 1]], 0.0, atol=1e-6)
     rot = np.asarray(se3.random_rotation(jax.random.key(3), ()))
     pose = np.eye(4, dtype=np.float32)
     pose[:3, :3], pose[:3, 3] = rot, [0.3, -0.2, 0.1]

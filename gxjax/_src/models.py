@@ -342,10 +342,13 @@ def grasp_occupancy(points, grasps, descriptor, bins: int, extent: float):
     inside = jnp.all((cell >= 0) & (cell < bins), axis=-1)
     cells = bins ** 3
     flat = (cell[..., 0] * bins + cell[..., 1]) * bins + cell[..., 2]
-    flat = jnp.where(inside, flat, cells)  # one overflow cell per grasp, dropped below
-    ids = flat + (cells + 1) * jnp.arange(b * g, dtype=jnp.int32).reshape(b, g, 1)
-    counts = jnp.zeros(b * g * (cells + 1), jnp.float32).at[ids.reshape(-1)].add(1.0)
-    return jnp.log1p(counts.reshape(b, g, cells + 1)[..., :cells])
+    ids = flat + cells * jnp.arange(b * g, dtype=jnp.int32).reshape(b, g, 1)
+    # points outside the grid get an index past the end, which the scatter skips: most of a cloud
+    # lies outside any one hand's box, and sending it to a shared overflow cell made every grasp's
+    # outside points add into one address (a hot spot for a GPU's atomic adds)
+    ids = jnp.where(inside, ids, b * g * cells)
+    counts = jnp.zeros(b * g * cells, jnp.float32).at[ids.reshape(-1)].add(1.0, mode="drop")
+    return jnp.log1p(counts.reshape(b, g, cells))
 
 
 def _local_view(cfg: ModelConfig, points, grasps, descriptor):

@@ -38,8 +38,6 @@ def median_ms(fn, repeats: int) -> float:
 def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
     row = {"hand": name, "grasps": n, "backend": jax.default_backend(), "device": str(jax.devices()[0].device_kind)}
     row["sample"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses, repeats)
-    row["sample_top100"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=100).poses,
-                                     repeats)
     one = S._prepare(model, cloud, hand, jax.random.key(0))
     row["prepare"] = median_ms(lambda r: S._prepare(model, cloud, hand, jax.random.key(r)).cloud, repeats)
     row["key_from_int"] = median_ms(lambda r: S._as_key(r), repeats)
@@ -56,8 +54,6 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
     row["core_filter_off"] = median_ms(core(args={7: S._empty_occupancy()}), repeats)
     row["core_antipodal_parallel_share"] = median_ms(core(num_antipodal=S.antipodal_count(S.DEFAULT_PLANNER, n, 0)),
                                                  repeats)
-    row["core_top100"] = median_ms(core(topk=100), repeats)
-    row["core_spread"] = median_ms(core(selection="spread"), repeats)
     # the core's arguments on the device first: what the per-call transfer of the numpy ones costs
     on_device = [jax.device_put(a) if i in (2, 3, 4, 5, 8) else a for i, a in enumerate(args)]
     row["core_arguments_on_device"] = median_ms(
@@ -84,6 +80,10 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
     row["antipodal_expert"] = median_ms(lambda r: anti(jax.random.key(r)), repeats)
     disc = jax.jit(lambda x: models.score(params, cfg, x[None], desc[None], fam[None], poses[None], centres)[0])
     row["discriminator"] = median_ms(lambda r: disc(pts + 1e-9 * r), repeats)
+    if cfg.disc_local_bins:
+        view = jax.jit(lambda x: models.grasp_occupancy(x[None], poses[None], desc[None], cfg.disc_local_bins,
+                                                        cfg.disc_local_extent))
+        row["grasp_occupancy"] = median_ms(lambda r: view(pts + 1e-9 * r), repeats)
     grid, lower, voxel, _ = one.occupancy
     free = jax.jit(lambda x: experts.object_collision_free(poses, x, grid, lower, voxel))
     row["object_filter"] = median_ms(lambda r: free(pts + 1e-9 * r), repeats)
