@@ -41,6 +41,7 @@ PERCENTILES = (2.0, 98.0)  # extents are percentile ranges (REFERENCE.md: 2nd-98
 DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
 COVERAGE_POOL = 1024  # candidates `coverage_top_k` considers (the validation pools: 1,000 give what all give)
 COVERAGE_BATCH = 16  # `coverage_top_k`'s most greedy picks per loop step (any value gives the same picks)
+COVERAGE_UNROLL = 1  # `coverage_top_k`'s loop steps per while-loop iteration (any value gives the same picks)
 COVERAGE_SHARPNESS = 4.0  # `coverage_top_k`'s exponent on the success probability (chosen on the validation pools)
 SPREAD_POOL = 4096  # candidates `spread_top_k` always considers (a (4096, 4096) mask at most, for k <= 512)
 
@@ -400,7 +401,8 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     radius of both, and values only fall, so the next greedy pick is the next in value order as
     long as it shares no uncovered mass with any pick before it in the step. The step takes that
     prefix of its top `COVERAGE_BATCH` (on the shipped model's candidates for a box, 3-9 picks per
-    step). `stop_when_covered` False (static) runs the loop until all k picks,
+    step), and each while-loop iteration makes `COVERAGE_UNROLL` steps. `stop_when_covered` False
+    (static) runs the loop until all k picks,
     one per step once the pool is covered; with `COVERAGE_BATCH` 1 it is the plain greedy loop
     (tests and tools/diagnostics/coverage_parts.py)."""
     n = logits.shape[0]
@@ -432,10 +434,18 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
         t, *_, covered = state
         return (t < k) & ~(covered & stop_when_covered)
 
+    def unrolled(state):
+        # a GPU pays a device-to-host round trip per while-loop iteration (its condition); steps
+        # after the end are computed and discarded, so that no iteration branches
+        state = picks(state)
+        for _ in range(max(1, COVERAGE_UNROLL) - 1):
+            state = jax.tree.map(functools.partial(jnp.where, going(state)), picks(state), state)
+        return state
+
     # a step may run past k; its extra picks land in the padding and are dropped
     init = (jnp.int32(0), jnp.ones(m, jnp.float32), jnp.ones(m, bool), jnp.zeros(k + batch, jnp.int32),
             jnp.bool_(False))
-    steps, _, available, chosen, _ = lax.while_loop(going, picks, init)
+    steps, _, available, chosen, _ = lax.while_loop(going, unrolled, init)
     slot = steps + jnp.cumsum(available) - 1  # the i-th still available (rank order) fills slot steps + i
     chosen = chosen.at[jnp.where(available & (slot < k), slot, k + batch)].set(jnp.arange(m), mode="drop")
     return pool, chosen[:k], steps

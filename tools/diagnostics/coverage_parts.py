@@ -6,7 +6,8 @@ jitted alone on a real call's candidates, by most picks per loop step, beside
 
 Each case N:K takes every candidate (the filtered ones at -inf) of a `gxjax.sample` call of N
 samples with the shipped model, on `experiments.bench_sample`'s box cloud and its procedural hands
-(`--hands`), and times the choice of K of them, for `experts.COVERAGE_BATCH` in BATCHES.
+(`--hands`), and times the choice of K of them, for `experts.COVERAGE_BATCH` in BATCHES and, at
+the default batch, `experts.COVERAGE_UNROLL` in UNROLLS.
 "every_step" runs the loop until all K picks (`stop_when_covered=False`; with batch 1, the loop of
 the twenty-eighth session); "steps" is how many greedy picks were made before the pool was
 covered. The same picks in every row (tests/test_gxjax_experts.py). One JSON line per case.
@@ -27,6 +28,7 @@ from gxjax._src import experts
 from gxjax._src import sample as sample_mod
 
 BATCHES = (1, 4, 16)
+UNROLLS = (1, 2, 4)  # `experts.COVERAGE_UNROLL` at the default batch (thirty-third session)
 
 
 def median_ms(fn, repeats=20):
@@ -51,7 +53,7 @@ def candidates(model, hand, num_grasps):
 
 def timings(positions, logits, k: int, radius: float) -> dict:
     """Median ms of the coverage loop (early stop and every step) by batch, and of the spread."""
-    row, default = {}, experts.COVERAGE_BATCH
+    row, default, unrolled = {}, experts.COVERAGE_BATCH, experts.COVERAGE_UNROLL
     try:
         for batch in BATCHES:
             experts.COVERAGE_BATCH = batch  # read when traced: a fresh jit per value
@@ -59,8 +61,14 @@ def timings(positions, logits, k: int, radius: float) -> dict:
                 fn = jax.jit(lambda d, s=stop: experts._coverage_picks(positions + d, logits, k, radius,
                                                                        experts.COVERAGE_SHARPNESS, s)[1])
                 row[f"{name}_batch{batch}_ms"] = median_ms(fn)
-    finally:
         experts.COVERAGE_BATCH = default
+        for unroll in UNROLLS:
+            experts.COVERAGE_UNROLL = unroll
+            fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
+                                                           experts.COVERAGE_SHARPNESS)[1])
+            row[f"coverage_unroll{unroll}_ms"] = median_ms(fn)
+    finally:
+        experts.COVERAGE_BATCH, experts.COVERAGE_UNROLL = default, unrolled
     row["spread_ms"] = median_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
     return row
 
