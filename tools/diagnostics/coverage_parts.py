@@ -6,8 +6,8 @@ jitted alone on a real call's candidates, by most picks per loop step, beside
 
 Each case N:K takes every candidate (the filtered ones at -inf) of a `gxjax.sample` call of N
 samples with the shipped model, on `experiments.bench_sample`'s box cloud and its procedural hands
-(`--hands`), and times the choice of K of them, for `experts.COVERAGE_BATCH` in BATCHES and, at
-the default batch, `experts.COVERAGE_UNROLL` in UNROLLS.
+(`--hands`), and times the choice of K of them for every `experts.COVERAGE_BATCH` in `--batches`
+and `experts.COVERAGE_UNROLL` in `--unrolls`.
 "every_step" runs the loop until all K picks (`stop_when_covered=False`; with batch 1, the loop of
 the twenty-eighth session); "steps" is how many greedy picks were made before the pool was
 covered. The same picks in every row (tests/test_gxjax_experts.py). One JSON line per case.
@@ -28,7 +28,7 @@ from gxjax._src import experts
 from gxjax._src import sample as sample_mod
 
 BATCHES = (1, 4, 16)
-UNROLLS = (1, 2, 4)  # `experts.COVERAGE_UNROLL` at the default batch (thirty-third session)
+UNROLLS = (1,)  # `experts.COVERAGE_UNROLL` values (thirty-third session: 1, 2 and 4 at batch 16)
 
 
 def median_ms(fn, repeats=20):
@@ -51,22 +51,24 @@ def candidates(model, hand, num_grasps):
     return poses[:, :3, 3], logits
 
 
-def timings(positions, logits, k: int, radius: float) -> dict:
-    """Median ms of the coverage loop (early stop and every step) by batch, and of the spread."""
+def timings(positions, logits, k: int, radius: float, batches=BATCHES, unrolls=UNROLLS,
+            every_step: bool = True) -> dict:
+    """Median ms of the coverage loop with the early stop for every (batch, unroll) of the grid,
+    the loop over every step by batch (unroll 1; `every_step`), and the spread."""
     row, default, unrolled = {}, experts.COVERAGE_BATCH, experts.COVERAGE_UNROLL
     try:
-        for batch in BATCHES:
-            experts.COVERAGE_BATCH = batch  # read when traced: a fresh jit per value
-            for name, stop in (("coverage", True), ("every_step", False)):
-                fn = jax.jit(lambda d, s=stop: experts._coverage_picks(positions + d, logits, k, radius,
-                                                                       experts.COVERAGE_SHARPNESS, s)[1])
-                row[f"{name}_batch{batch}_ms"] = median_ms(fn)
-        experts.COVERAGE_BATCH = default
-        for unroll in UNROLLS:
-            experts.COVERAGE_UNROLL = unroll
-            fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
-                                                           experts.COVERAGE_SHARPNESS)[1])
-            row[f"coverage_unroll{unroll}_ms"] = median_ms(fn)
+        for batch in batches:
+            experts.COVERAGE_BATCH = batch  # both read when traced: a fresh jit per value
+            for unroll in unrolls:
+                experts.COVERAGE_UNROLL = unroll
+                fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
+                                                               experts.COVERAGE_SHARPNESS)[1])
+                row[f"coverage_batch{batch}_unroll{unroll}_ms"] = median_ms(fn)
+            if every_step:
+                experts.COVERAGE_UNROLL = 1
+                fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
+                                                               experts.COVERAGE_SHARPNESS, False)[1])
+                row[f"every_step_batch{batch}_ms"] = median_ms(fn)
     finally:
         experts.COVERAGE_BATCH, experts.COVERAGE_UNROLL = default, unrolled
     row["spread_ms"] = median_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
@@ -77,6 +79,9 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--cases", nargs="+", default=["1000:100", "200:200", "2000:2000"])
     parser.add_argument("--hands", nargs="+", default=["parallel_2f", "revolute_3f"])
+    parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
+    parser.add_argument("--unrolls", nargs="+", type=int, default=list(UNROLLS))
+    parser.add_argument("--no-every-step", action="store_true", help="skip the loop over every step")
     args = parser.parse_args()
     model = gxjax.load()
     radius = sample_mod.MIN_SEPARATION
@@ -91,7 +96,7 @@ def main() -> None:
         _, _, steps = jax.jit(experts._coverage_picks, static_argnums=(2, 4))(positions, logits, k, radius,
                                                                              experts.COVERAGE_SHARPNESS)
         row["steps"] = int(steps)
-        row.update(timings(positions, logits, k, radius))
+        row.update(timings(positions, logits, k, radius, args.batches, args.unrolls, not args.no_every_step))
         print(json.dumps(row), flush=True)
 
 
