@@ -402,9 +402,8 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     long as it shares no uncovered mass with any pick before it in the step. The step takes that
     prefix of its top `COVERAGE_BATCH` (on the shipped model's candidates for a box, 3-9 picks per
     step), and each while-loop iteration makes `COVERAGE_UNROLL` steps. `stop_when_covered` False
-    (static) runs the loop until all k picks,
-    one per step once the pool is covered; with `COVERAGE_BATCH` 1 it is the plain greedy loop
-    (tests and tools/diagnostics/coverage_parts.py)."""
+    (static) runs the loop until all k picks, one per step once the pool is covered; with
+    `COVERAGE_BATCH` 1 it is the plain greedy loop (tests and tools/diagnostics/coverage_parts.py)."""
     n = logits.shape[0]
     m = min(n, max(COVERAGE_POOL, k))
     pool_logits, pool = lax.top_k(logits, m)  # rank order: value ties go to the better-scored

@@ -343,9 +343,8 @@ def grasp_occupancy(points, grasps, descriptor, bins: int, extent: float):
     cells = bins ** 3
     flat = (cell[..., 0] * bins + cell[..., 1]) * bins + cell[..., 2]
     ids = flat + cells * jnp.arange(b * g, dtype=jnp.int32).reshape(b, g, 1)
-    # points outside the grid get an index past the end, which the scatter skips: most of a cloud
-    # lies outside any one hand's box, and sending it to a shared overflow cell made every grasp's
-    # outside points add into one address (a hot spot for a GPU's atomic adds)
+    # points outside the grid get an index past the end, which the scatter skips (most of a cloud
+    # lies outside any one hand's box; no padding cell per grasp is needed to park them)
     ids = jnp.where(inside, ids, b * g * cells)
     counts = jnp.zeros(b * g * cells, jnp.float32).at[ids.reshape(-1)].add(1.0, mode="drop")
     return jnp.log1p(counts.reshape(b, g, cells))
