@@ -352,10 +352,11 @@ def test_coverage_top_k_matches_the_greedy_reference(seed):
 
 @pytest.mark.parametrize("seed", range(3))
 def test_coverage_top_k_batched_steps_make_the_plain_greedy_picks(seed):
-    """Several picks per loop step, several steps per loop iteration and the stop once all is
-    covered change nothing: the picks, in order, are those of the plain loop (one pick per step,
-    every step), with k near the pool (most slots filled after the stop) and with crowded
-    candidates (most picks share their mass)."""
+    """Several picks per loop step (stopping at the first candidate an earlier pick changes, or
+    passing over it), several steps per loop iteration and the stop once all is covered change
+    nothing: the picks, in order, are those of the plain loop (one pick per step, every step),
+    with k near the pool (most slots filled after the stop) and with crowded candidates (most
+    picks share their mass)."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(40, 120))
     positions = rng.uniform(-0.03, 0.03, (n, 3)).astype(np.float32)
@@ -365,9 +366,11 @@ def test_coverage_top_k_batched_steps_make_the_plain_greedy_picks(seed):
         pos, lg = jnp.asarray(pos), jnp.asarray(lg)
         with mock.patch.object(experts, "COVERAGE_BATCH", 1):
             _, plain, _ = experts._coverage_picks(pos, lg, k, 0.02, 4.0, stop_when_covered=False)
-        for batch, unroll in ((1, 1), (3, 1), (16, 1), (3, 4), (16, 3)):
-            with mock.patch.object(experts, "COVERAGE_BATCH", batch), mock.patch.object(experts, "COVERAGE_UNROLL",
-                                                                                          unroll):
+        for batch, unroll, skip in ((1, 1, False), (3, 1, False), (16, 1, False), (3, 4, False), (16, 3, False),
+                                    (3, 1, True), (16, 1, True), (64, 1, True), (16, 3, True)):
+            with (mock.patch.object(experts, "COVERAGE_BATCH", batch),
+                  mock.patch.object(experts, "COVERAGE_UNROLL", unroll),
+                  mock.patch.object(experts, "COVERAGE_SKIP", skip)):
                 _, early, steps = experts._coverage_picks(pos, lg, k, 0.02, 4.0)
                 _, every, _ = experts._coverage_picks(pos, lg, k, 0.02, 4.0, stop_when_covered=False)
             np.testing.assert_array_equal(np.asarray(early), np.asarray(plain))

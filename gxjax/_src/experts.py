@@ -42,6 +42,8 @@ DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
 COVERAGE_POOL = 1024  # candidates `coverage_top_k` considers (the validation pools: 1,000 give what all give)
 COVERAGE_BATCH = 16  # `coverage_top_k`'s most greedy picks per loop step (any value gives the same picks)
 COVERAGE_UNROLL = 1  # `coverage_top_k`'s loop steps per while-loop iteration (any value gives the same picks)
+COVERAGE_SKIP = True  # a loop step passes over candidates whose value its earlier picks change (the same picks)
+SKIP_MARGIN = 1e-5  # relative: how far a passed-over candidate must have fallen below a pick (float rounding)
 COVERAGE_SHARPNESS = 4.0  # `coverage_top_k`'s exponent on the success probability (chosen on the validation pools)
 SPREAD_POOL = 4096  # candidates `spread_top_k` always considers (a (4096, 4096) mask at most, for k <= 512)
 
@@ -374,8 +376,8 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
 
     Only the top M = min(N, max(`COVERAGE_POOL`, k)) by logit take part. The greedy loop makes up
     to `COVERAGE_BATCH` exact picks per step of an (M, M) mask-vector product and stops once all
-    is covered (`_coverage_picks`): on the shipped model's candidates 7-65 steps where k = 100-2,000
-    took 100-2,000 before (BUILD_NOTES.md, twenty-ninth session).
+    is covered (`_coverage_picks`): on the shipped model's candidates for a box, 13-36 steps where
+    k = 100-2,000 took 100-2,000 picks (BUILD_NOTES.md, twenty-ninth and thirty-third sessions).
 
     Args:
       positions: (N, 3) the candidates' base-frame origins, metres.
@@ -399,9 +401,13 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     Each loop step makes up to `COVERAGE_BATCH` of the greedy's picks at once, exactly: taking the
     best-valued candidate a changes the value of b only if some uncovered mass lies within the
     radius of both, and values only fall, so the next greedy pick is the next in value order as
-    long as it shares no uncovered mass with any pick before it in the step. The step takes that
-    prefix of its top `COVERAGE_BATCH` (on the shipped model's candidates for a box, 3-9 picks per
-    step), and each while-loop iteration makes `COVERAGE_UNROLL` steps. `stop_when_covered` False
+    long as it shares no uncovered mass with any pick before it in the step. Without
+    `COVERAGE_SKIP` the step takes that prefix of its top `COVERAGE_BATCH`. With it, the step
+    passes over a candidate that an earlier pick changes and goes on: a later candidate that
+    shares nothing with any before it is still the greedy's next pick when every candidate passed
+    over has fallen below it, which one more (batch, M) x (M, batch) product tells (the shipped
+    model's candidates for a box: 13 steps instead of 27 for a 3-finger hand's 1,000:100, 36
+    instead of 65 for its 2,000:2,000). Each while-loop iteration makes `COVERAGE_UNROLL` steps. `stop_when_covered` False
     (static) runs the loop until all k picks, one per step once the pool is covered; with
     `COVERAGE_BATCH` 1 it is the plain greedy loop (tests and tools/diagnostics/coverage_parts.py)."""
     n = logits.shape[0]
@@ -420,12 +426,30 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
         best, top = lax.top_k(jnp.where(available, weight * (near @ mass), -1.0), batch)
         rows = near[top]  # (batch, M)
         shares = (rows * mass) @ rows.T > 0.0  # [a, b]: taking a changes b's value
+        # a candidate sharing nothing with any before it keeps its value whatever of those is taken
+        free = ~jnp.any(jnp.tril(shares, -1), axis=1) & (best > 0.0)
+        if COVERAGE_SKIP:
+            # the others are passed over, not stopped at: a free candidate is the greedy's next pick
+            # when every passed-over one before it has fallen below it once the free ones before it
+            # are taken (what follows it in value order is no higher). Those values, exact, are one
+            # (batch, M) x (M, batch) product; a margin leaves near-ties, where the two ways of
+            # summing could round apart, to the next step.
+            taken_rows = rows * free[:, None]
+            covered_before = jnp.cumsum(taken_rows, axis=0) - taken_rows > 0.0  # [i, l]: by free ones before i
+            fallen = weight[top][None, :] * (~covered_before @ (rows * mass).T)  # [i, d]: d's value at i's turn
+            passed = jnp.tril(jnp.ones((batch, batch), bool), -1) & ~free[None, :] & (best >= 0.0)[None, :]
+            highest = jnp.max(jnp.where(passed, fallen, -1.0), axis=1)
+            ok = free & (best > highest + SKIP_MARGIN * jnp.abs(highest))
+            taken = free & jnp.cumprod(ok | ~free).astype(bool)
+        else:
+            taken = jnp.cumprod(free).astype(bool)
         # the best is the greedy's pick even at value 0 (nothing left to cover: then it is the
         # best-scored still available, which the fill below gives for the rest without the loop)
-        taken = jnp.cumprod(~jnp.any(jnp.tril(shares, -1), axis=1) & (best > 0.0)).astype(bool).at[0].set(True)
+        taken = taken.at[0].set(True)
         covered_now = taken.astype(jnp.float32) @ rows > 0.0
-        # all `batch` are written at t; the untaken ones are overwritten by the next step or the fill
-        chosen = lax.dynamic_update_slice(chosen, top.astype(jnp.int32), (t,))
+        # the taken ones, in value order, go to slots t, t + 1, ...
+        slot = jnp.where(taken, t + jnp.cumsum(taken) - 1, chosen.shape[0])
+        chosen = chosen.at[slot].set(top.astype(jnp.int32), mode="drop")
         return (t + jnp.sum(taken, dtype=jnp.int32), uncovered * (1.0 - covered_now),
                 available.at[top].set(available[top] & ~taken), chosen, best[0] <= 0.0)
 

@@ -6,14 +6,15 @@ jitted alone on a real call's candidates, by most picks per loop step, beside
 
 Each case N:K takes every candidate (the filtered ones at -inf) of a `gxjax.sample` call of N
 samples with the shipped model, on `experiments.bench_sample`'s box cloud and its procedural hands
-(`--hands`), and times the choice of K of them for every `experts.COVERAGE_BATCH` in `--batches`
-and `experts.COVERAGE_UNROLL` in `--unrolls`.
+(`--hands`), and times the choice of K of them for every `experts.COVERAGE_BATCH` in `--batches`,
+`experts.COVERAGE_UNROLL` in `--unrolls` and `experts.COVERAGE_SKIP` in `--skips`.
 "every_step" runs the loop until all K picks (`stop_when_covered=False`; with batch 1, the loop of
 the twenty-eighth session); "steps" is how many greedy picks were made before the pool was
 covered. The same picks in every row (tests/test_gxjax_experts.py). One JSON line per case.
 """
 
 import argparse
+import itertools
 import json
 import time
 
@@ -29,6 +30,7 @@ from gxjax._src import sample as sample_mod
 
 BATCHES = (1, 4, 16)
 UNROLLS = (1,)  # `experts.COVERAGE_UNROLL` values (thirty-third session: 1, 2 and 4 at batch 16)
+SKIPS = (0, 1)  # `experts.COVERAGE_SKIP` off and on
 
 
 def median_ms(fn, repeats=20):
@@ -51,26 +53,29 @@ def candidates(model, hand, num_grasps):
     return poses[:, :3, 3], logits
 
 
-def timings(positions, logits, k: int, radius: float, batches=BATCHES, unrolls=UNROLLS,
+def timings(positions, logits, k: int, radius: float, batches=BATCHES, unrolls=UNROLLS, skips=SKIPS,
             every_step: bool = True) -> dict:
-    """Median ms of the coverage loop with the early stop for every (batch, unroll) of the grid,
-    the loop over every step by batch (unroll 1; `every_step`), and the spread."""
-    row, default, unrolled = {}, experts.COVERAGE_BATCH, experts.COVERAGE_UNROLL
+    """Median ms of the coverage loop with the early stop for every (batch, unroll, skip) of the
+    grid, the loop over every step by batch (unroll 1, the default skip; `every_step`), and the
+    spread."""
+    settings = ("COVERAGE_BATCH", "COVERAGE_UNROLL", "COVERAGE_SKIP")
+    row, defaults = {}, {name: getattr(experts, name) for name in settings}
     try:
         for batch in batches:
-            experts.COVERAGE_BATCH = batch  # both read when traced: a fresh jit per value
-            for unroll in unrolls:
-                experts.COVERAGE_UNROLL = unroll
+            experts.COVERAGE_BATCH = batch  # all read when traced: a fresh jit per value
+            for unroll, skip in itertools.product(unrolls, skips):
+                experts.COVERAGE_UNROLL, experts.COVERAGE_SKIP = unroll, bool(skip)
                 fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
                                                                experts.COVERAGE_SHARPNESS)[1])
-                row[f"coverage_batch{batch}_unroll{unroll}_ms"] = median_ms(fn)
+                row[f"coverage_batch{batch}_unroll{unroll}_skip{int(skip)}_ms"] = median_ms(fn)
             if every_step:
-                experts.COVERAGE_UNROLL = 1
+                experts.COVERAGE_UNROLL, experts.COVERAGE_SKIP = 1, defaults["COVERAGE_SKIP"]
                 fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
                                                                experts.COVERAGE_SHARPNESS, False)[1])
                 row[f"every_step_batch{batch}_ms"] = median_ms(fn)
     finally:
-        experts.COVERAGE_BATCH, experts.COVERAGE_UNROLL = default, unrolled
+        for name, value in defaults.items():
+            setattr(experts, name, value)
     row["spread_ms"] = median_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
     return row
 
@@ -81,6 +86,7 @@ def main() -> None:
     parser.add_argument("--hands", nargs="+", default=["parallel_2f", "revolute_3f"])
     parser.add_argument("--batches", nargs="+", type=int, default=list(BATCHES))
     parser.add_argument("--unrolls", nargs="+", type=int, default=list(UNROLLS))
+    parser.add_argument("--skips", nargs="+", type=int, default=list(SKIPS), choices=[0, 1])
     parser.add_argument("--no-every-step", action="store_true", help="skip the loop over every step")
     args = parser.parse_args()
     model = gxjax.load()
@@ -96,7 +102,8 @@ def main() -> None:
         _, _, steps = jax.jit(experts._coverage_picks, static_argnums=(2, 4))(positions, logits, k, radius,
                                                                              experts.COVERAGE_SHARPNESS)
         row["steps"] = int(steps)
-        row.update(timings(positions, logits, k, radius, args.batches, args.unrolls, not args.no_every_step))
+        row.update(timings(positions, logits, k, radius, args.batches, args.unrolls, args.skips,
+                           not args.no_every_step))
         print(json.dumps(row), flush=True)
 
 
