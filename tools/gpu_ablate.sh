@@ -23,6 +23,8 @@
 # A second training seed of either: SEED=1 OUT_NAME=ablate_seed1 KIND=... (the same labels; the
 # test pairs' ground truth is labelled again for the new folder, ~1 minute on the host). The
 # 50-gripper set at twice the steps: KIND=grippers SUBSETS=proc:50 STEPS=16000 OUT_NAME=ablate_p50_16k.
+# Only the label sets SUBSETS draw on are made or unpacked: SUBSETS=proc:25 needs neither the grown
+# set nor the real grippers' (KIND=grippers SUBSETS=proc:25 STEPS=16000 OUT_NAME=ablate_p25_16k).
 # LOCAL=1 with small sizes is a smoke run on the build machine:
 #   LOCAL=1 GRIPPERS=3 OBJECTS=2 GRASPS=8 PRESET=ci STEPS=4 TEST=procedural:28:1 EVAL_OBJECTS=1 \
 #     GT=16 PRED=8 THREADS=2 SAMPLERS=1 DATA_WORKERS=0 ROOT=/tmp/abl_smoke bash tools/gpu_ablate.sh
@@ -47,7 +49,18 @@ unpack() {
   [ -f ".devdata/$1.tar.xz" ] && { [ -d "$ROOT/$1" ] || python3 -c \
     "import tarfile; tarfile.open('.devdata/$1.tar.xz').extractall('$ROOT', filter='tar')"; }
 }
-if [ "$KIND" = grippers ]; then
+subsets=${SUBSETS:-real proc:25 proc:50}
+# the label sets the subsets draw on: the grown set for a proc:N past the first GRIPPERS, the real
+# grippers' for "real" (proc:N is the first N procedural grippers whatever else --data holds)
+need_grow=0 need_real=0
+for subset in $subsets; do
+  case $subset in
+    proc:*) [ "${subset#proc:}" -gt "${GRIPPERS:-25}" ] && need_grow=1 ;;
+    all) need_grow=1 need_real=1 ;;
+    *) need_real=1 ;;
+  esac
+done
+if [ "$KIND" = grippers ] && [ $need_grow = 1 ]; then
   # the grown set may come labelled (in part) from the build machine by the same command: the
   # labeller skips the shards it finds and labels the rest
   unpack labels_grow
@@ -55,6 +68,8 @@ if [ "$KIND" = grippers ]; then
     --grippers "${GROW_TO:-50}" --grow-from "${GRIPPERS:-25}" --seed 1 "${label_args[@]}" --out "$ROOT/labels_grow"
   cp "$ROOT/labels_grow/summary.json" "$OUT/label_grow_summary.json" 2> /dev/null
   data+=("$ROOT/labels_grow")
+fi
+if [ "$KIND" = grippers ] && [ $need_real = 1 ]; then
   # the real grippers' labels: carried, or made here (the packed site holds their asset files,
   # tools/device_assets.py); the same command as on the build machine, so the same labels
   # (REAL="" skips them)
@@ -73,7 +88,7 @@ if [ $ready = 1 ]; then
   test_hands=${TEST:-parallel_2f_0025,parallel_2f_0026,parallel_2f_0027,parallel_2f_0028,parallel_2f_0029,revolute_2f_0025,revolute_2f_0026,revolute_2f_0027,revolute_2f_0028,revolute_2f_0029,revolute_3f_0025,revolute_3f_0026,revolute_3f_0027,revolute_3f_0028,revolute_3f_0029}
   variants=()
   # shellcheck disable=SC2206  # SUBSETS is a list of words
-  [ "$KIND" = grippers ] && variants=(--subsets ${SUBSETS:-real proc:25 proc:50})
+  [ "$KIND" = grippers ] && variants=(--subsets $subsets)
   step "$(left 25)" ablate python3 -m experiments.ablate "$KIND" --data "${data[@]}" --out "$out" "${variants[@]}" \
     --preset "${PRESET:-small}" --steps "${STEPS:-8000}" --seed "${SEED:-0}" --translation-schedule cosine \
     --checkpoint-every "${CHECKPOINT_EVERY:-2000}" --data-workers "${DATA_WORKERS:-8}" \
