@@ -66,6 +66,15 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
     row["result_get_packed"] = median_ms(lambda r: jax.device_get(packed), repeats)
     row["result_filter"] = median_ms(lambda r: S._grasps(*out, one.opening, None).poses, repeats)
 
+    def pipeline(r):  # `sample`'s own steps, one after the other: does their sum explain the whole call?
+        prepared = S._prepare(model, cloud, hand, S._as_key(r))
+        a, kw = S._core_arguments(model, prepared, n, n, S.DEFAULT_PLANNER)
+        return S._grasps(*S._core(*a, **kw), prepared.opening, None).poses
+
+    row["sample_steps"] = median_ms(pipeline, repeats)
+    row["sample_again"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses,
+                                    repeats)  # after everything else: drift between the first and last rows
+
     # the parts alone, on the default call's candidate count
     cfg, params = model.config, model.params
     pts = jnp.asarray(S.prepare_points(cloud, model.num_points, np.random.default_rng(0)))
