@@ -296,12 +296,17 @@ def object_collision_free(
     4 M lookups), and the grid's shape is the same for every gripper, so one compile serves all.
     """
     grasps = jnp.asarray(grasps, jnp.float32)
-    size = jnp.asarray(grid.shape, jnp.int32)
-    local = jnp.einsum("kji,kpj->kpi", grasps[:, :3, :3], points[None] - grasps[:, None, :3, 3])  # R^T (p - t)
-    idx = jnp.floor((local - lower) / voxel).astype(jnp.int32)
-    within = jnp.all((idx >= 0) & (idx < size), axis=-1)
-    idx = jnp.clip(idx, 0, size - 1)
-    inside = grid[idx[..., 0], idx[..., 1], idx[..., 2]] & within
+    rot, trans = grasps[:, :3, :3], grasps[:, :3, 3]
+    # R^T (p - t), one (K, P) plane per axis written out: a batched (P, 3) x (3, 3) einsum in
+    # (K, P, 3) took 112 of the filter's 118 ms for 3,000 grasps on the 2-core CPU, the planes 16
+    offset = [points[None, :, j] - trans[:, j, None] for j in range(3)]
+    idx = []
+    for i in range(3):
+        local = offset[0] * rot[:, 0, i, None] + offset[1] * rot[:, 1, i, None] + offset[2] * rot[:, 2, i, None]
+        idx.append(jnp.floor((local - lower[i]) / voxel[i]).astype(jnp.int32))
+    within = functools.reduce(jnp.logical_and, [(v >= 0) & (v < n) for v, n in zip(idx, grid.shape)])
+    idx = [jnp.clip(v, 0, n - 1) for v, n in zip(idx, grid.shape)]
+    inside = grid[idx[0], idx[1], idx[2]] & within
     return jnp.sum(inside, axis=-1) < min_points
 
 
