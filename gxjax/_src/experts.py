@@ -412,9 +412,10 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     shares nothing with any before it is still the greedy's next pick when every candidate passed
     over has fallen below it, which one more (batch, M) x (M, batch) product tells (the shipped
     model's candidates for a box: 13 steps instead of 27 for a 3-finger hand's 1,000:100, 36
-    instead of 65 for its 2,000:2,000). Each while-loop iteration makes `COVERAGE_UNROLL` steps. `stop_when_covered` False
-    (static) runs the loop until all k picks, one per step once the pool is covered; with
-    `COVERAGE_BATCH` 1 it is the plain greedy loop (tests and tools/diagnostics/coverage_parts.py)."""
+    instead of 65 for its 2,000:2,000). Each while-loop iteration makes `COVERAGE_UNROLL` steps.
+    `stop_when_covered` False (static) runs the loop until all k picks, one per step once the pool
+    is covered; with `COVERAGE_BATCH` 1 it is the plain greedy loop (tests and
+    tools/diagnostics/coverage_parts.py)."""
     n = logits.shape[0]
     m = min(n, max(COVERAGE_POOL, k))
     pool_logits, pool = lax.top_k(logits, m)  # rank order: value ties go to the better-scored
