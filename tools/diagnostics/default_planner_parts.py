@@ -11,7 +11,6 @@ core, and the three-finger hand scores four times the antipodal candidates."""
 
 import argparse
 import json
-import time
 
 import jax
 import jax.numpy as jnp
@@ -19,20 +18,14 @@ import numpy as np
 
 import gxjax
 import procgrip
-from experiments.bench_sample import box_cloud
+from experiments.bench_sample import _median_call, box_cloud
 from gxjax._src import antipodal, experts, models
 from gxjax._src import sample as S
 
 
 def median_ms(fn, repeats: int) -> float:
-    """fn(r) -> arrays; the median ms of `repeats` warm calls (r varies, so nothing is cached)."""
-    jax.block_until_ready(fn(0))
-    times = []
-    for r in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(r + 1))
-        times.append(time.perf_counter() - t0)
-    return round(1000 * float(np.median(times)), 3)
+    """fn(r) -> arrays; `bench_sample`'s median of `repeats` warm calls (r varies), in ms."""
+    return round(1000 * _median_call(fn, repeats), 3)
 
 
 def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
