@@ -161,6 +161,21 @@ def test_coverage_is_the_default_top_k_over_all_candidates(model):
     assert np.all(np.diff(np.asarray(cover.scores)) <= 0)
 
 
+def test_result_comes_back_as_one_array_exactly(model):
+    """`sample` fetches its result as one packed array (one transfer instead of three): the same
+    poses, scores and experts, bit for bit, as the core's three arrays."""
+    cloud, key = _box_cloud(), jax.random.key(4)
+    got = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400)
+    one = sample_mod._prepare(model, cloud, DESCRIPTOR, key)
+    args, kwargs = sample_mod._core_arguments(model, one, 16, 400, sample_mod.DEFAULT_PLANNER)
+    want = sample_mod._grasps(*sample_mod._core(*args, **kwargs), one.opening, None)
+    assert len(np.unique(want.expert)) > 1  # experts' codes, not only zeros, go through the packing
+    for field in ("poses", "scores", "expert", "opening"):
+        a, b = np.asarray(getattr(got, field)), np.asarray(getattr(want, field))
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_array_equal(a, b)
+
+
 def test_bad_input_is_refused(model):
     with pytest.raises(ValueError, match="empty"):
         gxjax.sample(model, np.zeros((0, 3)), DESCRIPTOR, 0)

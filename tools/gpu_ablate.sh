@@ -39,16 +39,20 @@ out=$ROOT/$name
 step 20 devices bash -c 'nvidia-smi --query-gpu=name,memory.total --format=csv 2>/dev/null; nproc'
 label_args=(--objects "${OBJECTS:-64}" --grasps "${GRASPS:-32}" --backend c --threads "${THREADS:-12}"
   --sample-workers "${SAMPLERS:-4}" --no-progress)
-# finished shards are skipped, so a cut-off labelling run goes on where it stopped
-complete "$ROOT/labels" || step "$(left 30)" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" \
-  "${label_args[@]}" --out "$ROOT/labels"
-cp "$ROOT/labels/summary.json" "$OUT/label_summary.json" 2> /dev/null
-data=("$ROOT/labels")
 # a label folder made on the build machine and carried as .devdata/NAME.tar.xz (its top folder NAME)
 unpack() {
   [ -f ".devdata/$1.tar.xz" ] && { [ -d "$ROOT/$1" ] || python3 -c \
     "import tarfile; tarfile.open('.devdata/$1.tar.xz').extractall('$ROOT', filter='tar')"; }
 }
+# the training grippers' labels may come from the build machine too (.devdata/labels.tar.xz, the
+# same command; the thirty-fourth session's had the device's counts: positives, simulated grasps and
+# diverged rollouts alike). Finished shards are
+# skipped, so a cut-off labelling run goes on where it stopped
+unpack labels
+complete "$ROOT/labels" || step "$(left 30)" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" \
+  "${label_args[@]}" --out "$ROOT/labels"
+cp "$ROOT/labels/summary.json" "$OUT/label_summary.json" 2> /dev/null
+data=("$ROOT/labels")
 subsets=${SUBSETS:-real proc:25 proc:50}
 # the label sets the subsets draw on: the grown set for a proc:N past the first GRIPPERS, the real
 # grippers' for "real" (proc:N is the first N procedural grippers whatever else --data holds)

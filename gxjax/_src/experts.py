@@ -40,7 +40,9 @@ FINE_ANGLES = 41  # refinement grid within +-1 coarse step of the coarse optimum
 PERCENTILES = (2.0, 98.0)  # extents are percentile ranges (REFERENCE.md: 2nd-98th)
 DEFAULT_DEPTHS = (0.0, -0.02, -0.04, -0.06, -0.08)
 COVERAGE_POOL = 1024  # candidates `coverage_top_k` considers (the validation pools: 1,000 give what all give)
-COVERAGE_BATCH = 16  # `coverage_top_k`'s most greedy picks per loop step (any value gives the same picks)
+# `coverage_top_k`'s most greedy picks per loop step (any value gives the same picks); None: by the
+# backend, since a GPU pays per loop step and a CPU per pick (`_coverage_batch`)
+COVERAGE_BATCH = None
 COVERAGE_UNROLL = 1  # `coverage_top_k`'s loop steps per while-loop iteration (any value gives the same picks)
 COVERAGE_SKIP = True  # a loop step passes over candidates whose value its earlier picks change (the same picks)
 SKIP_MARGIN = 1e-5  # relative: how far a passed-over candidate must have fallen below a pick (float rounding)
@@ -398,6 +400,15 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
     return pool[jnp.sort(chosen)].astype(jnp.int32)  # back to rank order
 
 
+def _coverage_batch() -> int:
+    """`COVERAGE_BATCH`, or by the backend the trace is for: the shipped model's candidates for a box
+    took 9-19 loop steps at 64 against 13-36 at 16, which on an H200 halved the loop (0.8 against
+    1.6 ms), while on a CPU 64 was up to 1.7x slower than 16 (BUILD_NOTES.md, thirty-fourth session)."""
+    if COVERAGE_BATCH is not None:
+        return COVERAGE_BATCH
+    return 16 if jax.default_backend() == "cpu" else 64
+
+
 def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_when_covered: bool = True):
     """`coverage_top_k`'s picks before sorting: (pool (M,) candidate indices in rank order,
     chosen (k,) positions in the pool in pick order, steps () the greedy picks made before the
@@ -424,7 +435,7 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     pts = positions[pool]
     limit = jnp.asarray(radius, jnp.float32) ** 2
     near = (jnp.sum((pts[:, None, :] - pts[None, :, :]) ** 2, axis=-1) < limit).astype(jnp.float32)
-    batch = max(1, min(COVERAGE_BATCH, m))
+    batch = max(1, min(_coverage_batch(), m))
 
     def picks(state):
         t, uncovered, available, chosen, _ = state

@@ -58,6 +58,13 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
         [p.reshape(p.shape[0], 16), lg[:, None], e[:, None].astype(jnp.float32)], axis=1))(*out)
     row["result_get_packed"] = median_ms(lambda r: jax.device_get(packed), repeats)
     row["result_filter"] = median_ms(lambda r: S._grasps(*out, one.opening, None).poses, repeats)
+    # the rows above read results already fetched once (a jax.Array keeps its host copy); these fetch a
+    # fresh core's result each time, as `sample` does: the core plus its transfer, as three or one
+    row["core_get_three"] = median_ms(lambda r: jax.device_get(core()(r)), repeats)
+    packed_core = jax.jit(lambda k: jnp.concatenate(
+        [(o := S._core(*args[:6], k, *args[7:], **kwargs))[0].reshape(-1, 16), o[1][:, None],
+         o[2][:, None].astype(jnp.float32)], axis=1))
+    row["core_get_packed"] = median_ms(lambda r: jax.device_get(packed_core(jax.random.key(r))), repeats)
 
     def pipeline(r):  # `sample`'s own steps, one after the other: does their sum explain the whole call?
         prepared = S._prepare(model, cloud, hand, S._as_key(r))
