@@ -76,10 +76,9 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int,
         one = sample_mod._prepare(model, cloud, gripper, jax.random.key(r + 1))
         t1 = time.perf_counter()
         args, kwargs = sample_mod._core_arguments(model, one, n, n, planner, matmul_precision=matmul_precision)
-        out = sample_mod._core(*args, **kwargs)
-        jax.block_until_ready(out)
+        out = jax.block_until_ready(sample_mod._core_rows(*args, **kwargs))
         t2 = time.perf_counter()
-        jax.block_until_ready(sample_mod._grasps(*out, one.opening, None).poses)
+        sample_mod._grasps(*sample_mod._unpack_rows(out), one.opening, None)
         t3 = time.perf_counter()
         for stage, seconds in zip(times, (t1 - t0, t2 - t1, t3 - t2)):
             times[stage].append(seconds)

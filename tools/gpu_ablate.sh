@@ -16,7 +16,9 @@
 # The grown set can be made there too, whole or in part, and carried as .devdata/labels_grow.tar.xz
 # (`--grippers 50 --grow-from 25 --seed 1 --objects 64 --grasps 32`): the device labels what is left.
 # Call 1 labels the training data on the host's cores (C backend; 25 procedural grippers, the
-# paper's mix), then every call runs the same `experiments.ablate` command, which resumes:
+# paper's mix; or carried, made here by `python -m experiments.label --grippers 25 --objects 64
+# --grasps 32 --backend c --out /tmp/labels` and packed as .devdata/labels.tar.xz: 477 s on this
+# 2-core machine, 222 s of device time saved), then every call runs the same `experiments.ablate` command, which resumes:
 # a variant's training continues from its last checkpoint and the evaluation keeps its ground truth
 # and finished predictions. Training waits until the labels are complete, so every variant sees the
 # same data. $OUT gets one archive of the small outputs (the tool returns only a few files).
@@ -45,9 +47,8 @@ unpack() {
     "import tarfile; tarfile.open('.devdata/$1.tar.xz').extractall('$ROOT', filter='tar')"; }
 }
 # the training grippers' labels may come from the build machine too (.devdata/labels.tar.xz, the
-# same command; the thirty-fourth session's had the device's counts: positives, simulated grasps and
-# diverged rollouts alike). Finished shards are
-# skipped, so a cut-off labelling run goes on where it stopped
+# same command; the thirty-fourth session's had the device's counts: positives, simulated grasps,
+# diverged rollouts). Finished shards are skipped, so a cut-off labelling run goes on where it stopped
 unpack labels
 complete "$ROOT/labels" || step "$(left 30)" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" \
   "${label_args[@]}" --out "$ROOT/labels"

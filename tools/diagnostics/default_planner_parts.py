@@ -59,17 +59,15 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
     row["result_get_packed"] = median_ms(lambda r: jax.device_get(packed), repeats)
     row["result_filter"] = median_ms(lambda r: S._grasps(*out, one.opening, None).poses, repeats)
     # the rows above read results already fetched once (a jax.Array keeps its host copy); these fetch a
-    # fresh core's result each time, as `sample` does: the core plus its transfer, as three or one
+    # fresh core's result each time: as three arrays, and packed as one as `sample` fetches it
     row["core_get_three"] = median_ms(lambda r: jax.device_get(core()(r)), repeats)
-    packed_core = jax.jit(lambda k: jnp.concatenate(
-        [(o := S._core(*args[:6], k, *args[7:], **kwargs))[0].reshape(-1, 16), o[1][:, None],
-         o[2][:, None].astype(jnp.float32)], axis=1))
-    row["core_get_packed"] = median_ms(lambda r: jax.device_get(packed_core(jax.random.key(r))), repeats)
+    row["core_get_packed"] = median_ms(
+        lambda r: jax.device_get(S._core_rows(*args[:6], jax.random.key(r), *args[7:], **kwargs)), repeats)
 
     def pipeline(r):  # `sample`'s own steps, one after the other: does their sum explain the whole call?
         prepared = S._prepare(model, cloud, hand, S._as_key(r))
         a, kw = S._core_arguments(model, prepared, n, n, S.DEFAULT_PLANNER)
-        return S._grasps(*S._core(*a, **kw), prepared.opening, None).poses
+        return S._grasps(*S._unpack_rows(S._core_rows(*a, **kw)), prepared.opening, None).poses
 
     row["sample_steps"] = median_ms(pipeline, repeats)
     row["sample_again"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses,
