@@ -382,9 +382,10 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
     3-finger hands.
 
     Only the top M = min(N, max(`COVERAGE_POOL`, k)) by logit take part. The greedy loop makes up
-    to `COVERAGE_BATCH` exact picks per step of an (M, M) mask-vector product and stops once all
-    is covered (`_coverage_picks`): on the shipped model's candidates for a box, 13-36 steps where
-    k = 100-2,000 took 100-2,000 picks (BUILD_NOTES.md, twenty-ninth and thirty-third sessions).
+    to `_coverage_batch()` exact picks per step of an (M, M) mask-vector product and stops once
+    all is covered (`_coverage_picks`): on the shipped model's candidates for a box, 13-36 steps
+    at 16 picks (a CPU's) and 9-19 at 64 (an accelerator's) where k = 100-2,000 took 100-2,000
+    picks (BUILD_NOTES.md, twenty-ninth, thirty-third and thirty-fourth sessions).
 
     Args:
       positions: (N, 3) the candidates' base-frame origins, metres.
@@ -401,9 +402,10 @@ def coverage_top_k(positions: jax.Array, logits: jax.Array, k: int, radius: jax.
 
 
 def _coverage_batch() -> int:
-    """`COVERAGE_BATCH`, or by the backend the trace is for: the shipped model's candidates for a box
-    took 9-19 loop steps at 64 against 13-36 at 16, which on an H200 halved the loop (0.8 against
-    1.6 ms), while on a CPU 64 was up to 1.7x slower than 16 (BUILD_NOTES.md, thirty-fourth session)."""
+    """`COVERAGE_BATCH`, or by JAX's default backend (the one a plain jit runs on): the shipped
+    model's candidates for a box took 9-19 loop steps at 64 against 13-36 at 16, which on an H200
+    halved the loop (0.7-1.6 against 1.2-3.5 ms), while on a CPU 64 was up to 1.7x slower than 16
+    (BUILD_NOTES.md, thirty-fourth session)."""
     if COVERAGE_BATCH is not None:
         return COVERAGE_BATCH
     return 16 if jax.default_backend() == "cpu" else 64
@@ -414,11 +416,11 @@ def _coverage_picks(positions, logits, k: int, radius, sharpness: float, stop_wh
     chosen (k,) positions in the pool in pick order, steps () the greedy picks made before the
     pool was all covered (the rest are filled in rank order without the loop)).
 
-    Each loop step makes up to `COVERAGE_BATCH` of the greedy's picks at once, exactly: taking the
-    best-valued candidate a changes the value of b only if some uncovered mass lies within the
+    Each loop step makes up to `_coverage_batch()` of the greedy's picks at once, exactly: taking
+    the best-valued candidate a changes the value of b only if some uncovered mass lies within the
     radius of both, and values only fall, so the next greedy pick is the next in value order as
     long as it shares no uncovered mass with any pick before it in the step. Without
-    `COVERAGE_SKIP` the step takes that prefix of its top `COVERAGE_BATCH`. With it, the step
+    `COVERAGE_SKIP` the step takes that prefix of its top `_coverage_batch()`. With it, the step
     passes over a candidate that an earlier pick changes and goes on: a later candidate that
     shares nothing with any before it is still the greedy's next pick when every candidate passed
     over has fallen below it, which one more (batch, M) x (M, batch) product tells (the shipped
