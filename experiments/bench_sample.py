@@ -76,7 +76,7 @@ def stages(model, cloud, gripper, n: int, planner: str, repeats: int,
         one = sample_mod._prepare(model, cloud, gripper, jax.random.key(r + 1))
         t1 = time.perf_counter()
         args, kwargs = sample_mod._core_arguments(model, one, n, n, planner, matmul_precision=matmul_precision)
-        out = jax.block_until_ready(sample_mod._core_rows(*args, **kwargs))
+        out = jax.block_until_ready(sample_mod._core(*args, **kwargs))
         t2 = time.perf_counter()
         sample_mod._grasps(*sample_mod._unpack_rows(out), one.opening, None)
         t3 = time.perf_counter()

@@ -162,18 +162,19 @@ def test_coverage_is_the_default_top_k_over_all_candidates(model):
 
 
 def test_result_comes_back_as_one_array_exactly(model):
-    """`sample` fetches its result as one packed array (one transfer instead of three): the same
-    poses, scores and experts, bit for bit, as the core's three arrays."""
-    cloud, key = _box_cloud(), jax.random.key(4)
-    got = gxjax.sample(model, cloud, DESCRIPTOR, key, num_grasps=16, topk=400)
-    one = sample_mod._prepare(model, cloud, DESCRIPTOR, key)
-    args, kwargs = sample_mod._core_arguments(model, one, 16, 400, sample_mod.DEFAULT_PLANNER)
-    want = sample_mod._grasps(*sample_mod._core(*args, **kwargs), one.opening, None)
-    assert len(np.unique(want.expert)) > 1  # experts' codes, not only zeros, go through the packing
-    for field in ("poses", "scores", "expert", "opening"):
-        a, b = np.asarray(getattr(got, field)), np.asarray(getattr(want, field))
-        assert a.dtype == b.dtype and a.shape == b.shape
-        np.testing.assert_array_equal(a, b)
+    """The core returns its ranked poses, logits and experts as one array (one device-to-host
+    transfer instead of three), and unpacking it gives them back bit for bit."""
+    rng = np.random.default_rng(0)
+    poses = rng.normal(size=(2, 7, 4, 4)).astype(np.float32)
+    logits = np.where(rng.random((2, 7)) < 0.3, -np.inf, rng.normal(size=(2, 7))).astype(np.float32)
+    expert = rng.integers(0, 3, (2, 7)).astype(np.int32)
+    back = sample_mod._unpack_rows(jax.jit(sample_mod._pack)(poses, logits, expert))
+    for want, got in zip((poses, logits, expert), back):
+        assert got.dtype == want.dtype and got.shape == want.shape
+        np.testing.assert_array_equal(got, want)
+    one = sample_mod._prepare(model, _box_cloud(), DESCRIPTOR, jax.random.key(4))
+    args, kwargs = sample_mod._core_arguments(model, one, 16, 8, sample_mod.DEFAULT_PLANNER)
+    assert sample_mod._core(*args, **kwargs).shape == (8, 18)
 
 
 def test_bad_input_is_refused(model):

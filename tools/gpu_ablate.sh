@@ -18,9 +18,9 @@
 # Call 1 labels the training data on the host's cores (C backend; 25 procedural grippers, the
 # paper's mix; or carried, made here by `python -m experiments.label --grippers 25 --objects 64
 # --grasps 32 --backend c --out /tmp/labels` and packed as .devdata/labels.tar.xz: 477 s on this
-# 2-core machine, 222 s of device time saved), then every call runs the same `experiments.ablate` command, which resumes:
-# a variant's training continues from its last checkpoint and the evaluation keeps its ground truth
-# and finished predictions. Training waits until the labels are complete, so every variant sees the
+# 2-core machine, 222 s of device time saved), then every call runs the same `experiments.ablate`
+# command, which resumes: a variant's training continues from its last checkpoint and the
+# evaluation keeps its ground truth and finished predictions. Training waits until the labels are complete, so every variant sees the
 # same data. $OUT gets one archive of the small outputs (the tool returns only a few files).
 # A second training seed of either: SEED=1 OUT_NAME=ablate_seed1 KIND=... (the same labels; the
 # test pairs' ground truth is labelled again for the new folder, ~1 minute on the host). The
@@ -48,8 +48,9 @@ unpack() {
 }
 # the training grippers' labels may come from the build machine too (.devdata/labels.tar.xz, the
 # same command; the thirty-fourth session's had the device's counts: positives, simulated grasps,
-# diverged rollouts). Finished shards are skipped, so a cut-off labelling run goes on where it stopped
-unpack labels
+# diverged rollouts); it holds the 25 grippers' labels, so another GRIPPERS (a LOCAL smoke run's)
+# labels its own. Finished shards are skipped, so a cut-off labelling run goes on where it stopped
+[ "${GRIPPERS:-25}" = 25 ] && unpack labels
 complete "$ROOT/labels" || step "$(left 30)" label python3 -m experiments.label --grippers "${GRIPPERS:-25}" \
   "${label_args[@]}" --out "$ROOT/labels"
 cp "$ROOT/labels/summary.json" "$OUT/label_summary.json" 2> /dev/null

@@ -401,7 +401,8 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
           planner, gravity, resample_to=0, num_antipodal=0, selection=SELECTION,
           matmul_precision=MATMUL_PRECISION):
     """points (P, 3), count (), descriptor (12,), family (), occupancy (grid (S, S, S), lower (3,),
-    voxel (3,), on ()), min_separation () m -> (poses (K, 4, 4), logits (K,), expert (K,)); with `on`,
+    voxel (3,), on ()), min_separation () m -> rows (K, 18), the ranked (poses (K, 4, 4), logits (K,),
+    expert (K,)) as one array (`_pack`); with `on`,
     candidates inside the grid are dropped. The switch is data, not static (a `lax.cond`): one
     compile serves both, and an "off" call skips the lookups (87 ms of a 2,000-grasp call on the
     2-core CPU); so is `min_separation` (0: the plain top-k). `resample_to` P > 0: `points` is the
@@ -449,7 +450,7 @@ def _core(params, cfg, points, count, descriptor, family, key, occupancy, min_se
         logits = jnp.where(keep, logits, -jnp.inf)
         choose = experts.coverage_top_k if selection == "coverage" else experts.spread_top_k
         order = choose(poses[:, :3, 3], logits, min(topk, poses.shape[0]), min_separation)
-        return poses[order], logits[order], jnp.concatenate(source)[order]
+        return _pack(poses[order], logits[order], jnp.concatenate(source)[order])
 
 
 def sample(
@@ -494,12 +495,12 @@ def sample(
     one = _prepare(model, points, gripper, _as_key(key), object_collision, object_margin)
     args, kwargs = _core_arguments(model, one, num_grasps, topk, planner, min_separation, gravity, selection,
                                    matmul_precision)
-    if scene_points is None:
-        return _grasps(*_unpack_rows(_core_rows(*args, **kwargs)), one.opening, threshold)
-    poses, logits, expert = _core(*args, **kwargs)  # the scene filter takes the poses on the device
-    collision_free = _collision_free(poses, gripper, gripper_points, scene_points, points, collision_threshold,
-                                     one.key)
-    return _grasps(poses, logits, expert, one.opening, threshold, collision_free)
+    rows = _core(*args, **kwargs)
+    collision_free = None
+    if scene_points is not None:  # on the device, before the rows come over
+        collision_free = _collision_free(_device_poses(rows), gripper, gripper_points, scene_points, points,
+                                         collision_threshold, one.key)
+    return _grasps(*_unpack_rows(rows), one.opening, threshold, collision_free)
 
 
 def _core_arguments(model: Model, one, num_grasps: int, topk: int, planner: str,
@@ -690,22 +691,21 @@ def _grasps(poses, logits, expert, opening, threshold, collision_free=None) -> G
     return Grasps(poses[keep], scores[keep], expert[keep], np.ascontiguousarray(opening))
 
 
-def _as_rows(core):
-    """`core` (jitted) with its (poses (..., K, 4, 4), logits (..., K), expert (..., K)) as one float32
-    array (..., K, 18), exactly (`_unpack_rows`): fetching a fresh result as three arrays cost a
-    default call 1.1-1.2 ms more than the core on an H200, as one 0.1-0.5 ms (BUILD_NOTES.md,
-    thirty-fourth session)."""
-    @functools.wraps(core)  # its signature, so that the static names (cfg passed by position) resolve
-    def rows(*args, **kwargs):
-        poses, logits, expert = core(*args, **kwargs)
-        return jnp.concatenate([poses.reshape(*poses.shape[:-2], 16), logits[..., None],
-                                expert[..., None].astype(jnp.float32)], axis=-1)
+def _pack(poses: jax.Array, logits: jax.Array, expert: jax.Array) -> jax.Array:
+    """(..., K, 4, 4), (..., K), (..., K) int -> one float32 array (..., K, 18), exactly (`_unpack_rows`;
+    the expert codes are small integers): fetching a fresh result as three arrays cost a default call
+    1.1-1.2 ms more than the core on an H200, as one 0.1-0.5 ms (BUILD_NOTES.md, thirty-fourth session)."""
+    return jnp.concatenate([poses.reshape(*poses.shape[:-2], 16), logits[..., None],
+                            expert[..., None].astype(jnp.float32)], axis=-1)
 
-    return jax.jit(rows, static_argnames=_CORE_STATIC)
+
+def _device_poses(rows: jax.Array) -> jax.Array:
+    """`_pack`'s rows (..., K, 18) on the device -> their poses (..., K, 4, 4), still there."""
+    return rows[..., :16].reshape(*rows.shape[:-1], 4, 4)
 
 
 def _unpack_rows(rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """`_as_rows`' array, fetched -> (poses (..., K, 4, 4), logits (..., K), expert (..., K) int32)."""
+    """`_pack`'s rows, fetched -> (poses (..., K, 4, 4), logits (..., K), expert (..., K) int32)."""
     rows = np.asarray(jax.device_get(rows))
     return rows[..., :16].reshape(*rows.shape[:-1], 4, 4), rows[..., 16], rows[..., 17].astype(np.int32)
 
@@ -720,9 +720,6 @@ def _core_batch(params, cfg, points, counts, descriptor, family, keys, occupancy
                      selection=selection, matmul_precision=matmul_precision)
 
     return jax.vmap(one)(points, counts, descriptor, family, keys, occupancy)
-
-
-_core_rows, _core_batch_rows = _as_rows(_core), _as_rows(_core_batch)
 
 
 def sample_batch(
@@ -774,7 +771,7 @@ def sample_batch(
     prepared = [_prepare(model, c, g, jax.random.fold_in(key, i), object_collision, object_margin, on_device)
                 for i, (c, g) in enumerate(zip(clouds, grips))]
     rows = max(len(p.cloud) for p in prepared)
-    batch_args = (
+    ranked = _core_batch(
         model.params, model.config,
         np.stack([np.pad(p.cloud, ((0, rows - len(p.cloud)), (0, 0))) for p in prepared]),
         np.asarray([p.count for p in prepared], np.int32),
@@ -783,22 +780,17 @@ def sample_batch(
         jnp.stack([p.key for p in prepared]),
         tuple(jnp.stack(parts) for parts in zip(*(p.occupancy for p in prepared))),  # B grids of 2 MB, on the device
         np.float32(min_separation),
+        num_grasps=int(num_grasps), topk=int(topk), planner=planner, gravity=tuple(float(g) for g in gravity),
+        resample_to=prepared[0].resample_to,
+        num_antipodal=max(antipodal_count(planner, int(num_grasps), p.family) for p in prepared),
+        selection=selection, matmul_precision=matmul_precision,
     )
-    batch_kwargs = {
-        "num_grasps": int(num_grasps), "topk": int(topk), "planner": planner,
-        "gravity": tuple(float(g) for g in gravity), "resample_to": prepared[0].resample_to,
-        "num_antipodal": max(antipodal_count(planner, int(num_grasps), p.family) for p in prepared),
-        "selection": selection, "matmul_precision": matmul_precision,
-    }
-    if all(scene is None for scene in scenes):
-        poses, logits, expert = _unpack_rows(_core_batch_rows(*batch_args, **batch_kwargs))
-        return [_grasps(poses[i], logits[i], expert[i], p.opening, threshold) for i, p in enumerate(prepared)]
-    poses, logits, expert = _core_batch(*batch_args, **batch_kwargs)
     # the scene filter runs on the device, per pair; then every pair's rows come over at once
+    poses = _device_poses(ranked) if any(scene is not None for scene in scenes) else None
     free = [None if scenes[i] is None else
             _collision_free(poses[i], grips[i], grip_points[i], scenes[i], clouds[i], collision_threshold, p.key)
             for i, p in enumerate(prepared)]
-    poses, logits, expert, free = jax.device_get((poses, logits, expert, free))
+    (poses, logits, expert), free = _unpack_rows(ranked), jax.device_get(free)
     return [_grasps(poses[i], logits[i], expert[i], p.opening, threshold, free[i]) for i, p in enumerate(prepared)]
 
 

@@ -49,7 +49,7 @@ def candidates(model, hand, num_grasps):
     one = sample_mod._prepare(model, box_cloud(), hand, jax.random.key(0))
     args, kwargs = sample_mod._core_arguments(model, one, num_grasps, 1_000_000, sample_mod.DEFAULT_PLANNER,
                                               min_separation=0.0)
-    poses, logits, _ = sample_mod._core(*args, **kwargs)
+    poses, logits, _ = sample_mod._unpack_rows(sample_mod._core(*args, **kwargs))
     return poses[:, :3, 3], logits
 
 

@@ -3,7 +3,7 @@ has: `gxjax.sample`'s whole call and its stages, the jitted core with one part c
 each part of the core jitted alone on the candidate count the default call scores, and the
 host-device traffic around the core. Median of --repeats warm calls; one JSON line per hand.
 
-  python tools/diagnostics/default_planner_parts.py [--grasps 2000] [--repeats 20]
+  python tools/diagnostics/default_planner_parts.py [--grasps 2000] [--repeats 20] [--whole]
 
 Thirty-third session: the three-finger default call took 13.5 ms on an H200 where the parallel
 hand's took 10.1 (issue 5's target is 10 ms); `experiments.bench_sample` splits only the moe row's
@@ -23,15 +23,23 @@ from gxjax._src import antipodal, experts, models
 from gxjax._src import sample as S
 
 
+def unpack(out):
+    """The core's result as (poses, logits, expert): one packed array since the thirty-fourth
+    session, three before (an older tree on `PYTHONPATH=.base`)."""
+    return S._unpack_rows(out) if hasattr(S, "_unpack_rows") else out
+
+
 def median_ms(fn, repeats: int) -> float:
     """fn(r) -> arrays; `bench_sample`'s median of `repeats` warm calls (r varies), in ms."""
     return round(1000 * _median_call(fn, repeats), 3)
 
 
-def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
+def hand_row(model, cloud, name: str, hand, n: int, repeats: int, whole: bool = False) -> dict:
     row = {"hand": name, "grasps": n, "backend": jax.default_backend(), "device": str(jax.devices()[0].device_kind)}
     row["sample"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses, repeats)
     one = S._prepare(model, cloud, hand, jax.random.key(0))
+    if whole:
+        return whole_row(row, model, one, cloud, hand, n, repeats)
     row["prepare"] = median_ms(lambda r: S._prepare(model, cloud, hand, jax.random.key(r)).cloud, repeats)
     row["key_from_int"] = median_ms(lambda r: S._as_key(r), repeats)
     args, kwargs = S._core_arguments(model, one, n, n, S.DEFAULT_PLANNER)
@@ -52,22 +60,16 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
     row["core_arguments_on_device"] = median_ms(
         lambda r: S._core(*on_device[:6], jax.random.key(r), *on_device[7:], **kwargs), repeats)
 
-    out = jax.block_until_ready(S._core(*args, **kwargs))
-    row["result_get_three"] = median_ms(lambda r: jax.device_get(out), repeats)
-    packed = jax.jit(lambda p, lg, e: jnp.concatenate(
-        [p.reshape(p.shape[0], 16), lg[:, None], e[:, None].astype(jnp.float32)], axis=1))(*out)
-    row["result_get_packed"] = median_ms(lambda r: jax.device_get(packed), repeats)
-    row["result_filter"] = median_ms(lambda r: S._grasps(*out, one.opening, None).poses, repeats)
-    # the rows above read results already fetched once (a jax.Array keeps its host copy); these fetch a
-    # fresh core's result each time: as three arrays, and packed as one as `sample` fetches it
-    row["core_get_three"] = median_ms(lambda r: jax.device_get(core()(r)), repeats)
-    row["core_get_packed"] = median_ms(
-        lambda r: jax.device_get(S._core_rows(*args[:6], jax.random.key(r), *args[7:], **kwargs)), repeats)
+    out = unpack(jax.device_get(S._core(*args, **kwargs)))
+    row["result_filter"] = median_ms(lambda r: S._grasps(*out, one.opening, None).poses, repeats)  # host work only
+    # a fresh core's result fetched each time: a jax.Array keeps its host copy once fetched, so
+    # fetching one result again measures nothing
+    row["core_get"] = median_ms(lambda r: jax.device_get(core()(r)), repeats)
 
     def pipeline(r):  # `sample`'s own steps, one after the other: does their sum explain the whole call?
         prepared = S._prepare(model, cloud, hand, S._as_key(r))
         a, kw = S._core_arguments(model, prepared, n, n, S.DEFAULT_PLANNER)
-        return S._grasps(*S._unpack_rows(S._core_rows(*a, **kw)), prepared.opening, None).poses
+        return S._grasps(*unpack(S._core(*a, **kw)), prepared.opening, None).poses
 
     row["sample_steps"] = median_ms(pipeline, repeats)
     row["sample_again"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses,
@@ -102,17 +104,34 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int) -> dict:
     return row
 
 
+def whole_row(row: dict, model, one, cloud, hand, n: int, repeats: int) -> dict:
+    """`--whole`: the whole call, the core and the core with its result fetched, and the whole call
+    again (drift); only what every tree since the thirty-third session has, so that an older tree
+    (`PYTHONPATH=.base`) gives the same row."""
+    args, kwargs = S._core_arguments(model, one, n, n, S.DEFAULT_PLANNER)
+
+    def core(r):
+        return S._core(*args[:6], jax.random.key(r), *args[7:], **kwargs)
+
+    row["core"] = median_ms(core, repeats)
+    row["core_get"] = median_ms(lambda r: jax.device_get(core(r)), repeats)
+    row["sample_again"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses,
+                                    repeats)
+    return row
+
+
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("--grasps", type=int, default=2000)
     p.add_argument("--repeats", type=int, default=20)
     p.add_argument("--workdir", default=None, help="default: the shipped model")
+    p.add_argument("--whole", action="store_true", help="only the whole call and the core with its fetch")
     a = p.parse_args()
     model = gxjax.load(a.workdir)
     cloud = box_cloud()
     for name, hand in (("parallel_2f_0", procgrip.generate("parallel_2f", 0)),
                        ("revolute_3f_0", procgrip.generate("revolute_3f", 0))):
-        print(json.dumps(hand_row(model, cloud, name, hand, a.grasps, a.repeats)), flush=True)
+        print(json.dumps(hand_row(model, cloud, name, hand, a.grasps, a.repeats, a.whole)), flush=True)
 
 
 if __name__ == "__main__":
