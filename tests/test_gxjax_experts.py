@@ -350,6 +350,12 @@ def test_coverage_top_k_matches_the_greedy_reference(seed):
     assert set(np.asarray(plain).tolist()) == set(np.asarray(jax.lax.top_k(jnp.asarray(logits), k)[1]).tolist())
 
 
+# (`COVERAGE_BATCH`, `COVERAGE_UNROLL`, `COVERAGE_SKIP`): the stop at the first changed candidate and the
+# skip rule, at a CPU's batch (16) and an accelerator's (64)
+SETTINGS = ((1, 1, False), (3, 1, False), (16, 1, False), (3, 4, False), (16, 3, False), (3, 1, True), (16, 1, True),
+            (64, 1, True), (16, 3, True))
+
+
 @pytest.mark.parametrize("seed", range(3))
 def test_coverage_top_k_batched_steps_make_the_plain_greedy_picks(seed):
     """Several picks per loop step (stopping at the first candidate an earlier pick changes, or
@@ -366,8 +372,7 @@ def test_coverage_top_k_batched_steps_make_the_plain_greedy_picks(seed):
         pos, lg = jnp.asarray(pos), jnp.asarray(lg)
         with mock.patch.object(experts, "COVERAGE_BATCH", 1):
             _, plain, _ = experts._coverage_picks(pos, lg, k, 0.02, 4.0, stop_when_covered=False)
-        for batch, unroll, skip in ((1, 1, False), (3, 1, False), (16, 1, False), (3, 4, False), (16, 3, False),
-                                    (3, 1, True), (16, 1, True), (64, 1, True), (16, 3, True)):
+        for batch, unroll, skip in SETTINGS[seed::3]:  # a third each: every setting is an eager compile
             with (mock.patch.object(experts, "COVERAGE_BATCH", batch),
                   mock.patch.object(experts, "COVERAGE_UNROLL", unroll),
                   mock.patch.object(experts, "COVERAGE_SKIP", skip)):

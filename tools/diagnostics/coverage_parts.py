@@ -16,15 +16,13 @@ covered. The same picks in every row (tests/test_gxjax_experts.py). One JSON lin
 import argparse
 import itertools
 import json
-import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 import gxjax
 import procgrip
-from experiments.bench_sample import box_cloud
+from experiments.bench_sample import _median_call, box_cloud
 from gxjax._src import experts
 from gxjax._src import sample as sample_mod
 
@@ -34,13 +32,8 @@ SKIPS = (0, 1)  # `experts.COVERAGE_SKIP` off and on
 
 
 def median_ms(fn, repeats=20):
-    jax.block_until_ready(fn(0.0))
-    times = []
-    for r in range(repeats):
-        t0 = time.perf_counter()
-        jax.block_until_ready(fn(float(r + 1) * 1e-9))
-        times.append(time.perf_counter() - t0)
-    return 1e3 * float(np.median(times))
+    """fn(d) -> arrays, d a tiny float shift of the candidates (a fresh input per call); ms."""
+    return 1e3 * _median_call(lambda r: fn(r * 1e-9), repeats)
 
 
 def candidates(model, hand, num_grasps):
