@@ -498,8 +498,9 @@ def sample(
     rows = _core(*args, **kwargs)
     collision_free = None
     if scene_points is not None:  # on the device, before the rows come over
-        collision_free = _collision_free(_device_poses(rows), gripper, gripper_points, scene_points, points,
+        collision_free = _collision_free(_poses_of_rows(rows), gripper, gripper_points, scene_points, points,
                                          collision_threshold, one.key)
+    rows, collision_free = jax.device_get((rows, collision_free))  # one transfer for both
     return _grasps(*_unpack_rows(rows), one.opening, threshold, collision_free)
 
 
@@ -699,15 +700,15 @@ def _pack(poses: jax.Array, logits: jax.Array, expert: jax.Array) -> jax.Array:
                             expert[..., None].astype(jnp.float32)], axis=-1)
 
 
-def _device_poses(rows: jax.Array) -> jax.Array:
-    """`_pack`'s rows (..., K, 18) on the device -> their poses (..., K, 4, 4), still there."""
+def _poses_of_rows(rows):
+    """`_pack`'s rows (..., K, 18) -> their poses (..., K, 4, 4), where the rows are (device or host)."""
     return rows[..., :16].reshape(*rows.shape[:-1], 4, 4)
 
 
 def _unpack_rows(rows) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """`_pack`'s rows, fetched -> (poses (..., K, 4, 4), logits (..., K), expert (..., K) int32)."""
     rows = np.asarray(jax.device_get(rows))
-    return rows[..., :16].reshape(*rows.shape[:-1], 4, 4), rows[..., 16], rows[..., 17].astype(np.int32)
+    return _poses_of_rows(rows), rows[..., 16], rows[..., 17].astype(np.int32)
 
 
 @functools.partial(jax.jit, static_argnames=_CORE_STATIC)
@@ -786,11 +787,12 @@ def sample_batch(
         selection=selection, matmul_precision=matmul_precision,
     )
     # the scene filter runs on the device, per pair; then every pair's rows come over at once
-    poses = _device_poses(ranked) if any(scene is not None for scene in scenes) else None
+    poses = _poses_of_rows(ranked) if any(scene is not None for scene in scenes) else None
     free = [None if scenes[i] is None else
             _collision_free(poses[i], grips[i], grip_points[i], scenes[i], clouds[i], collision_threshold, p.key)
             for i, p in enumerate(prepared)]
-    (poses, logits, expert), free = _unpack_rows(ranked), jax.device_get(free)
+    ranked, free = jax.device_get((ranked, free))
+    poses, logits, expert = _unpack_rows(ranked)
     return [_grasps(poses[i], logits[i], expert[i], p.opening, threshold, free[i]) for i, p in enumerate(prepared)]
 
 
