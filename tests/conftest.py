@@ -63,20 +63,31 @@ def centred(gripper) -> np.ndarray:
 def ci_model_dir(tmp_path_factory):
     """A ci-preset training workdir (1 of 2 steps) on a real labelled folder: one gripper
     (`experiments.label.make_grippers(1)`, parallel_2f_0000) x 6 procedural objects x 16 grasps,
-    C backend. Session-scoped: the zero-shot and non-graspable tests share one training."""
+    C backend. Tests only read it (copy it to change it). Made once per run, not once per
+    pytest-xdist worker: the first worker to need it trains it under a file lock in the run's
+    shared temp folder, the other waits and reuses it (the build is 15-25 s of XLA CPU)."""
     import dataclasses
+    import fcntl
 
     import gxjax
     from experiments.label import make_grippers
     from gxjax._src.train import TrainConfig
 
-    data = tmp_path_factory.mktemp("ci_labels")
-    objects = [mjx_label.load_object("procedural", i) for i in range(6)]
-    mjx_label.label_run(
-        data, make_grippers(1), objects, 16, seed=0, backend="c", objects_per_shard=6, progress=False
-    )
-    workdir = tmp_path_factory.mktemp("ci_model") / "run"
-    gxjax.train(dataclasses.replace(TrainConfig.ci(), steps=2), data, workdir, stop_at=1, progress=False)
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # the folder all of this run's workers' temp folders sit in
+    data, workdir, ready = root / "ci_labels", root / "ci_model" / "run", root / "ci_model_ready"
+    with open(root / "ci_model.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not ready.exists():
+            shutil.rmtree(data, ignore_errors=True)  # a worker that died half way
+            shutil.rmtree(workdir.parent, ignore_errors=True)
+            objects = [mjx_label.load_object("procedural", i) for i in range(6)]
+            mjx_label.label_run(
+                data, make_grippers(1), objects, 16, seed=0, backend="c", objects_per_shard=6, progress=False
+            )
+            gxjax.train(dataclasses.replace(TrainConfig.ci(), steps=2), data, workdir, stop_at=1, progress=False)
+            ready.touch()
     return workdir
 
 

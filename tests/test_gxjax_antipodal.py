@@ -33,7 +33,7 @@ def test_normals_point_out_of_a_sphere():
     rng = np.random.default_rng(0)
     p = rng.normal(size=(800, 3))
     p = (0.05 * p / np.linalg.norm(p, axis=1, keepdims=True)).astype(np.float32)
-    normals, spacing = antipodal.cloud_normals(jnp.asarray(p))
+    normals, spacing = jax.jit(antipodal.cloud_normals)(jnp.asarray(p))
     radial = p / np.linalg.norm(p, axis=1, keepdims=True)
     assert np.mean(np.sum(np.asarray(normals) * radial, axis=1) > 0.98) > 0.97
     assert 0.0005 < float(spacing) < 0.01
@@ -102,16 +102,20 @@ def test_candidates_are_a_function_of_the_key_and_vmap(family):
     c = candidates(cloud, DESCRIPTOR, jnp.int32(family), jax.random.key(6), num=32)
     np.testing.assert_array_equal(np.asarray(a[0]), np.asarray(b[0]))
     assert not np.allclose(np.asarray(a[0]), np.asarray(c[0]))
+    # both jitted, as `gxjax.sample` runs them: op-by-op they cost 20 s of primitive compiles. (The
+    # same closure on both sides: jitted with the cloud as a constant, rounding differs from `candidates`
+    # with it as an argument, enough to move a discrete pick.)
     keys = jax.random.split(jax.random.key(5), 2)
-    batched = jax.vmap(lambda k: antipodal.antipodal_candidates(cloud, DESCRIPTOR, jnp.int32(family), k, 32))(keys)
-    one = antipodal.antipodal_candidates(cloud, DESCRIPTOR, jnp.int32(family), keys[1], 32)
+    one_call = lambda k: antipodal.antipodal_candidates(cloud, DESCRIPTOR, jnp.int32(family), k, 32)
+    batched = jax.jit(jax.vmap(one_call))(keys)
+    one = jax.jit(one_call)(keys[1])
     np.testing.assert_allclose(np.asarray(batched[0][1]), np.asarray(one[0]), atol=1e-5)
 
 
 def test_a_cloud_with_repeated_points_still_gives_pairs():
     # `gxjax.sample` resamples a small cloud to the model's size with replacement
     cloud = _box_cloud(400)[np.random.default_rng(1).integers(0, 400, 1024)]
-    assert float(antipodal.cloud_normals(jnp.asarray(cloud))[1]) > 0.001
+    assert float(jax.jit(antipodal.cloud_normals)(jnp.asarray(cloud))[1]) > 0.001
     _, valid = candidates(cloud, DESCRIPTOR, jnp.int32(0), jax.random.key(0), num=64)
     assert np.asarray(valid).mean() > 0.9
 
@@ -124,15 +128,16 @@ def test_closed_form_eigenvectors_match_eigh_and_handle_degenerate_patches():
     patch = np.einsum("nij,nkj->nki", rot, local)
     centred = patch - patch.mean(axis=1, keepdims=True)
     cov = np.einsum("nki,nkj->nij", centred, centred).astype(np.float32)
-    closed = np.asarray(antipodal.smallest_eigenvectors(jnp.asarray(cov)))
+    eig = jax.jit(antipodal.smallest_eigenvectors)  # op by op, its primitives' compiles cost seconds
+    closed = np.asarray(eig(jnp.asarray(cov)))
     exact = np.linalg.eigh(cov.astype(np.float64))[1][:, :, 0]
     assert np.all(np.abs(np.sum(closed * exact, axis=1)) > 0.9999)
     # points on a line: any unit vector across it; no points apart: +Z, never NaN
     line = np.outer(np.linspace(-1e-3, 1e-3, 13), [0.6, 0.8, 0.0])
     line_cov = (line.T @ line)[None].astype(np.float32)
-    across = np.asarray(antipodal.smallest_eigenvectors(jnp.asarray(line_cov)))[0]
+    across = np.asarray(eig(jnp.asarray(line_cov)))[0]
     assert abs(np.linalg.norm(across) - 1.0) < 1e-5 and abs(across @ [0.6, 0.8, 0.0]) < 1e-4
-    zero = np.asarray(antipodal.smallest_eigenvectors(jnp.zeros((1, 3, 3))))[0]
+    zero = np.asarray(eig(jnp.zeros((1, 3, 3))))[0]
     np.testing.assert_allclose(zero, [0.0, 0.0, 1.0])
 
 
