@@ -24,13 +24,17 @@ Each row also splits a call into its three stages, timed apart on the same input
 host preparation (on the CPU backend: checks, outlier filter, resampling, numpy/scipy; on an
 accelerator: the checks and the padding, the filter and resampling being the core's), the jitted
 core (experts, discriminator, top-k; to `block_until_ready`) and the host-side result filter, so
-a latency above target says which stage to work on. The core is split further (`core_parts_seconds`): the
-generator alone (encoder + reverse chain), the box expert alone, the discriminator alone on the
-moe candidate count, the generator's conditioning alone (its PointNet++ pass and gripper MLP,
-computed once per call before the reverse chain), the spread-out top-k alone on the real moe
-candidates (`gxjax.sample`'s default `min_separation`), the coverage top-k (the default selection) on
-the same, and the encoder's first
-farthest-point-sampling level alone at a few loop unrolls. The host preparation is split too
+a latency above target says which stage to work on. The "moe+object" row's core is split further
+(`core_parts_seconds`, `core_parts`, which `tools/diagnostics/default_planner_parts.py` runs for
+the default planner): the generator alone (reverse chain, given the shared FPS centres), the box
+expert alone, the shared FPS pass alone, the discriminator alone on the real moe candidates, the
+generator's conditioning alone (its PointNet++ pass and gripper MLP, computed once per call before
+the reverse chain), the object filter, the spread-out top-k and the coverage top-k (the default
+selection) alone on the same candidates and their scores (`gxjax.sample`'s default
+`min_separation`), and the encoder's first farthest-point-sampling level alone at a few loop
+unrolls. Since the thirty-fifth session the parts use the hand's own descriptor and its real
+candidates (before: the raw descriptor's, the discriminator on tiled generator poses, the generator
+with its own FPS pass). The host preparation is split too
 (`host_parts_seconds`: the input checks, and the host path's parts: the key's seed, the outlier
 filter's neighbour search on the device and on the host, the whole of `prepare_points`).
 """
@@ -48,7 +52,7 @@ import numpy as np
 
 import gxjax
 import procgrip
-from gxjax._src import encoders, experts, models
+from gxjax._src import antipodal, encoders, experts, models
 from gxjax._src import sample as sample_mod
 from gxjax._src.sample import Model
 from gxjax._src.train import TrainConfig
@@ -95,48 +99,65 @@ def _median_call(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
-def core_parts(model, cloud, n: int, repeats: int, gripper=None) -> dict:
-    """Median seconds of the core's parts, each jitted alone on the same inputs (module docstring);
-    with `gripper` (a procgrip.Gripper) also the object filter on the moe candidate count."""
+def core_parts(model, cloud, n: int, repeats: int, gripper=DESCRIPTOR, planner: str = "moe") -> dict:
+    """Median seconds of the core's parts, each jitted alone (module docstring), on what a `planner`
+    call of `n` grasps for `gripper` (a procgrip.Gripper, with its object filter, or a raw descriptor)
+    scores: the generator's n poses, the box expert's and, for an antipodal planner, the antipodal
+    expert's, as `sample_mod._core` builds them. Also the candidate count and the coverage top-k's
+    loop iterations on these candidates (`coverage_steps`, which depend on how they crowd)."""
+    jnp = jax.numpy
     cfg, params = model.config, model.params
-    pts = jax.numpy.asarray(sample_mod.prepare_points(cloud, model.num_points, np.random.default_rng(0)))[None]
-    desc = jax.numpy.asarray(DESCRIPTOR)[None]
-    fam = jax.numpy.zeros(1, jax.numpy.int32)
-    gen = jax.jit(lambda k: models.generate(params, cfg, pts, desc, fam, k, n))
-    box = jax.jit(lambda k: experts.obb_candidates(pts[0] + 0.0 * k, desc[0]))
-    poses = jax.block_until_ready(gen(jax.random.key(0)))
-    box_poses, box_ok = jax.block_until_ready(box(0.0))
-    n_box = int(box_poses.shape[0])
-    # as many candidates as the moe core scores (the generator's n plus the box expert's n_box)
-    cand = jax.numpy.tile(poses, (1, -(-(n + n_box) // n), 1, 1))[:, : n + n_box]
-    disc = jax.jit(lambda k: models.score(params, cfg, pts + 0.0 * k, desc, fam, cand))
+    one = sample_mod._prepare(model, cloud, gripper, jax.random.key(0), on_device=False)
+    pts = jnp.asarray(one.cloud)
+    desc, fam = jnp.asarray(one.descriptor), jnp.int32(one.family)
+    num_antipodal = sample_mod.antipodal_count(planner, n, one.family)
+    centres = models.shared_centres(params, cfg, pts[None])
+    gen = jax.jit(lambda k: models.generate(params, cfg, pts[None], desc[None], fam[None], k, n, centres)[0])
+    box = jax.jit(lambda k: experts.obb_candidates(pts + 0.0 * k, desc))
+    anti = jax.jit(lambda k: antipodal.antipodal_candidates(pts, desc, fam, k, num_antipodal))
+    generated = gen(jax.random.key(0))
+    box_poses, box_ok = box(0.0)
+    candidates, valid = [generated, box_poses], [jnp.ones(n, bool), box_ok]
+    parts = {"generator": _median_call(lambda r: gen(jax.random.key(r)), repeats),
+             "obb_expert": _median_call(lambda r: box(float(r)), repeats)}
+    if num_antipodal:
+        pairs, pairs_ok = anti(jax.random.key(1))
+        candidates.append(pairs)
+        valid.append(pairs_ok)
+        parts["antipodal_expert"] = _median_call(lambda r: anti(jax.random.key(r)), repeats)
+    poses, valid = jnp.concatenate(candidates), jnp.concatenate(valid)
+    parts["discriminator_candidates"] = int(poses.shape[0])
+    centred = jax.jit(lambda k: models.shared_centres(params, cfg, pts[None] + 0.0 * k))
+    parts["shared_centres"] = _median_call(lambda r: centred(float(r)), repeats)
+    disc = jax.jit(lambda k: models.score(params, cfg, pts[None] + 0.0 * k, desc[None], fam[None], poses[None],
+                                          centres)[0])
+    parts["discriminator"] = _median_call(lambda r: disc(float(r)), repeats)
+    if cfg.disc_local_bins:
+        view = jax.jit(lambda k: models.grasp_occupancy(pts[None] + 0.0 * k, poses[None], desc[None],
+                                                        cfg.disc_local_bins, cfg.disc_local_extent))
+        parts["grasp_occupancy"] = _median_call(lambda r: view(float(r)), repeats)
     denoiser = models.Denoiser(cfg)
-    enc = jax.jit(lambda k: denoiser.apply(params["generator"], pts + 0.0 * k, desc, fam,
-                                           method=models.Denoiser.condition))
-    parts = {
-        "generator": _median_call(lambda r: gen(jax.random.key(r)), repeats),
-        "obb_expert": _median_call(lambda r: box(float(r)), repeats),
-        "discriminator": _median_call(lambda r: disc(float(r)), repeats),
-        "discriminator_candidates": n + n_box,
-        "generator_condition": _median_call(lambda r: enc(float(r)), repeats),
-    }
-    # the spread-out top-n over the real moe candidates (generated and box poses, their scores): its
-    # rounds depend on how the candidates crowd, so tiled copies would not do
-    union = jax.numpy.concatenate([poses[0], box_poses])
-    logits = models.score(params, cfg, pts, desc, fam, union[None])[0]
-    logits = jax.numpy.where(jax.numpy.concatenate([jax.numpy.ones(n, bool), box_ok]), logits, -jax.numpy.inf)
-    spread = jax.jit(lambda k: experts.spread_top_k(union[:, :3, 3] + 0.0 * k, logits, n, sample_mod.MIN_SEPARATION))
-    parts["spread_top_k"] = _median_call(lambda r: spread(float(r)), repeats)
-    coverage = jax.jit(lambda k: experts.coverage_top_k(union[:, :3, 3] + 0.0 * k, logits, n, sample_mod.MIN_SEPARATION))
-    parts["coverage_top_k"] = _median_call(lambda r: coverage(float(r)), repeats)
-    if gripper is not None:
-        grid, lower, voxel, _ = sample_mod._occupancy(gripper, sample_mod.OBJECT_MARGIN)
-        free = jax.jit(lambda k: experts.object_collision_free(cand[0], pts[0] + 0.0 * k, grid, lower, voxel))
+    condition = jax.jit(lambda k: denoiser.apply(params["generator"], pts[None] + 0.0 * k, desc[None], fam[None],
+                                                 centres, method=models.Denoiser.condition))
+    parts["generator_condition"] = _median_call(lambda r: condition(float(r)), repeats)
+    grid, lower, voxel, filter_on = one.occupancy
+    if bool(filter_on):
+        free = jax.jit(lambda k: experts.object_collision_free(poses, pts + 0.0 * k, grid, lower, voxel))
         parts["object_filter"] = _median_call(lambda r: free(float(r)), repeats)
+        valid = valid & free(0.0)
+    # the top-k selections on the real candidates and their scores: their rounds depend on how the
+    # candidates crowd, so tiled copies would not do
+    logits = jnp.where(valid, disc(0.0), -jnp.inf)
+    centre = poses[:, :3, 3]
+    for name, choose in (("spread_top_k", experts.spread_top_k), ("coverage_top_k", experts.coverage_top_k)):
+        select = jax.jit(lambda k, c=choose: c(centre + 0.0 * k, logits, n, sample_mod.MIN_SEPARATION))
+        parts[name] = _median_call(lambda r, f=select: f(float(r)), repeats)
+    parts["coverage_steps"] = int(experts._coverage_picks(centre, logits, n, sample_mod.MIN_SEPARATION,
+                                                          experts.COVERAGE_SHARPNESS)[2])
     # the encoder's first FPS level alone, by loop unroll: a GPU pays per loop iteration
     for unroll in FPS_UNROLLS:
-        fps = jax.jit(lambda k, u=unroll: encoders.farthest_point_sample(pts + 0.0 * k, cfg.pointnet.num_centroids[0],
-                                                                        unroll=u))
+        fps = jax.jit(lambda k, u=unroll: encoders.farthest_point_sample(pts[None] + 0.0 * k,
+                                                                        cfg.pointnet.num_centroids[0], unroll=u))
         parts[f"fps_unroll{unroll}"] = _median_call(lambda r, f=fps: f(float(r)), repeats)
     return parts
 
@@ -216,7 +237,7 @@ def _bench(args) -> int:
                          "stages_seconds": stages(model, cloud, gripper, n, planner, args.repeats, precision)})
             if name == "moe+object":
                 rows[-1]["object_grid_seconds"] = grid_seconds
-                rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats, hand)
+                rows[-1]["core_parts_seconds"] = core_parts(model, cloud, n, args.repeats, hand, "moe")
                 rows[-1]["host_parts_seconds"] = host_parts(model, cloud, args.repeats)
             print(json.dumps(rows[-1]), flush=True)
             # after every row: a GPU job's step limit can cut the run off, and the rows done stay

@@ -1,7 +1,7 @@
 """Where the default planner's time goes for a two- and a three-finger hand, on whatever backend JAX
 has: `gxjax.sample`'s whole call and its stages, the jitted core with one part changed at a time,
-each part of the core jitted alone on the candidate count the default call scores, and the
-host-device traffic around the core. Median of --repeats warm calls; one JSON line per hand.
+each part of the core jitted alone on the candidates the default call scores
+(`experiments.bench_sample.core_parts`), and the host-device traffic around the core. Median of --repeats warm calls; one JSON line per hand.
 
   python tools/diagnostics/default_planner_parts.py [--grasps 2000] [--repeats 20] [--whole]
 
@@ -13,13 +13,10 @@ import argparse
 import json
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 
 import gxjax
 import procgrip
-from experiments.bench_sample import _median_call, box_cloud
-from gxjax._src import antipodal, experts, models
+from experiments.bench_sample import _median_call, box_cloud, core_parts
 from gxjax._src import sample as S
 
 
@@ -75,32 +72,9 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int, whole: bool = 
     row["sample_again"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses,
                                     repeats)  # after everything else: drift between the first and last rows
 
-    # the parts alone, on the default call's candidate count
-    cfg, params = model.config, model.params
-    pts = jnp.asarray(S.prepare_points(cloud, model.num_points, np.random.default_rng(0)))
-    desc, fam = jnp.asarray(one.descriptor), jnp.int32(one.family)
-    centres = models.shared_centres(params, cfg, pts[None])
-    gen = jax.jit(lambda k: models.generate(params, cfg, pts[None], desc[None], fam[None], k, n, centres)[0])
-    box = jax.jit(lambda x: experts.obb_candidates(x, desc))
-    anti = jax.jit(lambda k: antipodal.antipodal_candidates(pts, desc, fam, k, kwargs["num_antipodal"]))
-    poses = jnp.concatenate([gen(jax.random.key(0)), box(pts)[0], anti(jax.random.key(1))[0]])
-    row["candidates"] = int(poses.shape[0])
-    row["generator"] = median_ms(lambda r: gen(jax.random.key(r)), repeats)
-    row["antipodal_expert"] = median_ms(lambda r: anti(jax.random.key(r)), repeats)
-    disc = jax.jit(lambda x: models.score(params, cfg, x[None], desc[None], fam[None], poses[None], centres)[0])
-    row["discriminator"] = median_ms(lambda r: disc(pts + 1e-9 * r), repeats)
-    if cfg.disc_local_bins:
-        view = jax.jit(lambda x: models.grasp_occupancy(x[None], poses[None], desc[None], cfg.disc_local_bins,
-                                                        cfg.disc_local_extent))
-        row["grasp_occupancy"] = median_ms(lambda r: view(pts + 1e-9 * r), repeats)
-    grid, lower, voxel, _ = one.occupancy
-    free = jax.jit(lambda x: experts.object_collision_free(poses, x, grid, lower, voxel))
-    row["object_filter"] = median_ms(lambda r: free(pts + 1e-9 * r), repeats)
-    logits = jnp.where(free(pts), disc(pts), -jnp.inf)
-    cover = jax.jit(lambda x: experts.coverage_top_k(x, logits, n, S.MIN_SEPARATION))
-    row["coverage_top_k"] = median_ms(lambda r: cover(poses[:, :3, 3] + 1e-9 * r), repeats)
-    picks = jax.jit(lambda x: experts._coverage_picks(x, logits, n, S.MIN_SEPARATION, experts.COVERAGE_SHARPNESS)[2])
-    row["coverage_steps"] = int(picks(poses[:, :3, 3]))
+    # the parts alone, on the default call's candidates (`bench_sample.core_parts`, in ms here)
+    parts = core_parts(model, cloud, n, repeats, hand, S.DEFAULT_PLANNER)
+    row.update({k: v if isinstance(v, int) else round(1000 * v, 3) for k, v in parts.items()})
     return row
 
 
