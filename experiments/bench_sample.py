@@ -105,6 +105,8 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=DESCRIPTOR, planner: 
     scores: the generator's n poses, the box expert's and, for an antipodal planner, the antipodal
     expert's, as `sample_mod._core` builds them. Also the candidate count and the coverage top-k's
     loop iterations on these candidates (`coverage_steps`, which depend on how they crowd)."""
+    if planner not in ("moe", "moe_antipodal"):
+        raise ValueError(f"core_parts times the mixture planners' parts, not {planner!r}")
     jnp = jax.numpy
     cfg, params = model.config, model.params
     one = sample_mod._prepare(model, cloud, gripper, jax.random.key(0), on_device=False)

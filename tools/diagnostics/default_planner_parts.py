@@ -1,7 +1,8 @@
 """Where the default planner's time goes for a two- and a three-finger hand, on whatever backend JAX
 has: `gxjax.sample`'s whole call and its stages, the jitted core with one part changed at a time,
 each part of the core jitted alone on the candidates the default call scores
-(`experiments.bench_sample.core_parts`), and the host-device traffic around the core. Median of --repeats warm calls; one JSON line per hand.
+(`experiments.bench_sample.core_parts`), and the host-device traffic around the core. Median of
+--repeats warm calls; one JSON line per hand.
 
   python tools/diagnostics/default_planner_parts.py [--grasps 2000] [--repeats 20] [--whole]
 
