@@ -1,6 +1,13 @@
 """Pool `experiments.ablate` runs that differ only in the training seed.
 
   python -m experiments.ablate_seeds abl_seed0/ abl_seed1/ --kind encoding --out abl_pooled/
+  python -m experiments.ablate_seeds s0_p25/,s0_p50/ s1_p25/,s1_p50/ --kind grippers --out pooled/
+
+A seed's variants may come from several `experiments.ablate` folders (comma-joined: variants run
+apart, e.g. by `tools/gpu_ablate_together.sh` or on two machines) of the same config and seed.
+Each folder scored its variants against its own ground truth, labelled by the same command, so
+equal up to the C backend's thread order. The record counts the pairs where they differ
+("ground_truth_differs"), since a paired difference there is partly a difference of labels.
 
 One training run per variant tells variants apart only as far as training noise allows, and
 `experiments.ablate`'s intervals resample test grippers, not training runs. This reads each run's
@@ -22,7 +29,8 @@ Outputs in <out>: ablate_<kind>_seeds.json {"kind", "runs", "seeds", "reference"
 {category: seeds won}}}, "seed_noise": [{"seeds": [a, b], "categories": {category: {"mean",
 "low", "high"}}}] (the reference, seed b minus seed a), "winners": {category: the variant with
 the highest pooled mAUC, null for a tie}}, ablate_<kind>_seeds.md (the tables) and
-ablate_<kind>_seeds.png (pooled bars with every seed's value as a dot).
+ablate_<kind>_seeds.png (pooled bars with every seed's value as a dot). With joined folders also
+"ground_truth_differs": {seed: pairs whose positives differ between that seed's folders}.
 """
 
 from __future__ import annotations
@@ -57,7 +65,36 @@ def _load_run(run: Path, kind: str, view: str) -> tuple[dict, dict[str, list[dic
     return record, pairs
 
 
-def _check_same_ablation(records: list[dict], runs: list[Path]) -> None:
+def _load_seed(folders: list[Path], kind: str, view: str) -> tuple[dict, dict[str, list[dict]], int]:
+    """One seed's record and per-pair rows, its variants gathered from `folders` (module docstring),
+    and how many (gripper, object) pairs have other ground-truth positives in a later folder than
+    in the first."""
+    loaded = [_load_run(f, kind, view) for f in folders]
+    (record, pairs), rest = loaded[0], loaded[1:]
+    if not rest:
+        return record, pairs, 0
+    record = {**record, "variants": dict(record["variants"])}
+    pairs = dict(pairs)
+    first_positives = {(r["gripper"], r["object"]): r.get("positives") for r in next(iter(pairs.values()))}
+    differs = set()
+    for folder, (rec, part) in zip(folders[1:], rest):
+        for key in (*_SAME_CONFIG, "seed"):
+            if rec["config"].get(key) != record["config"].get(key):
+                raise ValueError(f"{folder}: config {key!r} is {rec['config'].get(key)!r}, {folders[0]} has "
+                                 f"{record['config'].get(key)!r}: one seed's folders must be one ablation")
+        for name in rec["variants"]:
+            if name in record["variants"]:
+                raise ValueError(f"{folder}: variant {name!r} is in an earlier folder of the same seed too")
+            record["variants"][name] = rec["variants"][name]
+            pairs[name] = part[name]
+        differs |= {(r["gripper"], r["object"]) for r in next(iter(part.values()))
+                    if (r["gripper"], r["object"]) in first_positives
+                    and r.get("positives") != first_positives[(r["gripper"], r["object"])]}
+    record["best"] = best_variants(record["variants"])
+    return record, pairs, len(differs)
+
+
+def _check_same_ablation(records: list[dict], runs: list[str]) -> None:
     first = records[0]
     for run, rec in zip(runs[1:], records[1:]):
         if list(rec["variants"]) != list(first["variants"]):
@@ -109,13 +146,14 @@ def _differences(rows_a: list[dict], rows_b: list[dict], cats, seed: int) -> dic
 def pool(runs, kind: str, out, view: str = "full") -> dict:
     """Pool ablation runs of several training seeds; writes <out>/ablate_<kind>_seeds.{json,md,png}
     (see the module docstring) and returns the JSON record."""
-    runs = [Path(r) for r in runs]
+    folders = [[Path(f) for f in (r if isinstance(r, (list, tuple)) else [r])] for r in runs]
+    runs = [",".join(str(f) for f in group) for group in folders]
     if len(runs) < 2:
         raise ValueError(f"pooling needs at least 2 runs, got {len(runs)}")
     if kind not in KINDS:
         raise ValueError(f"kind {kind!r} is not one of {KINDS}")
-    loaded = [_load_run(r, kind, view) for r in runs]
-    records, pairs = [rec for rec, _ in loaded], [p for _, p in loaded]
+    loaded = [_load_seed(group, kind, view) for group in folders]
+    records, pairs = [rec for rec, _, _ in loaded], [p for _, p, _ in loaded]
     _check_same_ablation(records, runs)
     seeds = [rec["config"]["seed"] for rec in records]
     names = list(records[0]["variants"])
@@ -134,7 +172,7 @@ def pool(runs, kind: str, out, view: str = "full") -> dict:
              for i, j in itertools.combinations(range(len(runs)), 2)]
     result = {
         "kind": kind,
-        "runs": [str(r) for r in runs],
+        "runs": runs,
         "seeds": seeds,
         "config": {k: records[0]["config"].get(k) for k in _SAME_CONFIG},
         "reference": reference,
@@ -143,6 +181,8 @@ def pool(runs, kind: str, out, view: str = "full") -> dict:
         "winners": winners(variants),
         "best": best_variants(variants),
     }
+    if any(len(group) > 1 for group in folders):
+        result["ground_truth_differs"] = {str(s): n for s, (_, _, n) in zip(seeds, loaded)}
     from experiments import evaluate
 
     out = Path(out)
@@ -184,6 +224,9 @@ def report(result: dict) -> str:
     for n in result["seed_noise"]:
         lines.append(f"| {n['seeds'][1]} - {n['seeds'][0]} | "
                      + " | ".join(format_interval(n["categories"].get(c), "-") for c in cats) + " |")
+    if "ground_truth_differs" in result:
+        lines += ["", "Ground-truth pairs that differ between one seed's folders (each folder labels its own): "
+                  + ", ".join(f"seed {s}: {n}" for s, n in result["ground_truth_differs"].items()) + "."]
     lines += ["", winners_line(result, "Winners (pooled)"), "",
               (f"A pooled difference whose interval contains 0, or that is no larger than the seed-to-seed "
                f"difference of {ref}, is not told apart by these runs."), ""]
@@ -202,7 +245,8 @@ def plot(path: Path, result: dict) -> None:
 
 def parse_args(argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(prog="python -m experiments.ablate_seeds", description=__doc__.split("\n")[0])
-    p.add_argument("runs", nargs="+", help="`experiments.ablate` output folders, one per training seed")
+    p.add_argument("runs", nargs="+", help="`experiments.ablate` output folders, one per training seed; a "
+                   "seed whose variants ran apart as its folders joined by commas (DIR,DIR)")
     p.add_argument("--kind", choices=KINDS, required=True)
     p.add_argument("--out", required=True)
     p.add_argument("--view", default="full", help="the runs' --view (its outputs carry the view's name)")
@@ -211,7 +255,7 @@ def parse_args(argv=None) -> argparse.Namespace:
 
 def main(argv=None) -> dict:
     a = parse_args(argv)
-    result = pool(a.runs, a.kind, a.out, view=a.view)
+    result = pool([r.split(",") for r in a.runs], a.kind, a.out, view=a.view)
     stem = f"ablate_{a.kind}_seeds" if a.view == "full" else f"ablate_{a.kind}_{a.view}_seeds"
     print(Path(a.out, f"{stem}.md").read_text())
     return result

@@ -14,13 +14,14 @@ GRIPPERS = [("parallel_2f_0025", "parallel_2f"), ("parallel_2f_0026", "parallel_
 OBJECTS = ["obj_a", "obj_b"]
 
 
-def _write_run(folder, seed, aucs: dict, test_grippers="g", steps=8):
-    """aucs: {variant: f(gripper index, object index) -> AUC or None}; writes a run like ablate's."""
+def _write_run(folder, seed, aucs: dict, test_grippers="g", steps=8, positives=lambda g, o: 5):
+    """aucs: {variant: f(gripper index, object index) -> AUC or None}; writes a run like ablate's,
+    with `positives(g, o)` ground-truth positives per pair."""
     (folder / "eval").mkdir(parents=True)
     variants = {}
     for name, auc_of in aucs.items():
         tag = ablate.variant_tag("encoding", name)
-        rows = [{"gripper": g, "family": fam, "object": o, "auc": auc_of(gi, oi)}
+        rows = [{"gripper": g, "family": fam, "object": o, "auc": auc_of(gi, oi), "positives": positives(gi, oi)}
                 for gi, (g, fam) in enumerate(GRIPPERS) for oi, o in enumerate(OBJECTS)]
         (folder / "eval" / f"{tag}.json").write_text(json.dumps({"pairs": rows}))
         cats = {}
@@ -90,3 +91,32 @@ def test_refuses_runs_that_are_not_one_ablation_under_two_seeds(tmp_path):
     (tmp_path / "a" / "eval" / "encoding-swept_volume.json").unlink()
     with pytest.raises(FileNotFoundError, match="per-pair record"):
         ablate_seeds.pool([run0, tmp_path / "c"], "encoding", tmp_path / "o")
+
+
+def test_a_seeds_variants_may_come_from_several_folders(tmp_path):
+    """Variants run apart (one folder each, same config and seed) pool as if one folder held them,
+    in the order given; the pairs whose ground truth differs between a seed's folders are counted."""
+    swept = {0: lambda g, o: 0.5, 1: lambda g, o: 0.3}
+    onehot = {0: lambda g, o: 0.2 + 0.1 * g, 1: lambda g, o: 0.35}  # each wins one seed
+    whole = [_write_run(tmp_path / f"whole{s}", s, {"swept_volume": swept[s], "type_onehot": onehot[s]})
+             for s in (0, 1)]
+    apart = [[_write_run(tmp_path / f"s{s}_swept", s, {"swept_volume": swept[s]}),
+              _write_run(tmp_path / f"s{s}_onehot", s, {"type_onehot": onehot[s]},
+                         positives=lambda g, o, s=s: 6 if (s, g, o) == (1, 2, 1) else 5)] for s in (0, 1)]
+    a = ablate_seeds.pool(whole, "encoding", tmp_path / "a")
+    b = ablate_seeds.pool(apart, "encoding", tmp_path / "b")
+    assert b["variants"] == a["variants"] and b["seed_noise"] == a["seed_noise"] and b["winners"] == a["winners"]
+    assert b["variants"]["type_onehot"]["seed_wins"]["all"] == 1  # the seed's winner over both folders
+    assert b["runs"][0] == f"{apart[0][0]},{apart[0][1]}" and "ground_truth_differs" not in a
+    assert b["ground_truth_differs"] == {"0": 0, "1": 1}
+    assert "seed 0: 0, seed 1: 1" in (tmp_path / "b" / "ablate_encoding_seeds.md").read_text()
+    # the command line joins a seed's folders with commas
+    cli = ablate_seeds.main([",".join(map(str, group)) for group in apart] + ["--kind", "encoding", "--out",
+                                                                               str(tmp_path / "c")])
+    assert cli["variants"] == b["variants"]
+    # one seed's folders must be one ablation under one seed, each variant in one of them
+    other_seed = _write_run(tmp_path / "s9_onehot", 9, {"type_onehot": onehot[0]})
+    with pytest.raises(ValueError, match="'seed'"):
+        ablate_seeds.pool([[apart[0][0], other_seed], apart[1]], "encoding", tmp_path / "d")
+    with pytest.raises(ValueError, match="earlier folder of the same seed"):
+        ablate_seeds.pool([[whole[0], apart[0][1]], apart[1]], "encoding", tmp_path / "d")
