@@ -65,6 +65,14 @@ def _load_run(run: Path, kind: str, view: str) -> tuple[dict, dict[str, list[dic
     return record, pairs
 
 
+def _require_same_config(record: dict, first: dict, keys, where, first_where, why: str) -> None:
+    """A ValueError naming the first of `keys` whose config value differs between two records."""
+    for key in keys:
+        if record["config"].get(key) != first["config"].get(key):
+            raise ValueError(f"{where}: config {key!r} is {record['config'].get(key)!r}, {first_where} has "
+                             f"{first['config'].get(key)!r}: {why}")
+
+
 def _load_seed(folders: list[Path], kind: str, view: str) -> tuple[dict, dict[str, list[dict]], int]:
     """One seed's record and per-pair rows, its variants gathered from `folders` (module docstring),
     and how many (gripper, object) pairs have other ground-truth positives in a later folder than
@@ -78,10 +86,8 @@ def _load_seed(folders: list[Path], kind: str, view: str) -> tuple[dict, dict[st
     first_positives = {(r["gripper"], r["object"]): r.get("positives") for r in next(iter(pairs.values()))}
     differs = set()
     for folder, (rec, part) in zip(folders[1:], rest):
-        for key in (*_SAME_CONFIG, "seed"):
-            if rec["config"].get(key) != record["config"].get(key):
-                raise ValueError(f"{folder}: config {key!r} is {rec['config'].get(key)!r}, {folders[0]} has "
-                                 f"{record['config'].get(key)!r}: one seed's folders must be one ablation")
+        _require_same_config(rec, record, (*_SAME_CONFIG, "seed"), folder, folders[0],
+                             "one seed's folders must be one ablation")
         for name in rec["variants"]:
             if name in record["variants"]:
                 raise ValueError(f"{folder}: variant {name!r} is in an earlier folder of the same seed too")
@@ -100,10 +106,7 @@ def _check_same_ablation(records: list[dict], runs: list[str]) -> None:
         if list(rec["variants"]) != list(first["variants"]):
             raise ValueError(f"{run}: variants {list(rec['variants'])} differ from {runs[0]}'s "
                              f"{list(first['variants'])}")
-        for key in _SAME_CONFIG:
-            if rec["config"].get(key) != first["config"].get(key):
-                raise ValueError(f"{run}: config {key!r} is {rec['config'].get(key)!r}, {runs[0]} has "
-                                 f"{first['config'].get(key)!r}: not the same ablation under another seed")
+        _require_same_config(rec, first, _SAME_CONFIG, run, runs[0], "not the same ablation under another seed")
     seeds = [rec["config"]["seed"] for rec in records]
     if len(set(seeds)) != len(seeds):
         raise ValueError(f"runs {[str(r) for r in runs]} have seeds {seeds}: pooling needs distinct training seeds")

@@ -113,7 +113,8 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=DESCRIPTOR, planner: 
     pts = jnp.asarray(one.cloud)
     desc, fam = jnp.asarray(one.descriptor), jnp.int32(one.family)
     num_antipodal = sample_mod.antipodal_count(planner, n, one.family)
-    centres = models.shared_centres(params, cfg, pts[None])
+    centred = jax.jit(lambda k: models.shared_centres(params, cfg, pts[None] + 0.0 * k))
+    centres = centred(0.0)
     gen = jax.jit(lambda k: models.generate(params, cfg, pts[None], desc[None], fam[None], k, n, centres)[0])
     box = jax.jit(lambda k: experts.obb_candidates(pts + 0.0 * k, desc))
     anti = jax.jit(lambda k: antipodal.antipodal_candidates(pts, desc, fam, k, num_antipodal))
@@ -129,7 +130,6 @@ def core_parts(model, cloud, n: int, repeats: int, gripper=DESCRIPTOR, planner: 
         parts["antipodal_expert"] = _median_call(lambda r: anti(jax.random.key(r)), repeats)
     poses, valid = jnp.concatenate(candidates), jnp.concatenate(valid)
     parts["discriminator_candidates"] = int(poses.shape[0])
-    centred = jax.jit(lambda k: models.shared_centres(params, cfg, pts[None] + 0.0 * k))
     parts["shared_centres"] = _median_call(lambda r: centred(float(r)), repeats)
     disc = jax.jit(lambda k: models.score(params, cfg, pts[None] + 0.0 * k, desc[None], fam[None], poses[None],
                                           centres)[0])

@@ -21,12 +21,6 @@ from experiments.bench_sample import _median_call, box_cloud, core_parts
 from gxjax._src import sample as S
 
 
-def unpack(out):
-    """The core's result as (poses, logits, expert): one packed array since the thirty-fourth
-    session, three before (an older tree on `PYTHONPATH=.base`)."""
-    return S._unpack_rows(out) if hasattr(S, "_unpack_rows") else out
-
-
 def median_ms(fn, repeats: int) -> float:
     """fn(r) -> arrays; `bench_sample`'s median of `repeats` warm calls (r varies), in ms."""
     return round(1000 * _median_call(fn, repeats), 3)
@@ -58,7 +52,7 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int, whole: bool = 
     row["core_arguments_on_device"] = median_ms(
         lambda r: S._core(*on_device[:6], jax.random.key(r), *on_device[7:], **kwargs), repeats)
 
-    out = unpack(jax.device_get(S._core(*args, **kwargs)))
+    out = S._unpack_rows(S._core(*args, **kwargs))
     row["result_filter"] = median_ms(lambda r: S._grasps(*out, one.opening, None).poses, repeats)  # host work only
     # a fresh core's result fetched each time: a jax.Array keeps its host copy once fetched, so
     # fetching one result again measures nothing
@@ -67,7 +61,7 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int, whole: bool = 
     def pipeline(r):  # `sample`'s own steps, one after the other: does their sum explain the whole call?
         prepared = S._prepare(model, cloud, hand, S._as_key(r))
         a, kw = S._core_arguments(model, prepared, n, n, S.DEFAULT_PLANNER)
-        return S._grasps(*unpack(S._core(*a, **kw)), prepared.opening, None).poses
+        return S._grasps(*S._unpack_rows(S._core(*a, **kw)), prepared.opening, None).poses
 
     row["sample_steps"] = median_ms(pipeline, repeats)
     row["sample_again"] = median_ms(lambda r: gxjax.sample(model, cloud, hand, r, num_grasps=n, topk=n).poses,
@@ -82,7 +76,8 @@ def hand_row(model, cloud, name: str, hand, n: int, repeats: int, whole: bool = 
 def whole_row(row: dict, model, one, cloud, hand, n: int, repeats: int) -> dict:
     """`--whole`: the whole call, the core and the core with its result fetched, and the whole call
     again (drift); only what every tree since the thirty-third session has, so that an older tree
-    (`PYTHONPATH=.base`) gives the same row."""
+    (`PYTHONPATH=.base`) gives the same row. (The full row is this tree's alone: it unpacks the
+    core's packed result and calls this tree's `core_parts`.)"""
     args, kwargs = S._core_arguments(model, one, n, n, S.DEFAULT_PLANNER)
 
     def core(r):
