@@ -99,6 +99,12 @@ def _median_call(fn, repeats: int) -> float:
     return float(np.median(times))
 
 
+def median_ms(fn, repeats: int = 20) -> float:
+    """fn(r) -> arrays, r an int that changes per call (so no result is reused): the median of
+    `repeats` warm calls after one compiling call, in milliseconds. The diagnostics' timer."""
+    return round(1000 * _median_call(fn, repeats), 3)
+
+
 def core_parts(model, cloud, n: int, repeats: int, gripper=DESCRIPTOR, planner: str = "moe") -> dict:
     """Median seconds of the core's parts, each jitted alone (module docstring), on what a `planner`
     call of `n` grasps for `gripper` (a procgrip.Gripper, with its object filter, or a raw descriptor)

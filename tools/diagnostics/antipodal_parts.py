@@ -10,14 +10,13 @@ candidates), ~20 ms on the 2-core CPU (1,024, 500); "pick_categorical" is the dr
 
 import argparse
 import json
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax import lax
 
-from experiments.bench_sample import DESCRIPTOR, box_cloud
+from experiments.bench_sample import DESCRIPTOR, box_cloud, median_ms
 from gxjax._src import antipodal
 
 p = argparse.ArgumentParser()
@@ -35,35 +34,30 @@ centred = nb - jnp.mean(nb, axis=1, keepdims=True)
 cov = jnp.einsum("pki,pkj->pij", centred, centred)
 
 
-def median_ms(fn, *args):
-    """Median ms of 20 warm calls; `k` varies per call so nothing is hoisted as a constant."""
+def stage_ms(fn, *args):
+    """fn(k, *args) jitted; `k` is a tiny shift that varies per call so nothing is hoisted as a
+    constant. `bench_sample.median_ms` of it."""
     f = jax.jit(fn)
-    jax.block_until_ready(f(0.0, *args))
-    times = []
-    for r in range(20):
-        t0 = time.perf_counter()
-        jax.block_until_ready(f(1e-9 * (r + 1), *args))
-        times.append(time.perf_counter() - t0)
-    return round(1000 * float(np.median(times)), 3)
+    return median_ms(lambda r: f(1e-9 * r, *args))
 
 
 row = {
     "backend": jax.default_backend(), "device": str(jax.devices()[0].device_kind), "points": a.points, "num": a.num,
-    "square_distances": median_ms(lambda k, x: antipodal.square_distances(x + k), points),
-    "neighbour_top_k": median_ms(lambda k, d: lax.top_k(-jnp.where(d + k > 1e-12, d, jnp.inf), antipodal.NEIGHBOURS)[1],
+    "square_distances": stage_ms(lambda k, x: antipodal.square_distances(x + k), points),
+    "neighbour_top_k": stage_ms(lambda k, d: lax.top_k(-jnp.where(d + k > 1e-12, d, jnp.inf), antipodal.NEIGHBOURS)[1],
                                  d2),
-    "eigh": median_ms(lambda k, c: jnp.linalg.eigh(c + k)[1][:, :, 0], cov),
-    "closed_form_eigenvector": median_ms(lambda k, c: antipodal.smallest_eigenvectors(c + k), cov),
-    "cloud_normals": median_ms(lambda k, x, d: antipodal.cloud_normals(x + k, d2=d), points, d2),
-    "pick_categorical": median_ms(lambda k, d: jax.random.categorical(
+    "eigh": stage_ms(lambda k, c: jnp.linalg.eigh(c + k)[1][:, :, 0], cov),
+    "closed_form_eigenvector": stage_ms(lambda k, c: antipodal.smallest_eigenvectors(c + k), cov),
+    "cloud_normals": stage_ms(lambda k, x, d: antipodal.cloud_normals(x + k, d2=d), points, d2),
+    "pick_categorical": stage_ms(lambda k, d: jax.random.categorical(
         jax.random.key(0), jnp.where(d[0] + k > 0.0, 0.0, -jnp.inf), shape=(a.num,)), d2),
-    "pick": median_ms(lambda k, d: antipodal.uniform_choice(jax.random.uniform(jax.random.key(0), (a.num,)),
+    "pick": stage_ms(lambda k, d: antipodal.uniform_choice(jax.random.uniform(jax.random.key(0), (a.num,)),
                                                             d[0] + k > 0.0), d2),
-    "exits": median_ms(lambda k, x, n, d: antipodal.exits(x + k, n, antipodal.LINE_RADIUS * spacing, d),
+    "exits": stage_ms(lambda k, x, n, d: antipodal.exits(x + k, n, antipodal.LINE_RADIUS * spacing, d),
                        points, normals, d2),
-    "candidates": median_ms(lambda k, x: antipodal.antipodal_candidates(x + k, descriptor, jnp.int32(0),
+    "candidates": stage_ms(lambda k, x: antipodal.antipodal_candidates(x + k, descriptor, jnp.int32(0),
                                                                         jax.random.key(0), a.num), points),
-    "candidates_three_finger": median_ms(lambda k, x: antipodal.antipodal_candidates(
+    "candidates_three_finger": stage_ms(lambda k, x: antipodal.antipodal_candidates(
         x + k, descriptor, jnp.int32(antipodal.THREE_FINGER), jax.random.key(0), a.num), points),
 }
 print(json.dumps(row), flush=True)

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 
 import gxjax
 import procgrip
-from experiments.bench_sample import _median_call, box_cloud
+from experiments.bench_sample import box_cloud, median_ms
 from gxjax._src import experts
 from gxjax._src import sample as sample_mod
 
@@ -31,9 +31,9 @@ UNROLLS = (1,)  # `experts.COVERAGE_UNROLL` values (thirty-third session: 1, 2 a
 SKIPS = (0, 1)  # `experts.COVERAGE_SKIP` off and on
 
 
-def median_ms(fn, repeats=20):
+def shifted_ms(fn):
     """fn(d) -> arrays, d a tiny float shift of the candidates (a fresh input per call); ms."""
-    return 1e3 * _median_call(lambda r: fn(r * 1e-9), repeats)
+    return median_ms(lambda r: fn(r * 1e-9))
 
 
 def candidates(model, hand, num_grasps):
@@ -60,16 +60,16 @@ def timings(positions, logits, k: int, radius: float, batches=BATCHES, unrolls=U
                 experts.COVERAGE_UNROLL, experts.COVERAGE_SKIP = unroll, bool(skip)
                 fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
                                                                experts.COVERAGE_SHARPNESS)[1])
-                row[f"coverage_batch{batch}_unroll{unroll}_skip{int(skip)}_ms"] = median_ms(fn)
+                row[f"coverage_batch{batch}_unroll{unroll}_skip{int(skip)}_ms"] = shifted_ms(fn)
             if every_step:
                 experts.COVERAGE_UNROLL, experts.COVERAGE_SKIP = 1, defaults["COVERAGE_SKIP"]
                 fn = jax.jit(lambda d: experts._coverage_picks(positions + d, logits, k, radius,
                                                                experts.COVERAGE_SHARPNESS, False)[1])
-                row[f"every_step_batch{batch}_ms"] = median_ms(fn)
+                row[f"every_step_batch{batch}_ms"] = shifted_ms(fn)
     finally:
         for name, value in defaults.items():
             setattr(experts, name, value)
-    row["spread_ms"] = median_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
+    row["spread_ms"] = shifted_ms(jax.jit(lambda d: experts.spread_top_k(positions + d, logits, k, radius)))
     return row
 
 

@@ -17,13 +17,8 @@ import jax
 
 import gxjax
 import procgrip
-from experiments.bench_sample import _median_call, box_cloud, core_parts
+from experiments.bench_sample import box_cloud, core_parts, median_ms
 from gxjax._src import sample as S
-
-
-def median_ms(fn, repeats: int) -> float:
-    """fn(r) -> arrays; `bench_sample`'s median of `repeats` warm calls (r varies), in ms."""
-    return round(1000 * _median_call(fn, repeats), 3)
 
 
 def hand_row(model, cloud, name: str, hand, n: int, repeats: int, whole: bool = False) -> dict:
