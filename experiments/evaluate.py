@@ -10,7 +10,8 @@ Test set (REFERENCE.md "Evaluation"):
             family. `experiments.label.make_grippers(n)` uses seeds 0.. per family, so an offset of
             25 keeps every test gripper out of any training set of up to 62 grippers (its largest
             family then holds 25 seeds, 0..24). Items of a comma list may mix such specs, single
-            procedural grippers by name (`revolute_3f_0026`) and real names (`procgrip.real_gripper`).
+            procedural grippers by name (`revolute_3f_0026`), real names (`procgrip.real_gripper`) and
+            gripper folders (your own hand: `Gripper.save`, `python -m procgrip --out`).
   objects   the first M objects of `--object-source` (default procedural; pybullet_random, ...) whose
             `mjx_label.split_of` is "test" (the held-out 20%). Ground truth and predictions are cached
             per pair position, so another source is evaluated into another --out.
@@ -110,7 +111,7 @@ import numpy as np
 import mjx_label
 import procgrip
 from experiments.gripper_coverage import family_counts
-from experiments.label import procedural_name
+from experiments.label import gripper_by_name
 from gxjax._src import metrics
 from gxjax._src.sample import DEFAULT_PLANNER, MIN_SEPARATION, OBJECT_MARGIN, PLANNERS, SAMPLES_PER_KEPT
 from gxjax._src.sample import _check_separation as check_separation
@@ -129,19 +130,15 @@ PREDICTION_FORMAT = "gxjax-eval-prediction-1"
 def parse_grippers(spec: str) -> list:
     """Test grippers of a `--grippers` value: a comma list whose items are "procedural:OFFSET:N"
     (N procedural grippers in the training mix, seeds from OFFSET), one procedural gripper by its
-    own name ("revolute_3f_0026": family and seed) or real gripper names, e.g.
-    "procedural:25:5,revolute_3f_0026,wsg_50,robotiq_2f85"."""
+    own name ("revolute_3f_0026": family and seed), real gripper names or gripper folders
+    (`experiments.label.gripper_by_name`), e.g. "procedural:25:5,revolute_3f_0026,wsg_50,hands/mine"."""
     items = [s.strip() for s in spec.split(",") if s.strip()]
     if not items:
         raise ValueError("--grippers is empty")
     grippers = []
     for item in items:
-        named = procedural_name(item)
-        if named is not None:
-            grippers.append(procgrip.generate(*named))
-            continue
         if not item.startswith("procedural:"):
-            grippers.append(procgrip.real_gripper(item))
+            grippers.append(gripper_by_name(item))
             continue
         parts = item.split(":")
         if len(parts) != 3:

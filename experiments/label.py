@@ -7,7 +7,9 @@ revolute_3f (25 -> 10/10/5; other N by largest remainders), procgrip seeds 0.. i
 then the procedural grippers named by `--named` (`{family}_{seed:04d}`, e.g. `--named
 revolute_3f_0040 revolute_3f_0041` to add hands of one family beyond the mix; pick seeds that no
 validation or test set uses), then the real grippers named by `--real` (e.g. `--grippers 0 --real
-franka_panda` for a single-gripper baseline's data).
+franka_panda` for a single-gripper baseline's data), then the hands of the gripper folders named
+by `--folders` (your own, e.g. imported with `procgrip.import_urdf` and saved). Every hand must
+close in free space (`procgrip.check_closing`) and have its own name, before any labelling.
 Objects: `--objects` objects of `--object-source` (default "procedural", indices K..K+M-1 with K =
 `--first-object`, default 0); a dataset grows over new objects with another --out and
 `--first-object` past the last one labelled, e.g. `--first-object 144 --objects 288`.
@@ -25,6 +27,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from pathlib import Path
 
 import mjx_label
 import procgrip
@@ -46,6 +49,26 @@ def procedural_name(name: str) -> tuple[str, int] | None:
     if family in procgrip.family_names() and seed.isdigit() and f"{int(seed):04d}" == seed:
         return family, int(seed)
     return None
+
+
+def gripper_by_name(name) -> procgrip.Gripper:
+    """The gripper a command line names: a procedural `{family}_{seed:04d}` ("revolute_3f_0026"), a
+    shipped real gripper ("franka_panda"), or the path of a gripper folder (`Gripper.save`,
+    `python -m procgrip --out`: your own hand, e.g. imported with `procgrip.import_urdf`). ValueError
+    naming the choices for anything else; a folder that does not load raises its GripperError."""
+    name = str(name)
+    named = procedural_name(name)
+    if named is not None:
+        return procgrip.generate(*named)
+    if name in procgrip.real_gripper_names():
+        return procgrip.real_gripper(name)
+    if Path(name, "gripper.json").is_file():
+        return procgrip.load(name)
+    raise ValueError(
+        f"unknown gripper {name!r}: not a procedural {{family}}_{{seed:04d}} with family in "
+        f"{list(procgrip.family_names())}, nor a real gripper {list(procgrip.real_gripper_names())}, "
+        "nor a gripper folder (one with a gripper.json)"
+    )
 
 
 def make_grippers(n: int) -> list:
@@ -79,6 +102,9 @@ def parse_args(argv=None) -> argparse.Namespace:
                    help="procedural grippers by name, {family}_{seed:04d} (e.g. revolute_3f_0040)")
     p.add_argument("--real", nargs="+", default=[], metavar="NAME",
                    help="also label these real grippers (procgrip.real_gripper_names()); --grippers 0 for only them")
+    p.add_argument("--folders", nargs="+", default=[], metavar="DIR",
+                   help="also label the grippers of these gripper folders (Gripper.save, python -m procgrip "
+                        "--out: your own hand); --grippers 0 for only them")
     p.add_argument("--objects", type=int, default=20, help="objects, indices K..K+M-1 of the source (default 20)")
     p.add_argument("--first-object", type=int, default=0, metavar="K",
                    help="index of the first object (default 0): label new objects into another --out")
@@ -111,8 +137,12 @@ def parse_args(argv=None) -> argparse.Namespace:
             p.error(f"--{name.replace('_', '-')} must be >= 1")
     if args.first_object < 0:
         p.error("--first-object must be >= 0")
-    if args.grippers < 0 or (args.grippers == 0 and not args.real and not args.named):
-        p.error("--grippers must be >= 1, or 0 with --real or --named")
+    if args.grippers < 0 or (args.grippers == 0 and not args.real and not args.named and not args.folders):
+        p.error("--grippers must be >= 1, or 0 with --real, --named or --folders")
+    not_folders = [d for d in args.folders if not Path(d, "gripper.json").is_file()]
+    if not_folders:
+        p.error(f"--folders: {not_folders} are not gripper folders (no gripper.json; write one with "
+                "Gripper.save or python -m procgrip --out)")
     bad_names = [n for n in args.named if procedural_name(n) is None]
     if bad_names:
         p.error(f"--named: {bad_names} are not procedural gripper names {{family}}_{{seed:04d}} with family in "
@@ -148,28 +178,32 @@ def main(argv=None) -> dict:
         backend = resolve_backend(args.backend)
     except ValueError as e:
         raise SystemExit(f"error: --backend {args.backend}: {e}") from None
-    grippers = (procedural_grippers(args.grippers, args.grow_from)
-                + [procgrip.generate(*procedural_name(name)) for name in args.named]
-                + [procgrip.real_gripper(name) for name in args.real])
-    objects = [mjx_label.load_object(args.object_source, i)
-               for i in range(args.first_object, args.first_object + args.objects)]
     config = {"cli": vars(args), "backend_requested": args.backend, "object_source": args.object_source}
-    summary = mjx_label.label_run(
-        args.out,
-        grippers,
-        objects,
-        grasps_per_pair=args.grasps,
-        seed=args.seed,
-        backend=backend,
-        objects_per_shard=args.objects_per_shard,
-        threads=args.threads,
-        progress=not args.no_progress,
-        config=config,
-        batch_size=args.batch_size,
-        max_pieces=args.max_pieces,
-        sample_workers=args.sample_workers,
-        first_object=args.first_object,
-    )
+    try:  # a folder that does not load, a hand that does not close, a name given twice: before any work
+        grippers = (procedural_grippers(args.grippers, args.grow_from)
+                    + [procgrip.generate(*procedural_name(name)) for name in args.named]
+                    + [procgrip.real_gripper(name) for name in args.real]
+                    + [procgrip.load(folder) for folder in args.folders])
+        objects = [mjx_label.load_object(args.object_source, i)
+                   for i in range(args.first_object, args.first_object + args.objects)]
+        summary = mjx_label.label_run(
+            args.out,
+            grippers,
+            objects,
+            grasps_per_pair=args.grasps,
+            seed=args.seed,
+            backend=backend,
+            objects_per_shard=args.objects_per_shard,
+            threads=args.threads,
+            progress=not args.no_progress,
+            config=config,
+            batch_size=args.batch_size,
+            max_pieces=args.max_pieces,
+            sample_workers=args.sample_workers,
+            first_object=args.first_object,
+        )
+    except procgrip.GripperError as e:
+        raise SystemExit(f"error: {e}") from None
     brief = {k: v for k, v in summary.items() if k not in ("config", "argv")}
     print(json.dumps(brief, indent=1, default=str))
     print(f"summary: {args.out}/{summary['manifest'].replace('manifest', 'summary')}")

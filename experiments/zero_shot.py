@@ -46,9 +46,10 @@ another tag (alone as dtr, or as dtr_2 of another list) keeps its predictions: a
 under the new tag is adopted from the old tag's cache when the model, keys and settings match
 (`sibling_runs`, `evaluate`'s `adopt`), and only new runs are labelled.
 
-DTR's training gripper: `--dtr-gripper NAME` (a real name or `{family}_{seed:04d}`), or else read
-from the DTR workdir: config.json names its data folders, whose manifests list the gripper of every
-shard; it must be exactly one gripper (a DTR trained on several is not a single-gripper baseline).
+DTR's training gripper: `--dtr-gripper NAME` (a real name, `{family}_{seed:04d}` or a gripper
+folder), or else read from the DTR workdir: config.json names its data folders, whose manifests
+list the gripper of every shard; it must be exactly one gripper (a DTR trained on several is not a
+single-gripper baseline).
 
 Outputs in <out> (besides each method's own <tag>.json / .md / figures from `evaluate`; the figures
 are skipped with `--no-method-plots`):
@@ -82,8 +83,8 @@ from pathlib import Path
 
 import numpy as np
 
-import procgrip
 from experiments import evaluate as ev
+from experiments.label import gripper_by_name
 
 METHODS = ("gxjax", "dtr", "rtg", "obb", "antipodal")
 EXPERT_METHODS = ("obb", "antipodal")  # the experts alone: `--no-experts` leaves them out
@@ -91,7 +92,6 @@ RTG_TARGET = 1.25  # gxjax / RTG, all pairs
 DTR_TARGET = 3.0  # gxjax / DTR, every category
 _RUN_TAG = re.compile(r"(dtr|rtg)_\d+")  # one of several DTR runs' methods (module docstring)
 _RUN_KIND = re.compile(r"(dtr|rtg)(?:_\d+)?")  # any DTR run's method, alone or one of several
-_PROCEDURAL_NAME = re.compile(r"^(?P<family>[a-z0-9_]+)_(?P<seed>\d{4,})$")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -122,19 +122,6 @@ def rtg_shift(poses, delta: float) -> np.ndarray:
 
 # ----------------------------------------------------------------------------------------------
 # DTR's training gripper
-
-
-def gripper_by_name(name: str):
-    """A procgrip gripper from its name: a shipped real gripper, or `{family}_{seed:04d}` procedural."""
-    if name in procgrip.real_gripper_names():
-        return procgrip.real_gripper(name)
-    m = _PROCEDURAL_NAME.match(name)
-    if m and m["family"] in procgrip.family_names():
-        return procgrip.generate(m["family"], int(m["seed"]))
-    raise ValueError(
-        f"unknown gripper {name!r}: not a real gripper {procgrip.real_gripper_names()} nor "
-        f"a procedural {{family}}_{{seed:04d}} with family in {procgrip.family_names()}"
-    )
 
 
 def training_gripper_names(workdir) -> list[str]:

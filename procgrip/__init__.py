@@ -6,6 +6,8 @@ Public surface:
   generate, family_names      procedural grippers: `generate("revolute_2f", seed=3)`
   real_gripper_names, real_gripper, import_urdf, import_mjcf
                               the shipped real grippers and the importers behind them
+  check_closing             close a hand in free space (MuJoCo C); GripperError unless every joint
+                            gets most of the way (the importers and the labeller call it)
   convex_parts, stl_bytes     CoACD convex parts of a mesh file, cached on disk by content
                               (also used by mjx_label for objects)
   GripperError                raised for bad input, with a message naming the problem
@@ -20,6 +22,7 @@ from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper, Occupancy, load
 from procgrip._src.real import RealGripperConfig, import_mjcf, import_urdf, real_gripper, real_gripper_names
 from procgrip._src.registry import family_names, generate
+from procgrip._src.sim import check_closing
 
 __all__ = [
     "GRIPPER_CONAFFINITY",
@@ -28,6 +31,7 @@ __all__ = [
     "GripperError",
     "Occupancy",
     "RealGripperConfig",
+    "check_closing",
     "convex_parts",
     "family_names",
     "generate",

@@ -3,6 +3,8 @@
   python -m procgrip --family revolute_2f --seeds 0:10 --out DIR   procedural gripper folders
   python -m procgrip --list                                        families and shipped real grippers
   python -m procgrip --real franka_panda --out DIR                 a real gripper as a gripper folder
+  python -m procgrip --check DIR [DIR ...]                         load gripper folders, close each in
+                                                                   free space; exit 2 if one fails
 """
 
 from __future__ import annotations
@@ -24,14 +26,18 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--real", nargs="+", metavar="NAME", help="shipped real gripper(s) to write, or 'all'")
     parser.add_argument("--list", action="store_true", help="list families and shipped real grippers")
     parser.add_argument("--out", type=Path, help="output directory: one gripper folder per gripper")
+    parser.add_argument("--check", nargs="+", type=Path, metavar="DIR", help="gripper folders to load and check")
     args = parser.parse_args(argv)
+
+    if args.check:
+        return _check(args.check)
 
     if args.list:
         print("procedural families:", ", ".join(procgrip.family_names()))
         print("real grippers:", ", ".join(procgrip.real_gripper_names()))
         return 0
     if (args.family is None) == (args.real is None):
-        parser.error("give exactly one of --family, --real or --list")
+        parser.error("give exactly one of --family, --real, --check or --list")
     if args.out is None:
         parser.error("--out DIR is required")
     from tqdm import tqdm
@@ -54,6 +60,26 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - start
     print(json.dumps({"written": len(summary), "out": str(args.out), "wall_s": round(wall, 3)}))
     return 0
+
+
+def _check(folders: list[Path]) -> int:
+    """One JSON line per folder that loads and closes; an error line for each one that does not."""
+    failed = 0
+    for folder in folders:
+        try:
+            gripper = procgrip.load(folder)
+            progress = procgrip.check_closing(gripper)
+        except procgrip.GripperError as err:
+            print(f"error: {folder}: {err}", file=sys.stderr)
+            failed += 1
+            continue
+        print(json.dumps({
+            "folder": str(folder), "name": gripper.name, "family": gripper.family,
+            "stroke_m": round(gripper.stroke, 5), "depth_m": round(gripper.depth, 5),
+            "swept_volume": [round(float(v), 5) for v in gripper.swept_volume],
+            "closing_progress_min": round(float(progress.min()), 4),
+        }))
+    return 2 if failed else 0
 
 
 if __name__ == "__main__":

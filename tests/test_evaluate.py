@@ -95,7 +95,7 @@ def test_perfect_oracle_scores_auc_one(run):
         assert row["top10"] == 1.0 and row["recall_1cm"] == 1.0 and row["trans_err"] == 0.0
 
 
-def test_test_set_and_fixed_order():
+def test_test_set_and_fixed_order(tmp_path):
     grippers = evaluate.parse_grippers("procedural:25:5")
     assert [g.family for g in grippers] == ["parallel_2f"] * 2 + ["revolute_2f"] * 2 + ["revolute_3f"]
     assert min(g.seed for g in grippers) == 25
@@ -107,7 +107,11 @@ def test_test_set_and_fixed_order():
     assert [g.name for g in named] == ["revolute_3f_0026"]
     assert named[0].family == "revolute_3f" and named[0].seed == 26
     assert np.allclose(named[0].open_box, procgrip.generate("revolute_3f", 26).open_box)
-    for bad in ("", "procedural:25", "procedural:-1:2", "revolute_3f_00x6", "revolute_3f_26"):
+    # your own hand, as a gripper folder, beside the mix
+    procgrip.generate("revolute_2f", 40).save(tmp_path / "mine")
+    with_folder = evaluate.parse_grippers(f"procedural:25:1,{tmp_path / 'mine'}")
+    assert with_folder[1] == procgrip.generate("revolute_2f", 40)
+    for bad in ("", "procedural:25", "procedural:-1:2", "revolute_3f_00x6", "revolute_3f_26", str(tmp_path)):
         with pytest.raises(ValueError):
             evaluate.parse_grippers(bad)
     assert all(mjx_label.split_of(o) == "test" for o in evaluate.test_objects(3))

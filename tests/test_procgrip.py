@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import filecmp
 import json
+import re
 
 import mujoco
 import numpy as np
@@ -282,6 +284,26 @@ def test_cli_reports_bad_arguments(tmp_path, capsys):
         cli_main(["--family", "parallel_2f"])  # no --out
     assert cli_main(["--real", "no_such_hand", "--out", str(tmp_path)]) == 2
     assert "no_such_hand" in capsys.readouterr().err
+
+
+def _too_weak(gripper):
+    """`gripper` with every actuator's force clipped to 1 mN: a valid model that cannot close."""
+    return dataclasses.replace(gripper, xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-0.001 0.001"', gripper.xml))
+
+
+@pytest.mark.parametrize("family", FAMILIES)
+def test_a_hand_that_cannot_close_is_refused_with_its_joints_named(family, grippers, tmp_path, capsys):
+    good = grippers[family, 0]
+    assert procgrip.check_closing(good).min() > 0.9
+    weak = _too_weak(good)
+    with pytest.raises(procgrip.GripperError, match=rf"{good.name!r} does not close.*{good.joints[0]} -?\d+%"):
+        procgrip.check_closing(weak)
+    good.save(tmp_path / "good")
+    weak.save(tmp_path / "weak")
+    assert cli_main(["--check", str(tmp_path / "good")]) == 0
+    assert json.loads(capsys.readouterr().out)["closing_progress_min"] > 0.9
+    assert cli_main(["--check", str(tmp_path / "good"), str(tmp_path / "weak")]) == 2
+    assert "does not close" in capsys.readouterr().err
 
 
 def test_seed_lists_for_the_command_lines():

@@ -364,6 +364,16 @@ def test_millimetre_asset_mjcf():
 
 
 @needs_pybullet
+@pytest.mark.parametrize("weakness", [{"kp": 5.0}, {"force_limit": 0.05}])
+def test_a_hand_too_weak_to_close_is_refused_at_import(weakness):
+    """A valid model whose actuator cannot move its fingers against their damping closes on
+    nothing; the importer names it and the joints, rather than returning a hand that fails
+    every grasp."""
+    with pytest.raises(procgrip.GripperError, match=r"'franka_panda' does not close.*panda_finger_joint1 \d+%"):
+        procgrip.real_gripper("franka_panda", **weakness)
+
+
+@needs_pybullet
 def test_bad_pad_geom():
     config = CONFIGS["franka_panda"].replace(pad_geoms=("panda_hand_visual_part0",), pad_from_visual={})
     with pytest.raises(procgrip.GripperError, match="are not collision geoms"):

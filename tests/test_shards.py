@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import json
+import re
 from pathlib import Path
 
 import numpy as np
@@ -202,6 +204,19 @@ def test_changed_config_is_redone(tmp_path, grippers, objects):
         summary = _run(out, grippers[:1], objects[:1], seed=5)
     assert summary["shards"]["stale"] == 1 and summary["shards"]["labelled"] == 1
     assert read_shard(next(out.glob("*.npz")))["meta"]["seed"] == 5
+
+
+def test_a_hand_that_cannot_close_is_refused_before_any_labelling(tmp_path, grippers, objects, monkeypatch):
+    """Labels of a hand that closes on nothing would all be failures, and train as negatives."""
+    weak = dataclasses.replace(grippers[0], xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-0.001 0.001"',
+                                                       grippers[0].xml))
+    calls = _count_calls(monkeypatch)
+    with pytest.raises(procgrip.GripperError, match="does not close"):
+        _run(tmp_path, [grippers[1], weak], objects)
+    assert calls == [] and not list(tmp_path.glob("*.npz"))
+    pose = np.eye(4)[None]
+    with pytest.raises(procgrip.GripperError, match="does not close"):
+        mjx_label.label_grasps(weak, objects[0], pose, backend="c")
 
 
 def test_work_list_reaches_every_gripper_first(grippers):
@@ -534,3 +549,56 @@ def test_diverged_rollouts_are_counted_and_warned_about(tmp_path, grippers, obje
     assert sum(f["diverged"] for f in summary["per_family"].values()) == expected
     manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
     assert sum(s["diverged"] for s in manifest["shards"]) == expected
+
+
+def _with_force_limit(gripper, newtons: float):
+    return dataclasses.replace(gripper, xml=re.sub(r'forcerange="[^"]*"', f'forcerange="-{newtons} {newtons}"',
+                                                   gripper.xml))
+
+
+def test_cli_labels_a_gripper_folder_and_relabels_it_when_the_hand_changes(tmp_path):
+    """Your own hand: a gripper folder labels like a named one; editing the folder under the same
+    name must not resume on the old hand's labels; a folder whose hand cannot close, or whose name
+    is taken, is refused before any shard."""
+    from experiments import label
+
+    hand = procgrip.generate("parallel_2f", 3)
+    hand.save(tmp_path / "mine")
+
+    def cli(out, *folders):
+        return ["--grippers", "0", "--folders", *map(str, folders), "--objects", "1", "--grasps", "4",
+                "--out", str(out), "--backend", "c", "--no-progress"]
+
+    argv = cli(tmp_path / "labels", tmp_path / "mine")
+    summary = label.main(argv)
+    assert summary["config"]["grippers"] == ["parallel_2f_0003"] and summary["shards"]["labelled"] == 1
+    assert label.main(argv)["shards"]["skipped"] == 1
+    _with_force_limit(hand, 30.0).save(tmp_path / "mine")  # a weaker squeeze: another hand, same name
+    with pytest.warns(UserWarning, match="another hand named 'parallel_2f_0003'"):
+        assert label.main(argv)["shards"]["stale"] == 1
+    assert label.main(argv)["shards"]["skipped"] == 1
+
+    _with_force_limit(hand, 0.001).save(tmp_path / "weak")
+    for folders, why in (([tmp_path / "weak"], "does not close"),
+                         ([tmp_path / "mine", tmp_path / "mine"], "given more than once")):
+        bad_out = tmp_path / f"bad_{len(folders)}"
+        with pytest.raises(SystemExit, match=why):
+            label.main(cli(bad_out, *folders))
+        assert not list(bad_out.glob("*.npz"))
+    with pytest.raises(SystemExit):
+        label.parse_args(["--grippers", "0", "--folders", str(tmp_path)])  # no gripper.json there
+
+
+def test_shards_from_before_the_hand_digest_resume_by_their_descriptor(tmp_path, objects):
+    """Shards labelled before `gripper_sha256` existed (every dataset of the first thirty-five
+    sessions) still resume, and still redo when the hand's geometry changed under its name."""
+    hand = procgrip.generate("parallel_2f", 3)
+    _run(tmp_path, [hand], objects[:1])
+    (path,) = tmp_path.glob("*.npz")
+    shard = read_shard(path)
+    assert shard["meta"].pop("gripper_sha256") == run_mod.gripper_digest(hand)
+    write_shard(path, {k: v for k, v in shard.items() if k != "sha256"})
+    assert _run(tmp_path, [hand], objects[:1])["shards"]["skipped"] == 1
+    other = dataclasses.replace(procgrip.generate("parallel_2f", 4), name=hand.name)
+    with pytest.warns(UserWarning, match="another hand"):
+        assert _run(tmp_path, [other], objects[:1])["shards"]["stale"] == 1

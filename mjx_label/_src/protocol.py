@@ -50,6 +50,7 @@ with a non-default protocol never pass for default ones.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import json
 import time
@@ -351,6 +352,20 @@ def backend_error(backend: str) -> str | None:
     return None
 
 
+@functools.lru_cache(maxsize=256)
+def _closes(gripper, ramp: float, duration: float, timestep: float) -> None:
+    import procgrip
+
+    procgrip.check_closing(gripper, ramp=ramp, duration=duration, timestep=timestep)
+
+
+def require_closing(gripper, protocol: Protocol) -> None:
+    """procgrip.GripperError unless `gripper` closes in free space within `protocol`'s closing
+    phase, at its timestep (`procgrip.check_closing`; once per gripper and timing). A hand that
+    does not would label every grasp a failure, and those labels would train as real negatives."""
+    _closes(gripper, protocol.close_ramp, protocol.close_time, protocol.timestep)
+
+
 def _as_poses(poses, collides):
     from mjx_label._src.candidates import Candidates
 
@@ -429,6 +444,7 @@ def label_batch(
 
     protocol = protocol or Protocol()
     backend = resolve_backend(backend)
+    require_closing(gripper, protocol)
     objects = list(objects)
     if len(poses) != len(objects):
         raise ValueError(f"{len(objects)} objects but {len(poses)} pose arrays")

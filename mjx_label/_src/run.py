@@ -7,9 +7,10 @@ Each (gripper, object) pair is sampled with the key `fold_in(fold_in(key(seed), 
 pair's grasps depend only on the seed and the two indices (not on chunking, order or resumption).
 
 Resume: an item whose shard exists, verifies (`read_shard`) and matches the item (protocol
-version, seed, backend, grasps per pair, gripper name, object hashes) is skipped without sampling
-or simulating; a corrupted or truncated shard is redone; a valid shard from a different config is
-redone too (counted as `stale` and warned about). Stray temp files of this process's items (from
+version, seed, backend, grasps per pair, gripper name, object hashes) and whose hand is the one
+given (`gripper_digest` of its MJCF and meshes) is skipped without sampling or simulating; a
+corrupted or truncated shard is redone; a valid shard from a different config or another hand of
+the same name is redone too (counted as `stale` and warned about). Stray temp files of this process's items (from
 a killed run) are removed.
 
 Scale-out: the work list is split round-robin by `jax.process_index()` / `jax.process_count()`
@@ -28,6 +29,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import hashlib
 import json
 import os
 import platform
@@ -41,7 +43,7 @@ from pathlib import Path
 import numpy as np
 
 from mjx_label._src.candidates import sample_candidates
-from mjx_label._src.protocol import PROTOCOL_VERSION, Protocol, label_batch, resolve_backend
+from mjx_label._src.protocol import PROTOCOL_VERSION, Protocol, label_batch, require_closing, resolve_backend
 from mjx_label._src.scene import build_scene
 from mjx_label._src.shards import (
     SHARD_FORMAT,
@@ -117,6 +119,24 @@ def versions() -> dict:
     return out
 
 
+def gripper_digest(gripper) -> str:
+    """sha256 of the hand as simulated: its MJCF and mesh files. A gripper folder edited under the
+    same name (another force limit, another pad) then labels again instead of resuming."""
+    h = hashlib.sha256(gripper.xml.encode())
+    for name in sorted(gripper.assets):
+        h.update(name.encode() + b"\0" + gripper.assets[name])
+    return h.hexdigest()
+
+
+def _same_hand(shard: dict, gripper) -> bool:
+    """Whether `shard` was labelled with `gripper`: by digest; shards from before the digest (the
+    thirty-sixth session) by their stored descriptor, which any change of geometry moves."""
+    digest = shard["meta"].get("gripper_sha256")
+    if digest is not None:
+        return digest == gripper_digest(gripper)
+    return np.array_equal(shard["gripper_descriptor"], np.asarray(gripper.descriptor, np.float32))
+
+
 def _item_meta(item, gripper, objects, grasps_per_pair, seed, backend, protocol) -> dict:
     return {
         "format": SHARD_FORMAT,
@@ -128,6 +148,7 @@ def _item_meta(item, gripper, objects, grasps_per_pair, seed, backend, protocol)
         "gripper_name": gripper.name,
         "gripper_family": gripper.family,
         "gripper_seed": gripper.seed,
+        "gripper_sha256": gripper_digest(gripper),
         "object_start": item.object_start,
         "object_end": item.object_end,
         "object_names": [o.name for o in objects],
@@ -379,6 +400,14 @@ def label_run(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     grippers, objects = list(grippers), list(objects)
+    names = [g.name for g in grippers]
+    twice = sorted({n for n in names if names.count(n) > 1})
+    if twice:  # training keys a hand's descriptor by its name
+        import procgrip
+
+        raise procgrip.GripperError(f"gripper names must be unique in a labelling run; given more than once: {twice}")
+    for gripper in grippers:  # before any work: a hand that cannot close fails here, not hours in
+        require_closing(gripper, protocol)
     if backend == "mjx" and max_pieces is None and objects:
         # the smallest template every object fits: MJX pays for every template piece each step
         max_pieces = max(int(np.sum(o.piece_mask)) for o in objects)
@@ -438,6 +467,11 @@ def label_run(
         want = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
         if any(shard["meta"].get(k) != want[k] for k in _MATCH_KEYS):
             warnings.warn(f"redoing {path}: it was labelled with a different config", stacklevel=2)
+            counts["stale"] += 1
+            todo.append(item)
+            continue
+        if not _same_hand(shard, g):
+            warnings.warn(f"redoing {path}: it was labelled with another hand named {g.name!r}", stacklevel=2)
             counts["stale"] += 1
             todo.append(item)
             continue

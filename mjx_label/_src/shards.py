@@ -32,7 +32,7 @@ Members (N grasps, M objects in the chunk, S finger sides, P = `NUM_SURFACE_POIN
   surface_points       (M, P, 3) float32  object frame, m (training point clouds)
   surface_normals      (M, P, 3) float32  outward unit normals
   pair_keys            (M, 2) uint32      the JAX key data each (gripper, object) was sampled with
-  meta                 () str             JSON: format version, gripper name/family/seed/index,
+  meta                 () str             JSON: format version, gripper name/family/seed/index/sha256,
                                           protocol version, seed, backend, grasps per pair, ...
   sha256               () str             hex sha256 of every other member (see `payload_hash`)
 

@@ -41,6 +41,7 @@ from procgrip._src import build, decompose
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper
 from procgrip._src.real.config import RealGripperConfig
+from procgrip._src.sim import check_closing
 
 PREFIX = "procgrip_asset__"  # attach prefix, stripped from the MJCF text afterwards
 INSTALL_HINT = "install the gripper asset packages with `pip install -e .[grippers]`"
@@ -750,7 +751,7 @@ def assemble(
         )
 
     try:
-        return build.finalize(
+        gripper = build.finalize(
             spec=spec,
             assets=files,
             name=config.name,
@@ -763,6 +764,8 @@ def assemble(
             params=_params(config, decomposed),
             source=source,
         )
+        check_closing(gripper)
     except GripperError as err:
         hint = " (for an asset in millimetres set mesh_scale=0.001 in its config)" if "millimetres" in str(err) else ""
         raise GripperError(f"{what}: {err}{hint}") from err
+    return gripper
