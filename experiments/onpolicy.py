@@ -211,22 +211,32 @@ def load_params(workdir: Path, cfg, step: int) -> dict:
 
 
 # ---- rebuilding what the labeller simulated -------------------------------------------------------
-def rebuild_gripper(meta: dict, descriptor: np.ndarray, where: Path):
-    """The `procgrip.Gripper` a shard was labelled with: procedural ones from (family, seed), real
-    ones by name. Its name and descriptor must equal the shard's (else the labels would be for
-    another hand)."""
+def rebuild_gripper(meta: dict, descriptor: np.ndarray, where: Path, folders: dict | None = None):
+    """The `procgrip.Gripper` a shard was labelled with: one of `folders` ({name: Gripper} of the
+    gripper folders given) by name, else procedural ones from (family, seed), real ones by name. Its
+    name and descriptor, and its digest where the shard records one, must equal the shard's (else
+    the labels would be for another hand)."""
     import procgrip
+    from experiments.label import procedural_name
+    from mjx_label._src.run import gripper_digest
 
     name, family, seed = meta.get("gripper_name"), meta.get("gripper_family"), meta.get("gripper_seed")
-    if seed is not None and family in procgrip.family_names():
+    if name in (folders or {}):
+        gripper = folders[name]
+    elif seed is not None and procedural_name(str(name)) == (family, seed):
         gripper = procgrip.generate(family, int(seed))
     elif name in procgrip.real_gripper_names():
         gripper = procgrip.real_gripper(name)
     else:
         raise OnPolicyError(f"{where}: cannot rebuild gripper {name!r} (family {family!r}, seed {seed!r}): "
-                            "it is neither procedural nor a shipped real gripper")
+                            "it is neither procedural nor a shipped real gripper; pass its gripper folder "
+                            "(--folders)")
     if gripper.name != name:
         raise OnPolicyError(f"{where}: rebuilding gripper {name!r} gave {gripper.name!r}")
+    digest = meta.get("gripper_sha256")
+    if digest is not None and digest != gripper_digest(gripper):
+        raise OnPolicyError(f"{where}: gripper {name!r} is not the hand the shard was labelled with (its MJCF "
+                            "or meshes differ: the folder edited, or procgrip changed since labelling?)")
     if not np.allclose(np.asarray(gripper.descriptor, np.float32), descriptor, atol=1e-6):
         raise OnPolicyError(f"{where}: gripper {name!r} rebuilt with another descriptor than the shard's "
                             "(procgrip changed since labelling?)")
@@ -431,14 +441,31 @@ def _check_protocol(inputs) -> None:
                                 f"this build labels with {ours!r}: relabel the input first")
 
 
-def _prepare(todo, backend: str):
+def _load_folders(paths) -> dict:
+    """{name: Gripper} of the gripper folders `paths`; OnPolicyError for one that does not load or
+    a name given twice."""
+    import procgrip
+
+    folders = {}
+    for path in paths:
+        try:
+            gripper = procgrip.load(path)
+        except procgrip.GripperError as e:
+            raise OnPolicyError(f"--folders: {e}") from None
+        if gripper.name in folders:
+            raise OnPolicyError(f"--folders: two folders hold a hand named {gripper.name!r}")
+        folders[gripper.name] = gripper
+    return folders
+
+
+def _prepare(todo, backend: str, folders: dict):
     """Rebuild (and check) every gripper and object the work needs before any long computation, so a
     bad input fails in seconds. Returns ({gripper name: Gripper}, MJX template pieces or None)."""
     grippers, pieces = {}, 0
     for inp in todo:
         name = inp.meta.get("gripper_name")
         if name not in grippers:
-            grippers[name] = rebuild_gripper(inp.meta, inp.descriptor, inp.path)
+            grippers[name] = rebuild_gripper(inp.meta, inp.descriptor, inp.path, folders)
         for m in inp.train:
             pieces = max(pieces, int(np.sum(rebuild_object(inp, m).piece_mask)))
     # MJX pays for every template piece each step: use the smallest template every object fits
@@ -470,6 +497,7 @@ def label_onpolicy(
     config: dict | None = None,
     object_filter: float | None = None,
     oversample: int = 4,
+    gripper_folders=(),
 ) -> dict:
     """Generate `grasps` grasps per train-split (gripper, object) pair of the labeller folders with
     the latest checkpoint of `workdir` (or the exported model there), label them and write
@@ -481,6 +509,8 @@ def label_onpolicy(
     first `grasps` of those whose open hand clears the object's stored surface samples by it
     (`gxjax.object_collision_free`, the planner's object filter), so the discriminator learns on
     what `gxjax.sample` asks it to rank; a pair keeps fewer when fewer pass (module docstring).
+    gripper_folders: gripper folders of hands that are neither procedural nor shipped (labelled
+    with `experiments.label --folders`), found by name.
     Returns the summary (also written to `out_dir`/summary.json). Raises OnPolicyError for bad input
     (module docstring).
     """
@@ -504,6 +534,7 @@ def label_onpolicy(
         backend = resolve_backend(backend)
     except ValueError as e:
         raise OnPolicyError(str(e)) from None
+    folders = _load_folders(gripper_folders)
     workdir, out = Path(workdir).resolve(), Path(out_dir)
     data_dirs = [data_dirs] if isinstance(data_dirs, (str, Path)) else list(data_dirs)
     if any(out.resolve() == Path(d).resolve() for d in data_dirs):
@@ -535,7 +566,7 @@ def label_onpolicy(
     labelled = {"pairs": 0, "grasps": 0}
     if todo:
         start = time.perf_counter()
-        grippers, max_pieces = _prepare(todo, backend)
+        grippers, max_pieces = _prepare(todo, backend, folders)
         params = load_params(workdir, cfg, step)
         times["prepare_seconds"] = time.perf_counter() - start
         batch = max(len(i.train) for i in todo)  # one compile for the run (per surface sample count)
@@ -702,6 +733,8 @@ def parse_args(argv=None) -> argparse.Namespace:
                         "filter; e.g. 0.001); default off")
     p.add_argument("--oversample", type=int, default=4,
                    help="with --object-filter: generate this many times --grasps per pair (default 4)")
+    p.add_argument("--folders", nargs="+", default=[], metavar="DIR",
+                   help="gripper folders of the data's hands that are neither procedural nor shipped")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     return p.parse_args(argv)
 
@@ -713,7 +746,7 @@ def main(argv=None) -> dict:
                                  backend=args.backend, seed=args.seed, points=args.points, threads=args.threads,
                                  batch_size=args.batch_size, progress=not args.no_progress,
                                  config={"cli": vars(args)}, object_filter=args.object_filter,
-                                 oversample=args.oversample)
+                                 oversample=args.oversample, gripper_folders=args.folders)
     except OnPolicyError as e:
         raise SystemExit(f"error: {e}") from None
     print(json.dumps({k: v for k, v in summary.items() if k not in ("config", "argv", "versions")}, indent=1,

@@ -260,3 +260,25 @@ def test_ship_lists_a_cut_off_folder_from_its_manifest(first, tmp_path):
     assert entry["pairs"] == summary["pairs"] and entry["sampled_by"]["checkpoint_step"] == 2
     with pytest.raises(FileNotFoundError, match="not an experiments.onpolicy folder"):
         ship.onpolicy_manifest([tmp_path])
+
+
+def test_a_gripper_folders_hand_is_found_by_name_and_checked(run, tmp_path):
+    """Data labelled from a gripper folder (`experiments.label --folders`) has a hand that is
+    neither procedural nor shipped: on-generator labelling needs the folder, and the very hand."""
+    import re
+
+    import mjx_label
+    import procgrip
+
+    hand = dataclasses.replace(procgrip.generate("parallel_2f", 0), name="my_hand")
+    hand.save(tmp_path / "my_hand")
+    objects = [mjx_label.load_object("procedural", i) for i in (1, 2)]  # both in the train split
+    mjx_label.label_run(tmp_path / "labels", [hand], objects, 8, seed=0, backend="c", progress=False, first_object=1)
+    with pytest.raises(SystemExit, match="pass its gripper folder"):
+        onpolicy.main(_argv([tmp_path / "labels"], run, tmp_path / "o1"))
+    summary = onpolicy.main(_argv([tmp_path / "labels"], run, tmp_path / "o2", "--folders", str(tmp_path / "my_hand")))
+    assert summary["shards"]["labelled"] == 1 and summary["pairs"] == 2
+    edited = dataclasses.replace(hand, xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-30 30"', hand.xml))
+    edited.save(tmp_path / "edited")
+    with pytest.raises(SystemExit, match="not the hand the shard was labelled with"):
+        onpolicy.main(_argv([tmp_path / "labels"], run, tmp_path / "o3", "--folders", str(tmp_path / "edited")))
