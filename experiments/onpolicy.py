@@ -218,7 +218,7 @@ def rebuild_gripper(meta: dict, descriptor: np.ndarray, where: Path, folders: di
     the labels would be for another hand)."""
     import procgrip
     from experiments.label import procedural_name
-    from mjx_label._src.run import gripper_digest
+    from mjx_label._src.shards import gripper_digest
 
     name, family, seed = meta.get("gripper_name"), meta.get("gripper_family"), meta.get("gripper_seed")
     if name in (folders or {}):

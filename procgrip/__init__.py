@@ -6,8 +6,8 @@ Public surface:
   generate, family_names      procedural grippers: `generate("revolute_2f", seed=3)`
   real_gripper_names, real_gripper, import_urdf, import_mjcf
                               the shipped real grippers and the importers behind them
-  check_closing             close a hand in free space (MuJoCo C); GripperError unless every joint
-                            gets most of the way (the importers and the labeller call it)
+  check_closing               close a hand in free space (MuJoCo C); GripperError unless every
+                              joint gets most of the way (the importers and the labeller call it)
   convex_parts, stl_bytes     CoACD convex parts of a mesh file, cached on disk by content
                               (also used by mjx_label for objects)
   GripperError                raised for bad input, with a message naming the problem

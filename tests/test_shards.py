@@ -15,6 +15,7 @@ import mjx_label
 import procgrip
 from mjx_label import ShardError, label_run, read_shard, write_shard
 from mjx_label._src import run as run_mod
+from mjx_label._src import shards as shards_mod
 
 
 def _payload(n=5, m=2, rng=None):
@@ -596,7 +597,7 @@ def test_shards_from_before_the_hand_digest_resume_by_their_descriptor(tmp_path,
     _run(tmp_path, [hand], objects[:1])
     (path,) = tmp_path.glob("*.npz")
     shard = read_shard(path)
-    assert shard["meta"].pop("gripper_sha256") == run_mod.gripper_digest(hand)
+    assert shard["meta"].pop("gripper_sha256") == shards_mod.gripper_digest(hand)
     write_shard(path, {k: v for k, v in shard.items() if k != "sha256"})
     assert _run(tmp_path, [hand], objects[:1])["shards"]["skipped"] == 1
     other = dataclasses.replace(procgrip.generate("parallel_2f", 4), name=hand.name)

@@ -50,7 +50,6 @@ with a non-default protocol never pass for default ones.
 from __future__ import annotations
 
 import dataclasses
-import functools
 import hashlib
 import json
 import time
@@ -58,7 +57,7 @@ import time
 import numpy as np
 
 from mjx_label._src.scene import SceneOptions
-from mjx_label._src.shards import diverged
+from mjx_label._src.shards import diverged, gripper_digest
 
 # gx-1 -> gx-2: elliptic cones, impratio 10, object solref 0.008 s. gx-3 (400 Hz, torsional 0.02 m)
 # lived one commit; gx-4: object torsional friction 0.02 m and object solimp (0.95, 0.99) at 250 Hz
@@ -352,18 +351,20 @@ def backend_error(backend: str) -> str | None:
     return None
 
 
-@functools.lru_cache(maxsize=256)
-def _closes(gripper, ramp: float, duration: float, timestep: float) -> None:
-    import procgrip
-
-    procgrip.check_closing(gripper, ramp=ramp, duration=duration, timestep=timestep)
+_CLOSES: set[tuple] = set()  # (gripper digest, ramp, closing time, timestep) that passed
 
 
 def require_closing(gripper, protocol: Protocol) -> None:
     """procgrip.GripperError unless `gripper` closes in free space within `protocol`'s closing
-    phase, at its timestep (`procgrip.check_closing`; once per gripper and timing). A hand that
+    phase, at its timestep (`procgrip.check_closing`; once per hand and timing). A hand that
     does not would label every grasp a failure, and those labels would train as real negatives."""
-    _closes(gripper, protocol.close_ramp, protocol.close_time, protocol.timestep)
+    import procgrip
+
+    timing = (protocol.close_ramp, protocol.close_time, protocol.timestep)
+    key = (gripper_digest(gripper), *timing)
+    if key not in _CLOSES:
+        procgrip.check_closing(gripper, *timing)
+        _CLOSES.add(key)
 
 
 def _as_poses(poses, collides):

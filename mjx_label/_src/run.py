@@ -10,8 +10,8 @@ Resume: an item whose shard exists, verifies (`read_shard`) and matches the item
 version, seed, backend, grasps per pair, gripper name, object hashes) and whose hand is the one
 given (`gripper_digest` of its MJCF and meshes) is skipped without sampling or simulating; a
 corrupted or truncated shard is redone; a valid shard from a different config or another hand of
-the same name is redone too (counted as `stale` and warned about). Stray temp files of this process's items (from
-a killed run) are removed.
+the same name is redone too (counted as `stale` and warned about). Stray temp files of this
+process's items (from a killed run) are removed.
 
 Scale-out: the work list is split round-robin by `jax.process_index()` / `jax.process_count()`
 (call `jax.distributed.initialize()` first for several hosts; one process needs nothing). With one
@@ -29,7 +29,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import hashlib
 import json
 import os
 import platform
@@ -50,6 +49,7 @@ from mjx_label._src.shards import (
     ShardError,
     atomic_write_text,
     diverged,
+    gripper_digest,
     read_shard,
     write_shard,
 )
@@ -117,15 +117,6 @@ def versions() -> dict:
     with contextlib.suppress(PackageNotFoundError):  # not installed as a distribution
         out["gxjax"] = version("gxjax")
     return out
-
-
-def gripper_digest(gripper) -> str:
-    """sha256 of the hand as simulated: its MJCF and mesh files. A gripper folder edited under the
-    same name (another force limit, another pad) then labels again instead of resuming."""
-    h = hashlib.sha256(gripper.xml.encode())
-    for name in sorted(gripper.assets):
-        h.update(name.encode() + b"\0" + gripper.assets[name])
-    return h.hexdigest()
 
 
 def _same_hand(shard: dict, gripper) -> bool:

@@ -95,6 +95,16 @@ def payload_hash(arrays: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
+def gripper_digest(gripper) -> str:
+    """sha256 of a `procgrip.Gripper` as simulated: its MJCF and mesh files (meta "gripper_sha256").
+    A gripper folder edited under the same name (another force limit, another pad) then labels
+    again instead of resuming."""
+    h = hashlib.sha256(gripper.xml.encode())
+    for name in sorted(gripper.assets):
+        h.update(name.encode() + b"\0" + gripper.assets[name])
+    return h.hexdigest()
+
+
 def _as_arrays(payload: dict) -> dict[str, np.ndarray]:
     out = {}
     for name, value in payload.items():
