@@ -111,7 +111,7 @@ import numpy as np
 import mjx_label
 import procgrip
 from experiments.gripper_coverage import family_counts
-from experiments.label import gripper_by_name
+from experiments.label import gripper_by_name, hand_identity
 from gxjax._src import metrics
 from gxjax._src.sample import DEFAULT_PLANNER, MIN_SEPARATION, OBJECT_MARGIN, PLANNERS, SAMPLES_PER_KEPT
 from gxjax._src.sample import _check_separation as check_separation
@@ -608,7 +608,7 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
             meta = {"format": PREDICTION_FORMAT, "method": tag, "seed": int(seed), "k": int(pred_grasps),
                     "backend": backend, "protocol_version": protocol_version, "gripper": g.name,
                     "gripper_index": gi, "object": obj.name, "object_hash": obj.hash, "object_index": oi,
-                    **(identity or {})}
+                    **hand_identity(g), **(identity or {})}
             name = f"g{gi:04d}_{g.name}_o{oi:05d}.npz"
             path = out / "predictions" / tag / name
             poses, scores, success, hit = labelled_predictions(

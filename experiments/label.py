@@ -71,6 +71,17 @@ def gripper_by_name(name) -> procgrip.Gripper:
     )
 
 
+def hand_identity(gripper) -> dict:
+    """What a cache needs besides the name to know the hand: nothing for a procedural or shipped
+    name, which pins the hand (and keeps the caches made before this existed); the digest of its
+    MJCF and meshes for any other, a gripper folder that may be edited under its name."""
+    if procedural_name(gripper.name) is not None or gripper.name in procgrip.real_gripper_names():
+        return {}
+    from mjx_label._src.shards import gripper_digest
+
+    return {"gripper_sha256": gripper_digest(gripper)}
+
+
 def make_grippers(n: int) -> list:
     """N procedural grippers in the 40/40/20 mix, seeds 0.. per family, family-major."""
     return [procgrip.generate(family, seed) for family, seed in procedural_mix(n)]

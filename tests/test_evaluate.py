@@ -177,3 +177,26 @@ def test_sample_seed_draws_other_predictions_on_the_same_ground_truth(run, monke
     assert again["timing"]["predictions_reused"] == 2
     same = evaluate.main(["--model", "antipodal", "--out", str(out), "--sample-seed", "0", *ARGS])
     assert same["config"]["method"] == "antipodal" and same["timing"]["predictions_reused"] == 2
+
+
+def test_an_edited_gripper_folder_is_evaluated_again(tmp_path):
+    """A gripper folder may change under its name; its ground truth and predictions must then be
+    redone, while procedural and shipped names keep their caches as they were (no digest)."""
+    import dataclasses
+    import re
+
+    from experiments.label import hand_identity
+
+    hand = dataclasses.replace(procgrip.generate("parallel_2f", 28), name="mine")
+    assert hand_identity(procgrip.generate("parallel_2f", 28)) == {} and "gripper_sha256" in hand_identity(hand)
+    hand.save(tmp_path / "mine")
+    argv = ["--model", "antipodal", "--out", str(tmp_path / "eval"), *ARGS]
+    argv[argv.index("procedural:28:1")] = str(tmp_path / "mine")
+    first = evaluate.main(argv)
+    assert first["config"]["grippers"] == ["mine"]
+    assert evaluate.main(argv)["timing"]["predictions_reused"] == 2
+    edited = dataclasses.replace(hand, xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-30 30"', hand.xml))
+    edited.save(tmp_path / "mine")
+    with pytest.warns(UserWarning, match="another hand named 'mine'"):
+        again = evaluate.main(argv)
+    assert again["timing"]["predictions_reused"] == 0
