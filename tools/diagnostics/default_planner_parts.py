@@ -17,7 +17,15 @@ import jax
 
 import gxjax
 import procgrip
-from experiments.bench_sample import box_cloud, core_parts, median_ms
+from experiments.bench_sample import box_cloud, core_parts
+
+try:
+    from experiments.bench_sample import median_ms
+except ImportError:  # --whole on an older tree (tools/gpu_latency.sh's .base): the same timer
+    from experiments.bench_sample import _median_call
+
+    def median_ms(fn, repeats: int = 20) -> float:
+        return round(1000 * _median_call(fn, repeats), 3)
 from gxjax._src import sample as S
 
 
