@@ -162,7 +162,10 @@ def dtr_gripper(workdir, name: str | None = None):
                 f"DTR {workdir} was trained on {len(names)} grippers ({', '.join(names[:8])}"
                 f"{', ...' if len(names) > 8 else ''}), not one: pass --dtr-gripper NAME"
             )
-        name = names[0]
+        try:
+            return gripper_by_name(names[0])
+        except ValueError as e:  # a hand labelled from a gripper folder: only its folder rebuilds it
+            raise ValueError(f"DTR {workdir}'s training gripper: {e}; pass its folder as --dtr-gripper DIR") from None
     return gripper_by_name(name)
 
 

@@ -312,3 +312,12 @@ def test_no_experts_leaves_out_only_the_expert_rows(run, monkeypatch):
     assert set(again["methods"]) == set(result["methods"]) - set(zero_shot.EXPERT_METHODS)
     assert again["ratios"] == result["ratios"] and again["targets"] == result["targets"]
     assert "| obb |" not in (out / "zero_shot.md").read_text()
+
+
+def test_a_dtr_trained_on_a_gripper_folder_asks_for_the_folder(monkeypatch, tmp_path):
+    monkeypatch.setattr(zero_shot, "training_gripper_names", lambda workdir: ["my_hand"])
+    with pytest.raises(ValueError, match="unknown gripper 'my_hand'.*pass its folder as --dtr-gripper DIR"):
+        zero_shot.dtr_gripper(tmp_path)
+    hand = procgrip.generate("parallel_2f", 5)
+    hand.save(tmp_path / "my_hand")
+    assert zero_shot.dtr_gripper(tmp_path, str(tmp_path / "my_hand")) == hand
