@@ -474,6 +474,10 @@ def sample(
 ) -> Grasps:
     """Grasps for `points` (N, 3) metres and `gripper` (a procgrip.Gripper or a 12-d descriptor).
 
+    Where the hand's family matters (the family input and the antipodal expert's construction and
+    share), a Gripper of a family outside `FAMILIES` ("other", e.g. a five-finger hand imported as
+    thumb against fingers) and a raw descriptor count as "parallel_2f": two-finger antipodal pairs.
+
     num_grasps: diffusion samples; topk: grasps kept (over the union of the experts); threshold:
     drop grasps scoring below it; planner: "moe_antipodal" (the default: diffusion, bounding box and
     antipodal experts), "moe" (the official mixture: diffusion + bounding box), "diffusion", "obb" or
