@@ -99,3 +99,17 @@ def free_port() -> int:
     with socket.socket() as sock:
         sock.bind(("localhost", 0))
         return sock.getsockname()[1]
+
+
+@pytest.fixture
+def with_force_limit():
+    """f(gripper, newtons) -> `gripper` with every actuator's force clipped to +-newtons: 30 N still
+    closes a procedural hand (another hand under the same name), 1 mN cannot close one."""
+    import dataclasses
+    import re
+
+    def clipped(gripper, newtons: float):
+        xml = re.sub(r'forcerange="[^"]*"', f'forcerange="-{newtons} {newtons}"', gripper.xml)
+        return dataclasses.replace(gripper, xml=xml)
+
+    return clipped

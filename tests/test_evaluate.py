@@ -179,11 +179,10 @@ def test_sample_seed_draws_other_predictions_on_the_same_ground_truth(run, monke
     assert same["config"]["method"] == "antipodal" and same["timing"]["predictions_reused"] == 2
 
 
-def test_an_edited_gripper_folder_is_evaluated_again(tmp_path):
+def test_an_edited_gripper_folder_is_evaluated_again(tmp_path, with_force_limit):
     """A gripper folder may change under its name; its ground truth and predictions must then be
     redone, while procedural and shipped names keep their caches as they were (no digest)."""
     import dataclasses
-    import re
 
     from experiments.label import hand_identity
 
@@ -195,8 +194,7 @@ def test_an_edited_gripper_folder_is_evaluated_again(tmp_path):
     first = evaluate.main(argv)
     assert first["config"]["grippers"] == ["mine"]
     assert evaluate.main(argv)["timing"]["predictions_reused"] == 2
-    edited = dataclasses.replace(hand, xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-30 30"', hand.xml))
-    edited.save(tmp_path / "mine")
+    with_force_limit(hand, 30.0).save(tmp_path / "mine")
     with pytest.warns(UserWarning, match="another hand named 'mine'"):
         again = evaluate.main(argv)
     assert again["timing"]["predictions_reused"] == 0

@@ -262,11 +262,9 @@ def test_ship_lists_a_cut_off_folder_from_its_manifest(first, tmp_path):
         ship.onpolicy_manifest([tmp_path])
 
 
-def test_a_gripper_folders_hand_is_found_by_name_and_checked(run, tmp_path):
+def test_a_gripper_folders_hand_is_found_by_name_and_checked(run, tmp_path, with_force_limit):
     """Data labelled from a gripper folder (`experiments.label --folders`) has a hand that is
     neither procedural nor shipped: on-generator labelling needs the folder, and the very hand."""
-    import re
-
     import mjx_label
     import procgrip
 
@@ -278,7 +276,6 @@ def test_a_gripper_folders_hand_is_found_by_name_and_checked(run, tmp_path):
         onpolicy.main(_argv([tmp_path / "labels"], run, tmp_path / "o1"))
     summary = onpolicy.main(_argv([tmp_path / "labels"], run, tmp_path / "o2", "--folders", str(tmp_path / "my_hand")))
     assert summary["shards"]["labelled"] == 1 and summary["pairs"] == 2
-    edited = dataclasses.replace(hand, xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-30 30"', hand.xml))
-    edited.save(tmp_path / "edited")
+    with_force_limit(hand, 30.0).save(tmp_path / "edited")
     with pytest.raises(SystemExit, match="not the hand the shard was labelled with"):
         onpolicy.main(_argv([tmp_path / "labels"], run, tmp_path / "o3", "--folders", str(tmp_path / "edited")))

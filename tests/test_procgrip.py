@@ -2,10 +2,8 @@
 
 from __future__ import annotations
 
-import dataclasses
 import filecmp
 import json
-import re
 
 import mujoco
 import numpy as np
@@ -286,16 +284,12 @@ def test_cli_reports_bad_arguments(tmp_path, capsys):
     assert "no_such_hand" in capsys.readouterr().err
 
 
-def _too_weak(gripper):
-    """`gripper` with every actuator's force clipped to 1 mN: a valid model that cannot close."""
-    return dataclasses.replace(gripper, xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-0.001 0.001"', gripper.xml))
-
-
 @pytest.mark.parametrize("family", FAMILIES)
-def test_a_hand_that_cannot_close_is_refused_with_its_joints_named(family, grippers, tmp_path, capsys):
+def test_a_hand_that_cannot_close_is_refused_with_its_joints_named(family, grippers, tmp_path, capsys,
+                                                                    with_force_limit):
     good = grippers[family, 0]
     assert procgrip.check_closing(good).min() > 0.9
-    weak = _too_weak(good)
+    weak = with_force_limit(good, 0.001)  # a valid model that cannot close
     with pytest.raises(procgrip.GripperError, match=rf"{good.name!r} does not close.*{good.joints[0]} -?\d+%"):
         procgrip.check_closing(weak)
     good.save(tmp_path / "good")

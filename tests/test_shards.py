@@ -5,7 +5,6 @@ from __future__ import annotations
 import dataclasses
 import importlib.util
 import json
-import re
 from pathlib import Path
 
 import numpy as np
@@ -207,10 +206,10 @@ def test_changed_config_is_redone(tmp_path, grippers, objects):
     assert read_shard(next(out.glob("*.npz")))["meta"]["seed"] == 5
 
 
-def test_a_hand_that_cannot_close_is_refused_before_any_labelling(tmp_path, grippers, objects, monkeypatch):
+def test_a_hand_that_cannot_close_is_refused_before_any_labelling(tmp_path, grippers, objects, monkeypatch,
+                                                                   with_force_limit):
     """Labels of a hand that closes on nothing would all be failures, and train as negatives."""
-    weak = dataclasses.replace(grippers[0], xml=re.sub(r'forcerange="[^"]*"', 'forcerange="-0.001 0.001"',
-                                                       grippers[0].xml))
+    weak = with_force_limit(grippers[0], 0.001)
     calls = _count_calls(monkeypatch)
     with pytest.raises(procgrip.GripperError, match="does not close"):
         _run(tmp_path, [grippers[1], weak], objects)
@@ -552,12 +551,7 @@ def test_diverged_rollouts_are_counted_and_warned_about(tmp_path, grippers, obje
     assert sum(s["diverged"] for s in manifest["shards"]) == expected
 
 
-def _with_force_limit(gripper, newtons: float):
-    return dataclasses.replace(gripper, xml=re.sub(r'forcerange="[^"]*"', f'forcerange="-{newtons} {newtons}"',
-                                                   gripper.xml))
-
-
-def test_cli_labels_a_gripper_folder_and_relabels_it_when_the_hand_changes(tmp_path):
+def test_cli_labels_a_gripper_folder_and_relabels_it_when_the_hand_changes(tmp_path, with_force_limit):
     """Your own hand: a gripper folder labels like a named one; editing the folder under the same
     name must not resume on the old hand's labels; a folder whose hand cannot close, or whose name
     is taken, is refused before any shard."""
@@ -574,12 +568,12 @@ def test_cli_labels_a_gripper_folder_and_relabels_it_when_the_hand_changes(tmp_p
     summary = label.main(argv)
     assert summary["config"]["grippers"] == ["parallel_2f_0003"] and summary["shards"]["labelled"] == 1
     assert label.main(argv)["shards"]["skipped"] == 1
-    _with_force_limit(hand, 30.0).save(tmp_path / "mine")  # a weaker squeeze: another hand, same name
+    with_force_limit(hand, 30.0).save(tmp_path / "mine")  # a weaker squeeze: another hand, same name
     with pytest.warns(UserWarning, match="another hand named 'parallel_2f_0003'"):
         assert label.main(argv)["shards"]["stale"] == 1
     assert label.main(argv)["shards"]["skipped"] == 1
 
-    _with_force_limit(hand, 0.001).save(tmp_path / "weak")
+    with_force_limit(hand, 0.001).save(tmp_path / "weak")
     for folders, why in (([tmp_path / "weak"], "does not close"),
                          ([tmp_path / "mine", tmp_path / "mine"], "given more than once")):
         bad_out = tmp_path / f"bad_{len(folders)}"
