@@ -30,6 +30,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
 
     if args.check:
+        if args.family or args.real or args.list or args.out:
+            parser.error("--check takes only gripper folders")
         return _check(args.check)
 
     if args.list:

@@ -298,6 +298,8 @@ def test_a_hand_that_cannot_close_is_refused_with_its_joints_named(family, gripp
     assert json.loads(capsys.readouterr().out)["closing_progress_min"] > 0.9
     assert cli_main(["--check", str(tmp_path / "good"), str(tmp_path / "weak")]) == 2
     assert "does not close" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        cli_main(["--check", str(tmp_path / "good"), "--out", str(tmp_path)])
 
 
 def test_seed_lists_for_the_command_lines():
