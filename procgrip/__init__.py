@@ -6,6 +6,8 @@ Public surface:
   generate, family_names      procedural grippers: `generate("revolute_2f", seed=3)`
   real_gripper_names, real_gripper, import_urdf, import_mjcf
                               the shipped real grippers and the importers behind them
+  inspect_asset               a URDF / MJCF's joints (ranges, couplings), bodies and collision geoms:
+                              what a RealGripperConfig names (`python -m procgrip --inspect FILE`)
   check_closing               close a hand in free space (MuJoCo C); GripperError unless every
                               joint gets most of the way (the importers and the labeller call it)
   convex_parts, stl_bytes     CoACD convex parts of a mesh file, cached on disk by content
@@ -20,7 +22,14 @@ from procgrip._src.build import GRIPPER_CONAFFINITY, GRIPPER_CONTYPE
 from procgrip._src.decompose import convex_parts, stl_bytes
 from procgrip._src.errors import GripperError
 from procgrip._src.gripper import Gripper, Occupancy, load
-from procgrip._src.real import RealGripperConfig, import_mjcf, import_urdf, real_gripper, real_gripper_names
+from procgrip._src.real import (
+    RealGripperConfig,
+    import_mjcf,
+    import_urdf,
+    inspect_asset,
+    real_gripper,
+    real_gripper_names,
+)
 from procgrip._src.registry import family_names, generate
 from procgrip._src.sim import check_closing
 
@@ -37,6 +46,7 @@ __all__ = [
     "generate",
     "import_mjcf",
     "import_urdf",
+    "inspect_asset",
     "load",
     "real_gripper",
     "real_gripper_names",

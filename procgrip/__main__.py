@@ -5,6 +5,8 @@
   python -m procgrip --real franka_panda --out DIR                 a real gripper as a gripper folder
   python -m procgrip --check DIR [DIR ...]                         load gripper folders, close each in
                                                                    free space; exit 2 if one fails
+  python -m procgrip --inspect FILE [--root NAME] [--angle radian] a URDF / MJCF's joints, bodies and
+                                                                   collision geoms, for its config
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import time
 from pathlib import Path
 
 import procgrip
+from procgrip._src.real.inspect import describe
 from procgrip._src.registry import parse_seeds
 
 
@@ -27,10 +30,25 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--list", action="store_true", help="list families and shipped real grippers")
     parser.add_argument("--out", type=Path, help="output directory: one gripper folder per gripper")
     parser.add_argument("--check", nargs="+", type=Path, metavar="DIR", help="gripper folders to load and check")
+    parser.add_argument("--inspect", type=Path, metavar="FILE", help="a URDF or MJCF to describe for its config")
+    parser.add_argument("--root", help="with --inspect: the link / body to cut the hand at")
+    parser.add_argument("--angle", choices=("radian", "degree"), help="with --inspect: an MJCF's compiler angle")
+    parser.add_argument("--json", action="store_true", help="with --inspect: print the report as JSON")
     args = parser.parse_args(argv)
 
+    if args.inspect:
+        if args.family or args.real or args.list or args.out or args.check:
+            parser.error("--inspect takes one file (and --root, --angle, --json)")
+        try:
+            report = procgrip.inspect_asset(args.inspect, root=args.root, angle=args.angle)
+        except procgrip.GripperError as err:
+            print(f"error: {err}", file=sys.stderr)
+            return 2
+        print(json.dumps(report, indent=1) if args.json else describe(report))
+        return 0
+
     if args.check:
-        if args.family or args.real or args.list or args.out:
+        if args.family or args.real or args.list or args.out or args.inspect:
             parser.error("--check takes only gripper folders")
         return _check(args.check)
 
@@ -39,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
         print("real grippers:", ", ".join(procgrip.real_gripper_names()))
         return 0
     if (args.family is None) == (args.real is None):
-        parser.error("give exactly one of --family, --real, --check or --list")
+        parser.error("give exactly one of --family, --real, --check, --inspect or --list")
     if args.out is None:
         parser.error("--out DIR is required")
     from tqdm import tqdm

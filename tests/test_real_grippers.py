@@ -595,3 +595,41 @@ def test_points_in_the_open_box_are_free_and_between_the_fingers(name):
         assert np.all(points[:, 0] > x[sides < 0].max()) and np.all(points[:, 0] < x[sides > 0].min())
     span = geometry.geoms_aabb(model, data, pads)
     assert np.all(points[:, 1:] >= span[0, 1:] - 1e-6) and np.all(points[:, 1:] <= span[1, 1:] + 1e-6)
+
+
+@needs_pybullet
+def test_inspect_asset_lists_what_a_config_names(capsys):
+    """A user writing a RealGripperConfig for their own URDF needs the joints with their ranges and
+    couplings and the bodies with their collision geoms below the cut; the suggested values import."""
+    from procgrip.__main__ import main as cli_main
+
+    report = procgrip.inspect_asset(_franka_urdf(), root="panda_hand")
+    joints = {j["name"]: j for j in report["joints"]}
+    assert set(joints) == {"panda_finger_joint1", "panda_finger_joint2"}  # none of the arm's seven
+    assert joints["panda_finger_joint1"]["type"] == "slide" and joints["panda_finger_joint1"]["range"] == [0.0, 0.04]
+    assert joints["panda_finger_joint1"]["follows"] is None
+    assert joints["panda_finger_joint2"]["follows"] == ["panda_finger_joint1", 1.0, 0.0]  # the URDF mimic
+    bodies = {b["name"]: b["collision_geoms"] for b in report["bodies"]}
+    assert bodies["panda_leftfinger"] == ["panda_leftfinger_collision"] and "panda_link7" not in bodies
+    lo, hi = joints["panda_finger_joint1"]["range"]
+    config = CONFIGS["franka_panda"].replace(open={"panda_finger_joint1": hi}, closed={"panda_finger_joint1": lo})
+    assert procgrip.import_urdf(_franka_urdf(), config).stroke > 0.07
+    whole = procgrip.inspect_asset(_franka_urdf())  # the whole arm, from its root link
+    assert whole["root"] == "panda_link0" and len(whole["joints"]) == 9
+    assert cli_main(["--inspect", str(_franka_urdf()), "--root", "panda_hand"]) == 0
+    assert "follows panda_finger_joint1" in capsys.readouterr().out
+    assert cli_main(["--inspect", str(_franka_urdf()), "--root", "no_such_link"]) == 2
+    assert "no link named 'no_such_link'" in capsys.readouterr().err
+
+
+@needs_robosuite
+def test_inspect_asset_reads_an_mjcf_in_the_angle_it_is_told():
+    """robosuite's gripper files have no <compiler> and mean radians; read as MuJoCo's default
+    degrees, every hinge range shrinks by pi/180, and the report says which it used."""
+    path = importers.package_file(*CONFIGS["robotiq_2f85"].asset)
+    as_meant = procgrip.inspect_asset(path, angle="radian")
+    as_default = procgrip.inspect_asset(path)
+    finger = {r["angle"]: next(j for j in r["joints"] if j["name"] == "finger_joint") for r in (as_meant, as_default)}
+    assert finger["radian"]["type"] == "hinge" and finger["radian"]["range"] == pytest.approx([0.0, 0.8])
+    assert finger["degree"]["range"] == pytest.approx([0.0, np.deg2rad(0.8)])
+    assert as_meant["root"] == "robotiq_85_adapter_link" and len(as_meant["joints"]) == 6

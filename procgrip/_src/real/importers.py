@@ -201,7 +201,9 @@ def parse_urdf(source, what, filename_handler=None):
         raise GripperError(f"URDF {what} does not parse: {type(err).__name__}: {err}") from err
 
 
-def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, dict[str, bytes], str]:
+def _load_urdf(
+    path: Path, config: RealGripperConfig, check_joints: bool = True
+) -> tuple[mujoco.MjSpec, dict[str, bytes], str]:
     if not path.is_file():
         raise GripperError(f"URDF file {path} does not exist")
     handler = _urdf_filename_handler(path.parent)
@@ -222,7 +224,8 @@ def _load_urdf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, di
         )
     links = _subtree_links(joints, root)
     movable = sorted(j.name for j in urdf.robot.joints if j.parent in links and j.type != "fixed")
-    _check_joints(config, movable, f"URDF {path} (below link {root!r})")
+    if check_joints:
+        _check_joints(config, movable, f"URDF {path} (below link {root!r})")
 
     # Cut the subtree out of the XML itself, so the MuJoCo compiler sees exactly the gripper.
     try:
