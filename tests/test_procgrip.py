@@ -310,3 +310,18 @@ def test_seed_lists_for_the_command_lines():
     assert parse_seeds("1,4, 7") == [1, 4, 7]
     with pytest.raises(procgrip.GripperError, match="bad seed list"):
         parse_seeds("a:b")
+
+
+def test_cylinder_and_capsule_geoms_have_their_extents():
+    """URDFs model links as cylinders often (the PR2 gripper's pole); both round shapes must give
+    point sets whose box is the geom's, and a shape a hand cannot have is named in the error."""
+    model = mujoco.MjModel.from_xml_string(
+        "<mujoco><worldbody><geom name='cylinder' type='cylinder' size='0.01 0.03'/>"
+        "<geom name='capsule' type='capsule' size='0.01 0.03'/><geom name='floor' type='plane' size='1 1 1'/>"
+        "</worldbody></mujoco>")
+    for name, half_length in (("cylinder", 0.03), ("capsule", 0.04)):
+        pts = geometry.geom_local_points(model, model.geom(name).id)
+        np.testing.assert_allclose(pts.max(0), [0.01, 0.01, half_length], atol=1e-9)
+        np.testing.assert_allclose(pts.min(0), [-0.01, -0.01, -half_length], atol=1e-9)
+    with pytest.raises(procgrip.GripperError, match="'floor' has unsupported type mjtGeom.mjGEOM_PLANE"):
+        geometry.geom_local_points(model, model.geom("floor").id)

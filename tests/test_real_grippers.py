@@ -633,3 +633,20 @@ def test_inspect_asset_reads_an_mjcf_in_the_angle_it_is_told():
     assert finger["radian"]["type"] == "hinge" and finger["radian"]["range"] == pytest.approx([0.0, 0.8])
     assert finger["degree"]["range"] == pytest.approx([0.0, np.deg2rad(0.8)])
     assert as_meant["root"] == "robotiq_85_adapter_link" and len(as_meant["joints"]) == 6
+
+
+@needs_pybullet
+def test_a_urdf_with_cylinder_links_imports():
+    """pybullet's PR2 gripper (its pole a cylinder, two uncoupled finger joints) imports with a
+    config written from `inspect_asset` alone, and closes."""
+    path = importers.package_file("pybullet_data", "pr2_gripper.urdf")
+    joints = [j["name"] for j in procgrip.inspect_asset(path)["joints"]]
+    assert joints == ["left_gripper_joint", "right_gripper_joint"]
+    left, right = joints
+    config = procgrip.RealGripperConfig(
+        name="pr2_gripper", family="revolute_2f", open={left: 0.548, right: 0.548}, closed={left: 0.0, right: 0.0},
+        couplings=((right, left, 1.0),), quat=(0.5, 0.5, -0.5, 0.5),  # asset +X (the pole) -> base +Z
+        pad_bodies=("left_tip", "right_tip"))
+    hand = procgrip.import_urdf(path, config)
+    assert 0.08 < hand.stroke < 0.1 and hand.depth > 0.3
+    assert procgrip.check_closing(hand).min() > 0.9

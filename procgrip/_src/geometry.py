@@ -39,7 +39,9 @@ def _unit_sphere(n_lat: int = 5, n_lon: int = 8) -> np.ndarray:
 
 def geom_local_points(model: mujoco.MjModel, geom_id: int) -> np.ndarray:
     """Points (N, 3) in the geom frame whose convex hull is (or tightly bounds) the geom."""
-    kind, size = model.geom_type[geom_id], model.geom_size[geom_id]
+    # as the enum: `numpy int in (enum, enum)` is False (the tuple compares enum == numpy int), which
+    # had refused every cylinder and capsule geom as an unsupported type (thirty-sixth session)
+    kind, size = mujoco.mjtGeom(int(model.geom_type[geom_id])), model.geom_size[geom_id]
     if kind == mujoco.mjtGeom.mjGEOM_BOX:
         corners = np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1], indexing="ij")).reshape(3, -1).T
         return corners * size
