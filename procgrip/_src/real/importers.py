@@ -373,16 +373,21 @@ def _load_mjcf(path: Path, config: RealGripperConfig) -> tuple[mujoco.MjSpec, di
     return spec, assets
 
 
+def _mjcf_root(spec: mujoco.MjSpec, root: str | None, path: Path) -> str:
+    """`root`, or the first body of the worldbody; GripperError naming the bodies if there is none."""
+    first = spec.worldbody.first_body()
+    root = root or (first.name if first else None)
+    if root is None or spec.body(root) is None:
+        bodies = sorted(b.name for b in spec.bodies if b.name and b.name != "world")
+        raise GripperError(f"MJCF {path}: no body named {root!r} to cut the gripper at; bodies: {bodies}")
+    return root
+
+
 def import_mjcf(path: str | os.PathLike, config: RealGripperConfig, source: str | None = None) -> Gripper:
     """Import a gripper from an MJCF file (optionally the subtree below body `config.root`)."""
     path = Path(path)
     spec, assets = _load_mjcf(path, config)
-    bodies = [b.name for b in spec.bodies if b.name and b.name != "world"]
-    root = config.root or (spec.worldbody.first_body().name if spec.worldbody.first_body() else None)
-    if root is None or spec.body(root) is None:
-        raise GripperError(
-            f"MJCF {path}: no body named {root!r} to cut the gripper at; bodies: {sorted(bodies)}"
-        )
+    root = _mjcf_root(spec, config.root, path)
     return assemble(spec, assets, root, config, what=f"MJCF {path}", source=source or str(path))
 
 

@@ -36,11 +36,7 @@ def inspect_asset(path: str | os.PathLike, root: str | None = None, angle: str |
         spec, _, root = importers._load_urdf(path, config, check_joints=False)
     else:
         spec, _ = importers._load_mjcf(path, config)
-        first = spec.worldbody.first_body()
-        root = root or (first.name if first else None)
-        if root is None or spec.body(root) is None:
-            bodies = sorted(b.name for b in spec.bodies if b.name and b.name != "world")
-            raise GripperError(f"MJCF {path}: no body named {root!r}; bodies: {bodies}")
+        root = importers._mjcf_root(spec, root, path)
     try:
         model = spec.compile()
     except ValueError as err:
