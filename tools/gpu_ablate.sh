@@ -21,7 +21,8 @@
 # 2-core machine, 222 s of device time saved), then every call runs the same `experiments.ablate`
 # command, which resumes: a variant's training continues from its last checkpoint and the
 # evaluation keeps its ground truth and finished predictions. Training waits until the labels are
-# complete, so every variant sees the same data. $OUT gets one archive of the small outputs (the tool returns only a few files).
+# complete, so every variant sees the same data. $OUT gets one archive of the small outputs (the
+# tool returns only a few files).
 # A second training seed of either: SEED=1 OUT_NAME=ablate_seed1 KIND=... (the same labels; the
 # test pairs' ground truth is labelled again for the new folder, ~1 minute on the host). The
 # 50-gripper set at twice the steps: KIND=grippers SUBSETS=proc:50 STEPS=16000 OUT_NAME=ablate_p50_16k.

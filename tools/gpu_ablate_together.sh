@@ -2,8 +2,8 @@
 # `tools/gpu_ablate.sh` once per entry of SUBSETS, all at the same time on one GPU: a small-preset
 # training leaves most of an H100/H200 idle (about 19 ms a step at 16,000 steps), so two runs side
 # by side take less device time than one after the other (thirty-sixth session, one H200: proc:25
-# and proc:50 at 16,000 steps in ~395 s together, where one alone took 375 s). Each run has its own ROOT
-# (/tmp/ablation_<subset>), its own $OUT/<subset>/ and its own share of GPU memory (JAX would
+# and proc:50 at 16,000 steps in ~395 s together, where one alone took 375 s). Each run has its own
+# ROOT (/tmp/ablation_<subset>), its own $OUT/<subset>/ and its own share of GPU memory (JAX would
 # otherwise take 75% for the first process and leave the second too little); every other setting
 # (SEED, STEPS, KIND, OUT_NAME, ...) passes through. Calls resume, as gpu_ablate.sh's do:
 #   run(command='SEED=1 STEPS=16000 KIND=grippers SUBSETS="proc:25 proc:50" OUT_NAME=ablate_16k_seed1 \

@@ -119,16 +119,17 @@ def versions() -> dict:
     return out
 
 
-def _same_hand(shard: dict, gripper) -> bool:
-    """Whether `shard` was labelled with `gripper`: by digest; shards from before the digest (the
-    thirty-sixth session) by their stored descriptor, which any change of geometry moves."""
-    digest = shard["meta"].get("gripper_sha256")
-    if digest is not None:
-        return digest == gripper_digest(gripper)
+def _same_hand(shard: dict, gripper, digest: str) -> bool:
+    """Whether `shard` was labelled with `gripper` (whose `gripper_digest` is `digest`): by digest;
+    shards from before the digest (the thirty-sixth session) by their stored descriptor, which any
+    change of geometry moves."""
+    recorded = shard["meta"].get("gripper_sha256")
+    if recorded is not None:
+        return recorded == digest
     return np.array_equal(shard["gripper_descriptor"], np.asarray(gripper.descriptor, np.float32))
 
 
-def _item_meta(item, gripper, objects, grasps_per_pair, seed, backend, protocol) -> dict:
+def _item_meta(item, gripper, digest, objects, grasps_per_pair, seed, backend, protocol) -> dict:
     return {
         "format": SHARD_FORMAT,
         "protocol_version": protocol.version,
@@ -139,7 +140,7 @@ def _item_meta(item, gripper, objects, grasps_per_pair, seed, backend, protocol)
         "gripper_name": gripper.name,
         "gripper_family": gripper.family,
         "gripper_seed": gripper.seed,
-        "gripper_sha256": gripper_digest(gripper),
+        "gripper_sha256": digest,
         "object_start": item.object_start,
         "object_end": item.object_end,
         "object_names": [o.name for o in objects],
@@ -399,6 +400,7 @@ def label_run(
         raise procgrip.GripperError(f"gripper names must be unique in a labelling run; given more than once: {twice}")
     for gripper in grippers:  # before any work: a hand that cannot close fails here, not hours in
         require_closing(gripper, protocol)
+    digests = [gripper_digest(g) for g in grippers]  # once: a real hand's meshes are megabytes
     if backend == "mjx" and max_pieces is None and objects:
         # the smallest template every object fits: MJX pays for every template piece each step
         max_pieces = max(int(np.sum(o.piece_mask)) for o in objects)
@@ -455,14 +457,15 @@ def label_run(
             counts["corrupted"] += 1
             todo.append(item)
             continue
-        want = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
+        want = _item_meta(item, g, digests[item.gripper_index], chunk, grasps_per_pair, seed, backend, protocol)
         if any(shard["meta"].get(k) != want[k] for k in _MATCH_KEYS):
-            warnings.warn(f"redoing {path}: it was labelled with a different config", stacklevel=2)
-            counts["stale"] += 1
-            todo.append(item)
-            continue
-        if not _same_hand(shard, g):
-            warnings.warn(f"redoing {path}: it was labelled with another hand named {g.name!r}", stacklevel=2)
+            stale = "a different config"
+        elif not _same_hand(shard, g, want["gripper_sha256"]):
+            stale = f"another hand named {g.name!r}"
+        else:
+            stale = None
+        if stale:
+            warnings.warn(f"redoing {path}: it was labelled with {stale}", stacklevel=2)
             counts["stale"] += 1
             todo.append(item)
             continue
@@ -526,7 +529,8 @@ def label_run(
             payload, t = _label_item(
                 item, g, chunk, keys, sampled(k), backend, protocol, threads, on_pair, batch_size, max_pieces
             )
-            payload["meta"] = _item_meta(item, g, chunk, grasps_per_pair, seed, backend, protocol)
+            payload["meta"] = _item_meta(item, g, digests[item.gripper_index], chunk, grasps_per_pair, seed,
+                                         backend, protocol)
             start = time.perf_counter()
             digest = write_shard(out / item.file, payload)
             timings["write_seconds"] += time.perf_counter() - start

@@ -18,6 +18,7 @@ import jax
 import gxjax
 import procgrip
 from experiments.bench_sample import box_cloud, core_parts
+from gxjax._src import sample as S
 
 try:
     from experiments.bench_sample import median_ms
@@ -26,7 +27,6 @@ except ImportError:  # --whole on an older tree (tools/gpu_latency.sh's .base): 
 
     def median_ms(fn, repeats: int = 20) -> float:
         return round(1000 * _median_call(fn, repeats), 3)
-from gxjax._src import sample as S
 
 
 def hand_row(model, cloud, name: str, hand, n: int, repeats: int, whole: bool = False) -> dict:
