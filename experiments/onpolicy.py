@@ -136,7 +136,7 @@ def find_inputs(data_dirs) -> list[InputShard]:
 
 # ---- the checkpoint ------------------------------------------------------------------------------
 # ModelConfig fields that do not change parameter shapes
-_SHAPELESS = ("diffusion", "hard_fraction", "recentre_gripper")
+_SHAPELESS = ("diffusion", "hard_fraction", "recentre_gripper", "depth_range")
 
 
 def _plain(x):
@@ -156,7 +156,7 @@ def checkpoint_step(workdir: Path, preset: str):
     `--translation-schedule cosine` samples with the cosine schedule it learnt."""
     import orbax.checkpoint as ocp
 
-    from gxjax._src.sample import MODEL_FORMAT, _model_config
+    from gxjax._src.sample import MODEL_FORMAT, _model_config, run_model_config
     from gxjax._src.train import TrainConfig
 
     cfg = TrainConfig.preset(preset)
@@ -168,7 +168,7 @@ def checkpoint_step(workdir: Path, preset: str):
                                 f"want {MODEL_FORMAT!r})")
         trained, step = _model_config(record["model"]), int(record.get("step", -1))
     elif config.is_file():
-        trained, step = _model_config(json.loads(config.read_text())["train"]["model"]), None
+        trained, step = run_model_config(json.loads(config.read_text())), None
     else:
         raise OnPolicyError(f"no checkpoint in {workdir}: neither a training run's config.json nor an exported "
                             "model's model.json (train a run there first: python -m experiments.train --workdir ...)")

@@ -15,6 +15,12 @@ networks learnt in the base frame, where the procedural grippers' open boxes sit
 the axis, so it changes their grasps by at most that; a hand whose box sits further off (the
 Fourier hand, 4.7 cm) is then seen as the centred box it is. model.json's info and MANIFEST.md say
 so.
+
+The exported model carries the run's gripper depth range (`ModelConfig.depth_range`, recorded by
+training). `python -m experiments.ship --fill-depth-range EXPORT` gives an export of a run from
+before the range one: the span of the open box centres' depth over the hands its data manifest
+names (procedural or shipped names; a gripper folder's hand is not known by name, and is refused),
+written into its model.json and MANIFEST.md. The parameters do not change.
 """
 
 from __future__ import annotations
@@ -156,15 +162,71 @@ def _lineage(record: dict) -> str:
     return "- " + "; ".join(parts)
 
 
+def training_hands(info: dict) -> list[str]:
+    """The names of the hands an export's data manifest (model.json "info") says it trained on."""
+    names = sorted({n for d in info.get("data", []) for n in (d.get("gripper_names") or [])})
+    if not names:
+        raise ValueError("the model's data manifest names no training hands (info.data[*].gripper_names)")
+    return names
+
+
+def fill_depth_range(folder) -> tuple[float, float]:
+    """Give the export in `folder` the depth range of the hands its manifest names (module
+    docstring); returns it. ValueError when a name is not a procedural or shipped hand, or the export
+    already has a range (the one its training recorded is kept)."""
+    import procgrip
+    from experiments.label import gripper_by_name, procedural_name
+    from gxjax._src.sample import MODEL_FORMAT
+    from gxjax._src.train import depth_range
+
+    folder = Path(folder)
+    path = folder / "model.json"
+    record = json.loads(path.read_text())
+    if record.get("format") != MODEL_FORMAT:
+        raise ValueError(f"{path} is not an exported gxjax model (format {record.get('format')!r})")
+    if record["model"].get("depth_range") is not None:
+        raise ValueError(f"{path} already has depth_range {record['model']['depth_range']}")
+    names = training_hands(record.get("info", {}))
+    unknown = [n for n in names if procedural_name(n) is None and n not in procgrip.real_gripper_names()]
+    if unknown:
+        raise ValueError(f"{path}: the training hands {unknown} are neither procedural nor shipped, so their "
+                         "descriptors are not known by name")
+    depth = depth_range([gripper_by_name(n).descriptor for n in names])
+    record["model"]["depth_range"] = list(depth)
+    record.setdefault("info", {})["depth_range_filled_from"] = names
+    tmp = folder / "model.json.tmp"
+    tmp.write_text(json.dumps(record, indent=1) + "\n")
+    tmp.replace(path)
+    manifest = folder / "MANIFEST.md"
+    if manifest.is_file():
+        manifest.write_text(manifest.read_text() + "\n" + _depth_line(depth, f"filled in later from the "
+                                                                       f"{len(names)} hands the manifest names") + "\n")
+    return depth
+
+
+def _depth_line(depth, how: str) -> str:
+    return (f"- gripper depth range: {depth[0]:.4f}-{depth[1]:.4f} m (open box centre z; {how}); a hand "
+            "beyond it is presented to the networks moved along its approach axis into it")
+
+
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="python -m experiments.ship", description=__doc__.splitlines()[0])
-    p.add_argument("--workdir", type=Path, required=True, help="a training workdir")
+    p.add_argument("--workdir", type=Path, help="a training workdir")
+    p.add_argument("--fill-depth-range", type=Path, metavar="EXPORT",
+                   help="give an exported model from before the depth range its training hands' range "
+                        "(module docstring), and do nothing else")
     p.add_argument("--out", type=Path, default=Path("gxjax/weights/default"))
     p.add_argument("--step", type=int, default=None, help="checkpoint step (default: the latest)")
     p.add_argument("--note", default="", help="free text for MANIFEST.md (hardware, wall time, command)")
     p.add_argument("--recentre-gripper", action="store_true",
                    help="switch the box frame on for a run trained without it (module docstring)")
     args = p.parse_args(argv)
+    if args.fill_depth_range is not None:
+        depth = fill_depth_range(args.fill_depth_range)
+        print(f"{args.fill_depth_range}: depth range {depth[0]:.4f}-{depth[1]:.4f} m")
+        return {"depth_range": list(depth)}
+    if args.workdir is None:
+        p.error("--workdir is required (or --fill-depth-range EXPORT)")
 
     model = gxjax.load(args.workdir, step=args.step)
     switched = args.recentre_gripper and not model.config.recentre_gripper
@@ -198,6 +260,8 @@ def main(argv: list[str] | None = None) -> dict:
         ("- box frame (`recentre_gripper`) switched on at export; the run trained in the base frame"
          if switched else ""),
         _lineage(record),
+        (_depth_line(model.config.depth_range, "the run's training hands") if model.config.depth_range is not None
+         else "- no gripper depth range (a run from before it; `--fill-depth-range` gives one)"),
         "",
         "| label folder | protocol | backend | grippers | objects | grasps | positives |",
         "| --- | --- | --- | ---: | ---: | ---: | ---: |",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 
 import jax
@@ -375,8 +376,6 @@ def test_ship_exports_a_run_with_its_data_manifest(ci_model_dir, tmp_path):
     run = gxjax.load(ci_model_dir)
     assert "export" not in model_identity(run, "moe")
     # and a workdir trained again at the same path by its parameters and network config
-    import dataclasses
-
     content = model_identity(run, "moe")["content"]
     assert len(content) == 16 and model_identity(gxjax.load(ci_model_dir), "moe")["content"] == content
     cosine = dataclasses.replace(run.config, diffusion=dataclasses.replace(run.config.diffusion,
@@ -415,6 +414,41 @@ def test_ship_can_switch_the_box_frame_on_for_a_base_frame_run(ci_model_dir, tmp
     ship.main(["--workdir", str(base), "--out", str(tmp_path / "off"), "--recentre-gripper"])
     on_id = evaluate.make_method("model", model_dir=tmp_path / "off")[2]
     assert (on_id["model"], on_id["step"]) == (off_id["model"], off_id["step"]) and on_id != off_id
+
+
+def test_ship_fills_in_the_depth_range_of_an_export_from_before_it(ci_model_dir, tmp_path):
+    """`ship --fill-depth-range`: an export without a range gets its training hands' span (from the
+    names its manifest records), once; hands not known by name are refused."""
+    from experiments import ship
+    from experiments.label import make_grippers
+
+    ship.main(["--workdir", str(ci_model_dir), "--out", str(tmp_path / "old")])
+    path = tmp_path / "old" / "model.json"
+    record = json.loads(path.read_text())
+    depth = float(make_grippers(1)[0].descriptor[5])  # the ci model's one hand, parallel_2f_0000
+    assert record["model"]["depth_range"] == pytest.approx([depth, depth])
+    record["model"]["depth_range"] = None  # as exports before the range were written
+    path.write_text(json.dumps(record))
+    assert gxjax.load(tmp_path / "old").config.depth_range is None
+    assert ship.main(["--fill-depth-range", str(tmp_path / "old")])["depth_range"] == pytest.approx([depth, depth])
+    assert gxjax.load(tmp_path / "old").config.depth_range == pytest.approx((depth, depth))
+    assert "filled in later from the 1 hands" in (tmp_path / "old" / "MANIFEST.md").read_text()
+    with pytest.raises(ValueError, match="already has depth_range"):
+        ship.fill_depth_range(tmp_path / "old")
+    record = json.loads(path.read_text())
+    record["model"]["depth_range"] = None
+    record["info"]["data"][0]["gripper_names"] = ["parallel_2f_0000", "my_hand"]
+    path.write_text(json.dumps(record))
+    with pytest.raises(ValueError, match=r"\['my_hand'\] are neither procedural nor shipped"):
+        ship.fill_depth_range(tmp_path / "old")
+    # the evaluation caches of a model tell the range apart (model.json, which the export digest
+    # of the parameters does not cover)
+    from experiments.evaluate import model_identity
+
+    model = gxjax.load(ci_model_dir)
+    assert model_identity(model, "moe")["depth_range"] == pytest.approx([depth, depth])
+    assert "depth_range" not in model_identity(dataclasses.replace(
+        model, config=dataclasses.replace(model.config, depth_range=None)), "moe")
 
 
 def test_ship_describes_a_label_run_cut_off_before_its_summary(ci_model_dir, tmp_path):

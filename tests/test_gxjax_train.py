@@ -332,6 +332,44 @@ def test_init_from_starts_at_the_source_parameters(shards, ci_run, tmp_path):
         train(dataclasses.replace(cfg, steps=1), shards, tmp_path / "ft", init_from=tmp_path, progress=False)
 
 
+def test_a_run_records_its_hands_depth_range_and_a_fine_tune_widens_its_sources(shards, ci_run, tmp_path):
+    """The span of the training hands' box-centre depths is the model's `depth_range`: config.json,
+    `load` and an export carry it; a fine-tune joins its source's span with its own hands'; a source
+    from before the range leaves the fine-tune without one; a config that sets it is refused."""
+    import gxjax
+    from experiments import ship
+    from experiments.label import make_grippers
+
+    workdir, summary, _ = ci_run
+    depths = sorted(float(g.descriptor[5]) for g in make_grippers(2)[:1] + [make_grippers(5)[2]])
+    assert depths[0] < depths[1]
+    record = json.loads((workdir / "config.json").read_text())
+    assert record["depth_range"] == pytest.approx(depths) and summary["depth_range"] == pytest.approx(depths)
+    assert gxjax.load(workdir).config.depth_range == pytest.approx(depths)
+    ship.main(["--workdir", str(workdir), "--out", str(tmp_path / "exported")])
+    assert gxjax.load(tmp_path / "exported").config.depth_range == pytest.approx(depths)
+    assert "gripper depth range" in (tmp_path / "exported" / "MANIFEST.md").read_text()
+
+    # a source whose span holds only the revolute hand's depth: the fine-tune on both hands widens it
+    model_json = tmp_path / "exported" / "model.json"
+    exported = json.loads(model_json.read_text())
+    exported["model"]["depth_range"] = [depths[1] - 0.001, depths[1] + 0.001]
+    model_json.write_text(json.dumps(exported))
+    run = train(_cfg(steps=1), shards, tmp_path / "ft", init_from=tmp_path / "exported", progress=False)
+    assert run["init_from"]["depth_range"] == pytest.approx([depths[1] - 0.001, depths[1] + 0.001])
+    assert run["depth_range"] == pytest.approx([depths[0], depths[1] + 0.001])
+    assert gxjax.load(tmp_path / "ft").config.depth_range == pytest.approx([depths[0], depths[1] + 0.001])
+    exported["model"]["depth_range"] = None  # an export from before the range
+    model_json.write_text(json.dumps(exported))
+    run = train(_cfg(steps=1), shards, tmp_path / "ft_old", init_from=tmp_path / "exported", progress=False)
+    assert run["depth_range"] is None and gxjax.load(tmp_path / "ft_old").config.depth_range is None
+    assert train_mod.depth_range(np.zeros((2, 12)), (0.1, 0.2)) == (0.0, 0.2)
+    with pytest.raises(ValueError, match="depth_range must be None"):
+        cfg = _cfg()
+        train(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, depth_range=(0.0, 1.0))), shards,
+              tmp_path / "set", progress=False)
+
+
 def test_init_from_with_other_shapes_names_both_workdirs(shards, ci_run, tmp_path):
     source = ci_run[0]
     cfg = _cfg()

@@ -98,6 +98,7 @@ class ModelConfig:
     disc_local_bins: int = 0
     disc_local_extent: float = 2.0
     disc_local_dim: int = 128
+    depth_range: tuple[float, float] | None = None
 
     def __post_init__(self):
         if self.gripper_encoding not in GRIPPER_ENCODINGS:
@@ -111,6 +112,11 @@ class ModelConfig:
             raise ValueError(f"hard_fraction must be in (0, 1], got {self.hard_fraction}")
         if self.disc_local_bins < 0 or self.disc_local_bins > 16:
             raise ValueError(f"disc_local_bins must be in [0, 16] (0: off), got {self.disc_local_bins}")
+        if self.depth_range is not None:
+            lo, hi = (float(v) for v in self.depth_range)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
+                raise ValueError(f"depth_range must be (lo, hi) metres with 0 <= lo <= hi, got {self.depth_range}")
+            object.__setattr__(self, "depth_range", (lo, hi))
         if not self.disc_local_extent > 0 or self.disc_local_dim < 1:
             raise ValueError(f"disc_local_extent must be > 0 and disc_local_dim >= 1, got "
                              f"{self.disc_local_extent}, {self.disc_local_dim}")
@@ -295,14 +301,19 @@ def _box_frame(cfg: ModelConfig, descriptor, grasps=None, back: bool = False):
 
     descriptor (B, 12) metres; grasps (B, G, 4, 4) `T_caller_base` (or, with `back`, `T_caller_box`
     to be mapped back to the base) or None. The box frame is the base frame moved by
-    o = (cx, cy, 0), the open box's centre in x, y: T_caller_box = T_caller_base @ Trans(o), i.e.
-    t + R o. Identity when `cfg.recentre_gripper` is off."""
-    if not cfg.recentre_gripper:
+    o = (cx, cy, dz): cx, cy the open box's centre in x, y (with `cfg.recentre_gripper`), dz how far
+    its centre's z lies beyond `cfg.depth_range` (0 inside it): T_caller_box = T_caller_base @
+    Trans(o), i.e. t + R o. Identity when both are off."""
+    if not cfg.recentre_gripper and cfg.depth_range is None:
         return descriptor, grasps
-    o = descriptor[:, 3:5]
-    descriptor = descriptor.at[:, 3:5].add(-o).at[:, 9:11].add(-o)
+    offset = jnp.zeros_like(descriptor[:, 3:6])  # (B, 3)
+    if cfg.recentre_gripper:
+        offset = offset.at[:, :2].set(descriptor[:, 3:5])
+    if cfg.depth_range is not None:
+        depth = descriptor[:, 5]
+        offset = offset.at[:, 2].set(depth - jnp.clip(depth, *cfg.depth_range))
+    descriptor = descriptor.at[:, 3:6].add(-offset).at[:, 9:12].add(-offset)
     if grasps is not None:
-        offset = jnp.concatenate([o, jnp.zeros_like(o[:, :1])], axis=-1)  # (B, 3)
         shift = jnp.einsum("bgij,bj->bgi", grasps[..., :3, :3], offset)
         grasps = grasps.at[..., :3, 3].add(-shift if back else shift)
     return descriptor, grasps

@@ -172,6 +172,14 @@ def _model_config(model: dict) -> models.ModelConfig:
     return models.ModelConfig(**m)
 
 
+def run_model_config(record: dict) -> models.ModelConfig:
+    """The `ModelConfig` a training workdir's config.json (`record`) describes, with the depth range
+    of its hands that training records beside it (`train` module docstring; None before it)."""
+    cfg = _model_config(record["train"]["model"])
+    depth = record.get("depth_range")
+    return cfg if depth is None else dataclasses.replace(cfg, depth_range=tuple(depth))
+
+
 MODEL_FORMAT = "gxjax-model-1"
 SHIPPED = Path(__file__).resolve().parent.parent / "weights" / "default"
 
@@ -205,7 +213,7 @@ def load(path=None, step: int | None = None) -> Model:
     record = json.loads(config_path.read_text())
     state, step = train_mod.restore(folder, step)
     num_points = int(record["train"]["data"]["num_points"])
-    cfg = _model_config(record["train"]["model"])
+    cfg = run_model_config(record)
     return Model(params=state.model_params(), config=cfg, num_points=num_points, step=step, source=str(folder))
 
 
