@@ -24,6 +24,9 @@ python3 -m pip install -q --no-deps --no-index --no-compile --target "$site" --p
   --implementation cp --platform manylinux_2_28_x86_64 --platform manylinux_2_27_x86_64 \
   --platform manylinux_2_17_x86_64 --platform manylinux2014_x86_64 --platform manylinux1_x86_64 \
   --only-binary=:all: .whl/*.whl
+# mujoco's experimental studio (a GUI: a 6.8 MB wasm web client, native viewer, imgui; ~7 MB packed)
+# is imported by neither mujoco nor mjx, and a device call's 64 MiB holds the repo and its data too
+rm -rf "$site/mujoco/experimental"
 # the real grippers' asset files (~4 MB packed), which the device's missing pybullet and
 # robosuite would otherwise hold: the device then builds every shipped real gripper itself
 python3 tools/device_assets.py "$site"
