@@ -358,10 +358,10 @@ def model_identity(model, planner: str, object_margin: float | None = None, samp
         # it switched on (`ship --recentre-gripper`) must not reuse that run's caches; only named when
         # on, so the caches of earlier (base-frame) models stay valid
         identity["recentre_gripper"] = True
-    if model.config.depth_range is not None:
-        # moves the grasps of a hand beyond it; set in model.json, which the export digest (the
+    if model.config.max_box_depth is not None:
+        # moves the grasps of a deeper hand; set in model.json, which the export digest (the
         # parameters' bytes) does not cover
-        identity["depth_range"] = list(model.config.depth_range)
+        identity["max_box_depth"] = model.config.max_box_depth
     return identity
 
 
@@ -372,8 +372,8 @@ def _content_hash(model) -> str:
     import jax
 
     config = dataclasses.asdict(model.config)
-    if config.get("depth_range") is None:  # a field added later: the hashes from before it stay valid
-        config.pop("depth_range", None)
+    if config.get("max_box_depth") is None:  # a field added later: the hashes from before it stay valid
+        config.pop("max_box_depth", None)
     digest = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode())
     for leaf in jax.tree_util.tree_leaves(model.params):
         digest.update(np.ascontiguousarray(np.asarray(leaf)).tobytes())

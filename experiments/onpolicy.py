@@ -136,7 +136,7 @@ def find_inputs(data_dirs) -> list[InputShard]:
 
 # ---- the checkpoint ------------------------------------------------------------------------------
 # ModelConfig fields that do not change parameter shapes
-_SHAPELESS = ("diffusion", "hard_fraction", "recentre_gripper", "depth_range")
+_SHAPELESS = ("diffusion", "hard_fraction", "recentre_gripper", "max_box_depth")
 
 
 def _plain(x):

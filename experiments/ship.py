@@ -16,10 +16,10 @@ the axis, so it changes their grasps by at most that; a hand whose box sits furt
 Fourier hand, 4.7 cm) is then seen as the centred box it is. model.json's info and MANIFEST.md say
 so.
 
-The exported model carries the run's gripper depth range (`ModelConfig.depth_range`, recorded by
-training). `python -m experiments.ship --fill-depth-range EXPORT` gives an export of a run from
-before the range one: the span of the open box centres' depth over the hands its data manifest
-names (procedural or shipped names; a gripper folder's hand is not known by name, and is refused),
+The exported model carries the run's deepest training box (`ModelConfig.max_box_depth`, recorded
+by training). `python -m experiments.ship --fill-max-box-depth EXPORT` gives an export of a run
+from before it one: the deepest open-box centre among the hands its data manifest names
+(procedural or shipped names; a gripper folder's hand is not known by name, and is refused),
 written into its model.json and MANIFEST.md. The parameters do not change.
 """
 
@@ -170,50 +170,52 @@ def training_hands(info: dict) -> list[str]:
     return names
 
 
-def fill_depth_range(folder) -> tuple[float, float]:
-    """Give the export in `folder` the depth range of the hands its manifest names (module
-    docstring); returns it. ValueError when a name is not a procedural or shipped hand, or the export
-    already has a range (the one its training recorded is kept)."""
+def fill_max_box_depth(folder) -> float:
+    """Give the export in `folder` the deepest box of the hands its manifest names (module
+    docstring); returns it (m). ValueError when a name is not a procedural or shipped hand, or the
+    export already has one (the one its training recorded is kept)."""
     import procgrip
     from experiments.label import gripper_by_name, procedural_name
     from gxjax._src.sample import MODEL_FORMAT
-    from gxjax._src.train import depth_range
+    from gxjax._src.train import max_box_depth
 
     folder = Path(folder)
     path = folder / "model.json"
     record = json.loads(path.read_text())
     if record.get("format") != MODEL_FORMAT:
         raise ValueError(f"{path} is not an exported gxjax model (format {record.get('format')!r})")
-    if record["model"].get("depth_range") is not None:
-        raise ValueError(f"{path} already has depth_range {record['model']['depth_range']}")
+    if record["model"].get("max_box_depth") is not None:
+        raise ValueError(f"{path} already has max_box_depth {record['model']['max_box_depth']}")
     names = training_hands(record.get("info", {}))
     unknown = [n for n in names if procedural_name(n) is None and n not in procgrip.real_gripper_names()]
     if unknown:
         raise ValueError(f"{path}: the training hands {unknown} are neither procedural nor shipped, so their "
                          "descriptors are not known by name")
-    depth = depth_range([gripper_by_name(n).descriptor for n in names])
-    record["model"]["depth_range"] = list(depth)
-    record.setdefault("info", {})["depth_range_filled_from"] = names
+    depth = max_box_depth([gripper_by_name(n).descriptor for n in names])
+    record["model"]["max_box_depth"] = depth
+    record.setdefault("info", {})["max_box_depth_filled_from"] = names
     tmp = folder / "model.json.tmp"
     tmp.write_text(json.dumps(record, indent=1) + "\n")
     tmp.replace(path)
     manifest = folder / "MANIFEST.md"
-    if manifest.is_file():
-        manifest.write_text(manifest.read_text() + "\n" + _depth_line(depth, f"filled in later from the "
-                                                                       f"{len(names)} hands the manifest names") + "\n")
+    if manifest.is_file():  # beside the export's own lines, above the lineage of earlier models
+        lines = manifest.read_text().splitlines()
+        at = next((i + 1 for i, ln in enumerate(lines) if ln.startswith("- networks:")), len(lines))
+        lines.insert(at, _depth_line(depth, f"filled in later from the {len(names)} hands the manifest names"))
+        manifest.write_text("\n".join(lines) + "\n")
     return depth
 
 
-def _depth_line(depth, how: str) -> str:
-    return (f"- gripper depth range: {depth[0]:.4f}-{depth[1]:.4f} m (open box centre z; {how}); a hand "
-            "beyond it is presented to the networks moved along its approach axis into it")
+def _depth_line(depth: float, how: str) -> str:
+    return (f"- deepest training box: {depth:.4f} m (open box centre z; {how}); a deeper hand is "
+            "presented to the networks moved forward along its approach axis to it")
 
 
 def main(argv: list[str] | None = None) -> dict:
     p = argparse.ArgumentParser(prog="python -m experiments.ship", description=__doc__.splitlines()[0])
     p.add_argument("--workdir", type=Path, help="a training workdir")
-    p.add_argument("--fill-depth-range", type=Path, metavar="EXPORT",
-                   help="give an exported model from before the depth range its training hands' range "
+    p.add_argument("--fill-max-box-depth", type=Path, metavar="EXPORT",
+                   help="give an exported model from before it its training hands' deepest box "
                         "(module docstring), and do nothing else")
     p.add_argument("--out", type=Path, default=Path("gxjax/weights/default"))
     p.add_argument("--step", type=int, default=None, help="checkpoint step (default: the latest)")
@@ -221,12 +223,12 @@ def main(argv: list[str] | None = None) -> dict:
     p.add_argument("--recentre-gripper", action="store_true",
                    help="switch the box frame on for a run trained without it (module docstring)")
     args = p.parse_args(argv)
-    if args.fill_depth_range is not None:
-        depth = fill_depth_range(args.fill_depth_range)
-        print(f"{args.fill_depth_range}: depth range {depth[0]:.4f}-{depth[1]:.4f} m")
-        return {"depth_range": list(depth)}
+    if args.fill_max_box_depth is not None:
+        depth = fill_max_box_depth(args.fill_max_box_depth)
+        print(f"{args.fill_max_box_depth}: max_box_depth {depth:.4f} m")
+        return {"max_box_depth": depth}
     if args.workdir is None:
-        p.error("--workdir is required (or --fill-depth-range EXPORT)")
+        p.error("--workdir is required (or --fill-max-box-depth EXPORT)")
 
     model = gxjax.load(args.workdir, step=args.step)
     switched = args.recentre_gripper and not model.config.recentre_gripper
@@ -260,8 +262,8 @@ def main(argv: list[str] | None = None) -> dict:
         ("- box frame (`recentre_gripper`) switched on at export; the run trained in the base frame"
          if switched else ""),
         _lineage(record),
-        (_depth_line(model.config.depth_range, "the run's training hands") if model.config.depth_range is not None
-         else "- no gripper depth range (a run from before it; `--fill-depth-range` gives one)"),
+        (_depth_line(model.config.max_box_depth, "the run's training hands") if model.config.max_box_depth
+         is not None else "- no deepest training box (a run from before it; `--fill-max-box-depth` gives one)"),
         "",
         "| label folder | protocol | backend | grippers | objects | grasps | positives |",
         "| --- | --- | --- | ---: | ---: | ---: | ---: |",

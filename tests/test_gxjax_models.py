@@ -312,11 +312,11 @@ def test_box_frame_makes_an_off_centre_box_the_centred_one(params, fns):
     assert np.abs(c[0, :, :3, 3] - a[0, :, :3, 3]).max() > 1e-3
 
 
-def test_depth_range_presents_a_hand_beyond_it_as_one_at_its_end(params, fns):
-    """depth_range (a trained model's span of box-centre depths): a hand whose box lies beyond it
-    gets the grasps of the same hand with its base moved forward into the span, moved back along
-    their approach axes, and the same scores; a hand inside it (FRANKA) is untouched."""
-    deep = dataclasses.replace(CFG, depth_range=(0.05, 0.12))
+def test_max_box_depth_presents_a_deeper_hand_as_one_at_that_depth(params, fns):
+    """max_box_depth (a trained model's deepest training box): a hand whose box lies deeper gets the
+    grasps of the same hand with its base moved forward to that depth, moved back along their
+    approach axes, and the same scores; a hand not deeper (FRANKA) is untouched."""
+    deep = dataclasses.replace(CFG, max_box_depth=0.12)
     wide_far = WIDE.copy()
     wide_far[[5, 11]] += 0.05  # the same hand with its base 5 cm further back: both beyond 0.12
     batch = make_batch(9)
@@ -327,24 +327,23 @@ def test_depth_range_presents_a_hand_beyond_it_as_one_at_its_end(params, fns):
     back = np.float32([0.0, 0.0, 0.05])
     np.testing.assert_allclose(far[1, :, :3, :3], near[1, :, :3, :3], atol=1e-6)
     np.testing.assert_allclose(far[1, :, :3, 3], near[1, :, :3, 3] - near[1, :, :3, :3] @ back, atol=1e-5)
-    # inside the span nothing moves: FRANKA's grasps are the model's without the range
+    # a hand not deeper is not moved: FRANKA's grasps are the model's without the limit
     plain = np.asarray(fns["generate"](params, pts, np.stack([FRANKA, WIDE]), fam, key, NUM_SAMPLES))
     np.testing.assert_allclose(near[0], plain[0], atol=1e-6)
-    assert np.abs(near[1, :, :3, 3] - plain[1, :, :3, 3]).max() > 1e-3  # WIDE (0.16) is beyond it
+    assert np.abs(near[1, :, :3, 3] - plain[1, :, :3, 3]).max() > 1e-3  # WIDE (0.16) is deeper
     grasps = batch["grasps"]
     forward = grasps.copy()
     forward[1, :, :3, 3] += grasps[1, :, :3, :3] @ back  # the far hand's grasp, as the near hand's
     sc = jit(score, static_argnames=("cfg",))
     np.testing.assert_allclose(sc(params, deep, pts, np.stack([FRANKA, wide_far]), fam, grasps),
                                sc(params, deep, pts, np.stack([FRANKA, WIDE]), fam, forward), atol=1e-5)
-    # without the range the networks see the deeper box itself
+    # without the limit the networks see the deeper box itself
     seen = np.abs(np.asarray(fns["score"](params, pts, np.stack([FRANKA, wide_far]), fam, grasps))
                   - np.asarray(fns["score"](params, pts, np.stack([FRANKA, WIDE]), fam, forward)))
     assert seen[1].max() > 1e-4
-    for bad in ((0.12, 0.05), (-0.01, 0.1), (0.0, float("nan"))):
-        with pytest.raises(ValueError, match="depth_range"):
-            ModelConfig(depth_range=bad)
-    assert ModelConfig(depth_range=[0.05, 0.12]).depth_range == (0.05, 0.12)  # as JSON gives it back
+    for bad in (0.0, -0.1, float("nan")):
+        with pytest.raises(ValueError, match="max_box_depth"):
+            ModelConfig(max_box_depth=bad)
 
 
 def test_shared_fps_centres_change_nothing(params, fns):

@@ -416,9 +416,9 @@ def test_ship_can_switch_the_box_frame_on_for_a_base_frame_run(ci_model_dir, tmp
     assert (on_id["model"], on_id["step"]) == (off_id["model"], off_id["step"]) and on_id != off_id
 
 
-def test_ship_fills_in_the_depth_range_of_an_export_from_before_it(ci_model_dir, tmp_path):
-    """`ship --fill-depth-range`: an export without a range gets its training hands' span (from the
-    names its manifest records), once; hands not known by name are refused."""
+def test_ship_fills_in_the_deepest_box_of_an_export_from_before_it(ci_model_dir, tmp_path):
+    """`ship --fill-max-box-depth`: an export without one gets its training hands' deepest box (from
+    the names its manifest records), once; hands not known by name are refused."""
     from experiments import ship
     from experiments.label import make_grippers
 
@@ -426,29 +426,29 @@ def test_ship_fills_in_the_depth_range_of_an_export_from_before_it(ci_model_dir,
     path = tmp_path / "old" / "model.json"
     record = json.loads(path.read_text())
     depth = float(make_grippers(1)[0].descriptor[5])  # the ci model's one hand, parallel_2f_0000
-    assert record["model"]["depth_range"] == pytest.approx([depth, depth])
-    record["model"]["depth_range"] = None  # as exports before the range were written
+    assert record["model"]["max_box_depth"] == pytest.approx(depth)
+    record["model"]["max_box_depth"] = None  # as exports before it were written
     path.write_text(json.dumps(record))
-    assert gxjax.load(tmp_path / "old").config.depth_range is None
-    assert ship.main(["--fill-depth-range", str(tmp_path / "old")])["depth_range"] == pytest.approx([depth, depth])
-    assert gxjax.load(tmp_path / "old").config.depth_range == pytest.approx((depth, depth))
+    assert gxjax.load(tmp_path / "old").config.max_box_depth is None
+    assert ship.main(["--fill-max-box-depth", str(tmp_path / "old")])["max_box_depth"] == pytest.approx(depth)
+    assert gxjax.load(tmp_path / "old").config.max_box_depth == pytest.approx(depth)
     assert "filled in later from the 1 hands" in (tmp_path / "old" / "MANIFEST.md").read_text()
-    with pytest.raises(ValueError, match="already has depth_range"):
-        ship.fill_depth_range(tmp_path / "old")
+    with pytest.raises(ValueError, match="already has max_box_depth"):
+        ship.fill_max_box_depth(tmp_path / "old")
     record = json.loads(path.read_text())
-    record["model"]["depth_range"] = None
+    record["model"]["max_box_depth"] = None
     record["info"]["data"][0]["gripper_names"] = ["parallel_2f_0000", "my_hand"]
     path.write_text(json.dumps(record))
     with pytest.raises(ValueError, match=r"\['my_hand'\] are neither procedural nor shipped"):
-        ship.fill_depth_range(tmp_path / "old")
-    # the evaluation caches of a model tell the range apart (model.json, which the export digest
-    # of the parameters does not cover)
+        ship.fill_max_box_depth(tmp_path / "old")
+    # the evaluation caches of a model tell it apart (model.json, which the export digest of the
+    # parameters does not cover)
     from experiments.evaluate import model_identity
 
     model = gxjax.load(ci_model_dir)
-    assert model_identity(model, "moe")["depth_range"] == pytest.approx([depth, depth])
-    assert "depth_range" not in model_identity(dataclasses.replace(
-        model, config=dataclasses.replace(model.config, depth_range=None)), "moe")
+    assert model_identity(model, "moe")["max_box_depth"] == pytest.approx(depth)
+    assert "max_box_depth" not in model_identity(dataclasses.replace(
+        model, config=dataclasses.replace(model.config, max_box_depth=None)), "moe")
 
 
 def test_ship_describes_a_label_run_cut_off_before_its_summary(ci_model_dir, tmp_path):

@@ -332,10 +332,11 @@ def test_init_from_starts_at_the_source_parameters(shards, ci_run, tmp_path):
         train(dataclasses.replace(cfg, steps=1), shards, tmp_path / "ft", init_from=tmp_path, progress=False)
 
 
-def test_a_run_records_its_hands_depth_range_and_a_fine_tune_widens_its_sources(shards, ci_run, tmp_path):
-    """The span of the training hands' box-centre depths is the model's `depth_range`: config.json,
-    `load` and an export carry it; a fine-tune joins its source's span with its own hands'; a source
-    from before the range leaves the fine-tune without one; a config that sets it is refused."""
+def test_a_run_records_its_deepest_box_and_a_fine_tune_keeps_the_deeper_of_its_sources(shards, ci_run, tmp_path):
+    """The deepest box-centre depth of the training hands is the model's `max_box_depth`:
+    config.json, `load` and an export carry it; a fine-tune keeps its source's when that is deeper
+    than its own hands'; a source from before it leaves the fine-tune without one; a config that
+    sets it is refused."""
     import gxjax
     from experiments import ship
     from experiments.label import make_grippers
@@ -344,29 +345,30 @@ def test_a_run_records_its_hands_depth_range_and_a_fine_tune_widens_its_sources(
     depths = sorted(float(g.descriptor[5]) for g in make_grippers(2)[:1] + [make_grippers(5)[2]])
     assert depths[0] < depths[1]
     record = json.loads((workdir / "config.json").read_text())
-    assert record["depth_range"] == pytest.approx(depths) and summary["depth_range"] == pytest.approx(depths)
-    assert gxjax.load(workdir).config.depth_range == pytest.approx(depths)
+    assert record["max_box_depth"] == pytest.approx(depths[1]) and summary["max_box_depth"] == pytest.approx(depths[1])
+    assert gxjax.load(workdir).config.max_box_depth == pytest.approx(depths[1])
     ship.main(["--workdir", str(workdir), "--out", str(tmp_path / "exported")])
-    assert gxjax.load(tmp_path / "exported").config.depth_range == pytest.approx(depths)
-    assert "gripper depth range" in (tmp_path / "exported" / "MANIFEST.md").read_text()
+    assert gxjax.load(tmp_path / "exported").config.max_box_depth == pytest.approx(depths[1])
+    assert "deepest training box" in (tmp_path / "exported" / "MANIFEST.md").read_text()
 
-    # a source whose span holds only the revolute hand's depth: the fine-tune on both hands widens it
+    # a source that trained on deeper hands than the fine-tune's keeps its depth; a shallower one
+    # gives way to the fine-tune's own hands
     model_json = tmp_path / "exported" / "model.json"
     exported = json.loads(model_json.read_text())
-    exported["model"]["depth_range"] = [depths[1] - 0.001, depths[1] + 0.001]
-    model_json.write_text(json.dumps(exported))
-    run = train(_cfg(steps=1), shards, tmp_path / "ft", init_from=tmp_path / "exported", progress=False)
-    assert run["init_from"]["depth_range"] == pytest.approx([depths[1] - 0.001, depths[1] + 0.001])
-    assert run["depth_range"] == pytest.approx([depths[0], depths[1] + 0.001])
-    assert gxjax.load(tmp_path / "ft").config.depth_range == pytest.approx([depths[0], depths[1] + 0.001])
-    exported["model"]["depth_range"] = None  # an export from before the range
+    for source_depth, want in ((depths[1] + 0.05, depths[1] + 0.05), (depths[0], depths[1])):
+        exported["model"]["max_box_depth"] = source_depth
+        model_json.write_text(json.dumps(exported))
+        ft = tmp_path / f"ft_{source_depth:.3f}"
+        run = train(_cfg(steps=1), shards, ft, init_from=tmp_path / "exported", progress=False)
+        assert run["init_from"]["max_box_depth"] == pytest.approx(source_depth)
+        assert run["max_box_depth"] == pytest.approx(want) and gxjax.load(ft).config.max_box_depth == pytest.approx(want)
+    exported["model"]["max_box_depth"] = None  # an export from before it
     model_json.write_text(json.dumps(exported))
     run = train(_cfg(steps=1), shards, tmp_path / "ft_old", init_from=tmp_path / "exported", progress=False)
-    assert run["depth_range"] is None and gxjax.load(tmp_path / "ft_old").config.depth_range is None
-    assert train_mod.depth_range(np.zeros((2, 12)), (0.1, 0.2)) == (0.0, 0.2)
-    with pytest.raises(ValueError, match="depth_range must be None"):
+    assert run["max_box_depth"] is None and gxjax.load(tmp_path / "ft_old").config.max_box_depth is None
+    with pytest.raises(ValueError, match="max_box_depth must be None"):
         cfg = _cfg()
-        train(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, depth_range=(0.0, 1.0))), shards,
+        train(dataclasses.replace(cfg, model=dataclasses.replace(cfg.model, max_box_depth=1.0)), shards,
               tmp_path / "set", progress=False)
 
 

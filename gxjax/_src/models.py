@@ -25,6 +25,18 @@ networks see of such a hand inside the training range. The presets turn it on; t
 default is off, so the configs of checkpoints trained before it (in the base frame) load as they
 were trained.
 
+Deepest box (`ModelConfig.max_box_depth`, a gxjax addition): the largest open-box centre depth (z)
+among the hands a model trained on (training records it, `train` module docstring). A hand whose
+box centre lies deeper, e.g. one whose base frame sits at the end of an adapter 0.2 m behind its
+palm, is presented to both networks with its frame moved forward along its own z to that depth
+(the descriptor's z entries shifted to match), and its grasps are moved back, as for the box frame;
+any other hand is untouched. Exact for the hand (the same fingers, another base frame), and it keeps
+the networks' gripper input inside what they learnt, and the generator's translations inside its
+x0 clamp. Only the deep side: moving a hand shallower than every training hand back to the
+shallowest cost 0.07-0.10 mAUC on the one such test hand, where deeper hands gained (BUILD_NOTES.md,
+thirty-seventh session). Like the box frame it has no parameter; None (the default, and every model
+recorded before it) turns it off.
+
 Local view (`ModelConfig.disc_local_bins`, a gxjax addition): the paper's discriminator sees the
 object only through one global PointNet++ embedding per object, the same for all its grasps, so
 whether a given pose has a surface between its fingers, a corner, or nothing, must be read off that
@@ -82,6 +94,9 @@ class ModelConfig:
         `full`.
       disc_local_extent: the grid's half size in half extents of the gripper's open box.
       disc_local_dim: width of the occupancy grid's embedding, bins^3 -> dim -> dim.
+      max_box_depth: metres, the training hands' deepest open-box centre (module docstring,
+        "Deepest box"), or None (off). No parameter depends on it; training fills it in from the
+        data, never a preset.
     """
 
     pointnet: PointNetConfig = dataclasses.field(default_factory=PointNetConfig.full)
@@ -98,7 +113,7 @@ class ModelConfig:
     disc_local_bins: int = 0
     disc_local_extent: float = 2.0
     disc_local_dim: int = 128
-    depth_range: tuple[float, float] | None = None
+    max_box_depth: float | None = None
 
     def __post_init__(self):
         if self.gripper_encoding not in GRIPPER_ENCODINGS:
@@ -112,11 +127,10 @@ class ModelConfig:
             raise ValueError(f"hard_fraction must be in (0, 1], got {self.hard_fraction}")
         if self.disc_local_bins < 0 or self.disc_local_bins > 16:
             raise ValueError(f"disc_local_bins must be in [0, 16] (0: off), got {self.disc_local_bins}")
-        if self.depth_range is not None:
-            lo, hi = (float(v) for v in self.depth_range)
-            if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo <= hi):
-                raise ValueError(f"depth_range must be (lo, hi) metres with 0 <= lo <= hi, got {self.depth_range}")
-            object.__setattr__(self, "depth_range", (lo, hi))
+        if self.max_box_depth is not None:
+            if not (math.isfinite(float(self.max_box_depth)) and float(self.max_box_depth) > 0):
+                raise ValueError(f"max_box_depth must be a positive finite depth in metres, got {self.max_box_depth}")
+            object.__setattr__(self, "max_box_depth", float(self.max_box_depth))
         if not self.disc_local_extent > 0 or self.disc_local_dim < 1:
             raise ValueError(f"disc_local_extent must be > 0 and disc_local_dim >= 1, got "
                              f"{self.disc_local_extent}, {self.disc_local_dim}")
@@ -302,16 +316,15 @@ def _box_frame(cfg: ModelConfig, descriptor, grasps=None, back: bool = False):
     descriptor (B, 12) metres; grasps (B, G, 4, 4) `T_caller_base` (or, with `back`, `T_caller_box`
     to be mapped back to the base) or None. The box frame is the base frame moved by
     o = (cx, cy, dz): cx, cy the open box's centre in x, y (with `cfg.recentre_gripper`), dz how far
-    its centre's z lies beyond `cfg.depth_range` (0 inside it): T_caller_box = T_caller_base @
+    its centre's z lies beyond `cfg.max_box_depth` (0 when not): T_caller_box = T_caller_base @
     Trans(o), i.e. t + R o. Identity when both are off."""
-    if not cfg.recentre_gripper and cfg.depth_range is None:
+    if not cfg.recentre_gripper and cfg.max_box_depth is None:
         return descriptor, grasps
     offset = jnp.zeros_like(descriptor[:, 3:6])  # (B, 3)
     if cfg.recentre_gripper:
         offset = offset.at[:, :2].set(descriptor[:, 3:5])
-    if cfg.depth_range is not None:
-        depth = descriptor[:, 5]
-        offset = offset.at[:, 2].set(depth - jnp.clip(depth, *cfg.depth_range))
+    if cfg.max_box_depth is not None:
+        offset = offset.at[:, 2].set(jnp.maximum(descriptor[:, 5] - cfg.max_box_depth, 0.0))
     descriptor = descriptor.at[:, 3:6].add(-offset).at[:, 9:12].add(-offset)
     if grasps is not None:
         shift = jnp.einsum("bgij,bj->bgi", grasps[..., :3, :3], offset)

@@ -173,11 +173,11 @@ def _model_config(model: dict) -> models.ModelConfig:
 
 
 def run_model_config(record: dict) -> models.ModelConfig:
-    """The `ModelConfig` a training workdir's config.json (`record`) describes, with the depth range
+    """The `ModelConfig` a training workdir's config.json (`record`) describes, with the deepest box
     of its hands that training records beside it (`train` module docstring; None before it)."""
     cfg = _model_config(record["train"]["model"])
-    depth = record.get("depth_range")
-    return cfg if depth is None else dataclasses.replace(cfg, depth_range=tuple(depth))
+    depth = record.get("max_box_depth")
+    return cfg if depth is None else dataclasses.replace(cfg, max_box_depth=depth)
 
 
 MODEL_FORMAT = "gxjax-model-1"

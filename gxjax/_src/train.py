@@ -33,12 +33,12 @@ workdir and step; once the fine-tune run has a checkpoint, a rerun resumes from 
 the source again (a rerun before its first checkpoint re-initialises from the recorded source step).
 `DataConfig.grippers` restricts both splits to some grippers (fine-tuning on one, ablations).
 
-Gripper depth range (`models.ModelConfig.depth_range`): config.json also records the span of
-the open box centres' depth (z) over the run's training hands, joined with its `init_from`
-source's span, and the run's model (`load`, `experiments.ship`) carries it, so a hand beyond it is
-presented to the networks as one inside it. Training never moves a hand (each training hand lies in
-the span by construction), so `train_step` compiles without it; `TrainConfig.model.depth_range`
-must stay None. Runs recorded before it have none and behave as trained.
+Deepest box (`models.ModelConfig.max_box_depth`): config.json also records the largest open-box
+centre depth (z) of the run's training hands, or its `init_from` source's when that is larger,
+and the run's model (`load`, `experiments.ship`) carries it, so a deeper hand is presented to the
+networks as one at that depth. Training never moves a hand (no training hand lies deeper, by
+construction), so `train_step` compiles without it; `TrainConfig.model.max_box_depth` must stay
+None. Runs recorded before it have none and behave as trained.
 
 Training one network (`TrainConfig.networks`): the paper trains the generator and the
 discriminator as two runs (780k and 300k steps). A run with `networks=("discriminator",)` keeps the
@@ -238,8 +238,8 @@ def init_state_from(cfg: TrainConfig, source, step: int | None = None,
                        kappa_gen=jnp.float32(kappa_gen), kappa_disc=jnp.float32(kappa_disc),
                        ema_params=_fresh_average(cfg, params))
     record = {"workdir": str(source), "step": model.step, "kappa_gen": kappa_gen, "kappa_disc": kappa_disc}
-    if model.config.depth_range is not None:
-        record["depth_range"] = list(model.config.depth_range)
+    if model.config.max_box_depth is not None:
+        record["max_box_depth"] = model.config.max_box_depth
     return state, {**record, "fresh": list(fresh)} if fresh else record
 
 
@@ -397,20 +397,17 @@ _generate = jax.jit(models.generate, static_argnames=("cfg", "num_grasps"))
 _score = jax.jit(models.score, static_argnames=("cfg",))
 
 
-def depth_range(descriptors, also=None) -> tuple[float, float]:
-    """(lo, hi) metres: the span of the open box centres' depth (entry 5) of `descriptors` (K, 12),
-    widened to hold `also` ((lo, hi) or None), e.g. a fine-tune source's own span."""
+def max_box_depth(descriptors, also: float | None = None) -> float:
+    """Metres: the deepest open-box centre (entry 5) of `descriptors` (K, 12), or `also` (e.g. a
+    fine-tune source's own) when that is deeper."""
     depth = np.asarray(descriptors, np.float64).reshape(-1, 12)[:, 5]
     if not depth.size or not np.isfinite(depth).all():
-        raise ValueError(f"depth_range needs finite descriptors, got {depth.size} with depths {depth[:4]}")
-    lo, hi = float(depth.min()), float(depth.max())
-    if also is not None:
-        lo, hi = min(lo, float(also[0])), max(hi, float(also[1]))
-    return lo, hi
+        raise ValueError(f"max_box_depth needs finite descriptors, got {depth.size} with depths {depth[:4]}")
+    return max(float(depth.max()), -math.inf if also is None else float(also))
 
 
 def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: float,
-                   init_from: dict | None = None, onpolicy_dirs=(), depth: tuple[float, float] | None = None) -> dict:
+                   init_from: dict | None = None, onpolicy_dirs=(), depth: float | None = None) -> dict:
     return {
         "train": json.loads(json.dumps(dataclasses.asdict(cfg), default=str)),
         "data_dirs": [str(Path(d).resolve()) for d in data_dirs],
@@ -418,7 +415,7 @@ def _config_record(cfg: TrainConfig, data_dirs, kappa_gen: float, kappa_disc: fl
         "kappa_gen": kappa_gen,
         "kappa_disc": kappa_disc,
         "init_from": init_from,
-        "depth_range": None if depth is None else list(depth),
+        "max_box_depth": depth,
         "versions": {"jax": jax.__version__, "flax": flax.__version__, "optax": optax.__version__},
     }
 
@@ -502,9 +499,9 @@ def train(
     from tqdm import tqdm
 
     init_fresh = tuple(init_fresh)
-    if cfg.model.depth_range is not None:
-        raise ValueError(f"TrainConfig.model.depth_range must be None, got {cfg.model.depth_range}: a run takes "
-                         "its range from its training hands (and its init_from source's), module docstring")
+    if cfg.model.max_box_depth is not None:
+        raise ValueError(f"TrainConfig.model.max_box_depth must be None, got {cfg.model.max_box_depth}: a run "
+                         "takes it from its training hands (and its init_from source's), module docstring")
     if init_fresh and init_from is None:
         raise ValueError(f"init_fresh {init_fresh} needs init_from (the source of the other network)")
     if any(n not in cfg.networks for n in init_fresh):
@@ -567,11 +564,11 @@ def train(
         state = init_state(cfg, kappa, kappa)
     kappa_gen, kappa_disc = float(state.kappa_gen), float(state.kappa_disc)
     if saved is not None:
-        depth = saved.get("depth_range")
-    elif source is not None and source.get("depth_range") is None:
-        depth = None  # a source from before the range: the hands it trained on are not recorded
+        depth = saved.get("max_box_depth")
+    elif source is not None and source.get("max_box_depth") is None:
+        depth = None  # a source from before it: the hands it trained on are not recorded
     else:
-        depth = depth_range(train_data.gripper_descriptors, (source or {}).get("depth_range"))
+        depth = max_box_depth(train_data.gripper_descriptors, (source or {}).get("max_box_depth"))
 
     record = _config_record(cfg, data_dirs, kappa_gen, kappa_disc, source, onpolicy_dirs, depth)
     if saved is not None:
@@ -701,7 +698,7 @@ def train(
         "kappa": kappa_gen,
         "data_kappa": kappa,
         "init_from": source,
-        "depth_range": depth,
+        "max_box_depth": depth,
         "train_pairs": train_data.num_pairs,
         "test_pairs": test_data.num_pairs,
         "devices": jax.device_count(),
