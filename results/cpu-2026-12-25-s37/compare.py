@@ -14,8 +14,9 @@ print("|---|---|---|---:|---:|---:|---:|")
 # open-box centre depths (descriptor z, m; procgrip); the two shallow hands are untouched by construction
 DEPTH = {"pr2_gripper": 0.292, "wsg_50": 0.187, "parallel_2f_0059": 0.182, "parallel_2f_0070": 0.040,
          "parallel_2f_0124": 0.032, "revolute_2f_0065": 0.188, "revolute_2f_0079": 0.183, "revolute_3f_0035": 0.190,
-         "revolute_3f_0046": 0.204, "revolute_3f_0090": 0.202}
-for folder in ("pr2", "wsg", "oor"):
+         "revolute_3f_0046": 0.204, "revolute_3f_0090": 0.202, "parallel_2f_0037": 0.181, "revolute_3f_0032": 0.189}
+pooled = {}
+for folder in ("pr2", "wsg", "oor", "val2"):
     for planner, plain, deep in (("default", "gxjax", "gxjax_deep"), ("moe", "gxjax_moe", "gxjax_moe_deep")):
         a = json.loads((HERE / folder / f"{plain}.json").read_text())
         b = json.loads((HERE / folder / f"{deep}.json").read_text())
@@ -25,8 +26,16 @@ for folder in ("pr2", "wsg", "oor"):
             print(f"| {folder} | {planner} | {hand} | {depth} | {row['auc']:.3f} / {other['auc']:.3f} | "
                   f"{row['top100']:.3f} / {other['top100']:.3f} | {row['score_auroc']:.3f} / {other['score_auroc']:.3f} |")
         deeper = [r for r in b["pairs"] if DEPTH[r["gripper"]] > 0.1727]
+        if folder in ("oor", "val2"):  # the eight held-out procedural hands deeper than 0.1727 m
+            rows_a, rows_b = pooled.setdefault(planner, ([], []))
+            rows_a += a["pairs"]
+            rows_b += deeper
         for what, rows in (("with minus without", b["pairs"]), ("the same, deeper hands only", deeper)):
             if folder != "oor" and rows is deeper:
                 continue
             d = paired_difference(rows, a["pairs"])
             print(f"| {folder} | {planner} | **{what}** | | {d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}] | | |")
+for planner, (rows_a, rows_b) in pooled.items():
+    d = paired_difference(rows_b, rows_a)
+    print(f"| oor + val2 | {planner} | **the eight deeper held-out hands, with minus without** | | "
+          f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}] | | |")
