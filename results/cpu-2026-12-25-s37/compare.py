@@ -14,9 +14,12 @@ print("|---|---|---|---:|---:|---:|---:|")
 # open-box centre depths (descriptor z, m; procgrip); the two shallow hands are untouched by construction
 DEPTH = {"pr2_gripper": 0.292, "wsg_50": 0.187, "parallel_2f_0059": 0.182, "parallel_2f_0070": 0.040,
          "parallel_2f_0124": 0.032, "revolute_2f_0065": 0.188, "revolute_2f_0079": 0.183, "revolute_3f_0035": 0.190,
-         "revolute_3f_0046": 0.204, "revolute_3f_0090": 0.202, "parallel_2f_0037": 0.181, "revolute_3f_0032": 0.189}
+         "revolute_3f_0046": 0.204, "revolute_3f_0090": 0.202, "parallel_2f_0037": 0.181, "revolute_3f_0032": 0.189,
+         "parallel_2f_0055": 0.180, "revolute_2f_0044": 0.178, "revolute_3f_0053": 0.177, "revolute_3f_0072": 0.181,
+         "revolute_3f_0097": 0.201, "revolute_3f_0099": 0.179, "revolute_3f_0100": 0.202, "revolute_3f_0102": 0.176,
+         "revolute_3f_0121": 0.177, "revolute_3f_0123": 0.184}
 pooled = {}
-for folder in ("pr2", "wsg", "oor", "val2"):
+for folder in ("pr2", "wsg", "oor", "val2", "more"):
     for planner, plain, deep in (("default", "gxjax", "gxjax_deep"), ("moe", "gxjax_moe", "gxjax_moe_deep")):
         a = json.loads((HERE / folder / f"{plain}.json").read_text())
         b = json.loads((HERE / folder / f"{deep}.json").read_text())
@@ -26,7 +29,7 @@ for folder in ("pr2", "wsg", "oor", "val2"):
             print(f"| {folder} | {planner} | {hand} | {depth} | {row['auc']:.3f} / {other['auc']:.3f} | "
                   f"{row['top100']:.3f} / {other['top100']:.3f} | {row['score_auroc']:.3f} / {other['score_auroc']:.3f} |")
         deeper = [r for r in b["pairs"] if DEPTH[r["gripper"]] > 0.1727]
-        if folder in ("oor", "val2"):  # the eight held-out procedural hands deeper than 0.1727 m
+        if folder in ("oor", "val2", "more"):  # the 18 held-out procedural hands deeper than 0.1727 m
             rows_a, rows_b = pooled.setdefault(planner, ([], []))
             rows_a += a["pairs"]
             rows_b += deeper
@@ -37,5 +40,5 @@ for folder in ("pr2", "wsg", "oor", "val2"):
             print(f"| {folder} | {planner} | **{what}** | | {d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}] | | |")
 for planner, (rows_a, rows_b) in pooled.items():
     d = paired_difference(rows_b, rows_a)
-    print(f"| oor + val2 | {planner} | **the eight deeper held-out hands, with minus without** | | "
+    print(f"| oor + val2 + more | {planner} | **the 18 deeper held-out hands, with minus without** | | "
           f"{d['mean']:+.3f} [{d['low']:+.3f}, {d['high']:+.3f}] | | |")
