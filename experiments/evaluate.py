@@ -610,12 +610,13 @@ def evaluate(out, grippers, objects, predict, tag: str, gt_grasps: int, pred_gra
     reused = 0
     t1 = time.perf_counter()
     for gi, g in enumerate(grippers):
+        hand = hand_identity(g)  # a folder hand's digest: its meshes hashed once, not once per object
         for oi, obj in enumerate(objects):
             cloud = clouds[oi]
             meta = {"format": PREDICTION_FORMAT, "method": tag, "seed": int(seed), "k": int(pred_grasps),
                     "backend": backend, "protocol_version": protocol_version, "gripper": g.name,
                     "gripper_index": gi, "object": obj.name, "object_hash": obj.hash, "object_index": oi,
-                    **hand_identity(g), **(identity or {})}
+                    **hand, **(identity or {})}
             name = f"g{gi:04d}_{g.name}_o{oi:05d}.npz"
             path = out / "predictions" / tag / name
             poses, scores, success, hit = labelled_predictions(

@@ -85,6 +85,7 @@ import numpy as np
 
 from experiments import evaluate as ev
 from experiments.label import gripper_by_name
+from experiments.ship import training_hands
 
 METHODS = ("gxjax", "dtr", "rtg", "obb", "antipodal")
 EXPERT_METHODS = ("obb", "antipodal")  # the experts alone: `--no-experts` leaves them out
@@ -132,11 +133,10 @@ def training_gripper_names(workdir) -> list[str]:
     config = workdir / "config.json"
     exported = workdir / "model.json"
     if exported.exists() and not config.exists():
-        data = json.loads(exported.read_text()).get("info", {}).get("data") or []
-        names = {name for entry in data for name in entry.get("gripper_names") or []}
-        if not names:
-            raise ValueError(f"{workdir}/model.json records no training grippers: pass --dtr-gripper NAME")
-        return sorted(names)
+        try:
+            return training_hands(json.loads(exported.read_text()).get("info", {}))
+        except ValueError:
+            raise ValueError(f"{workdir}/model.json records no training grippers: pass --dtr-gripper NAME") from None
     if not config.exists():
         raise ValueError(f"{workdir} has no config.json (an exported model?): pass --dtr-gripper NAME")
     names = set()

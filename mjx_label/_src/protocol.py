@@ -354,14 +354,15 @@ def backend_error(backend: str) -> str | None:
 _CLOSES: set[tuple] = set()  # (gripper digest, ramp, closing time, timestep) that passed
 
 
-def require_closing(gripper, protocol: Protocol) -> None:
+def require_closing(gripper, protocol: Protocol, digest: str | None = None) -> None:
     """procgrip.GripperError unless `gripper` closes in free space within `protocol`'s closing
     phase, at its timestep (`procgrip.check_closing`; once per hand and timing). A hand that
-    does not would label every grasp a failure, and those labels would train as real negatives."""
+    does not would label every grasp a failure, and those labels would train as real negatives.
+    `digest`: the hand's `gripper_digest` when the caller has it (else it is computed here)."""
     import procgrip
 
     timing = (protocol.close_ramp, protocol.close_time, protocol.timestep)
-    key = (gripper_digest(gripper), *timing)
+    key = (digest or gripper_digest(gripper), *timing)
     if key not in _CLOSES:
         procgrip.check_closing(gripper, *timing)
         _CLOSES.add(key)

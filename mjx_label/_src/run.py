@@ -398,9 +398,10 @@ def label_run(
         import procgrip
 
         raise procgrip.GripperError(f"gripper names must be unique in a labelling run; given more than once: {twice}")
-    for gripper in grippers:  # before any work: a hand that cannot close fails here, not hours in
-        require_closing(gripper, protocol)
     digests = [gripper_digest(g) for g in grippers]  # once: a real hand's meshes are megabytes
+    # before any work: a hand that cannot close fails here, not hours in
+    for gripper, digest in zip(grippers, digests):
+        require_closing(gripper, protocol, digest)
     if backend == "mjx" and max_pieces is None and objects:
         # the smallest template every object fits: MJX pays for every template piece each step
         max_pieces = max(int(np.sum(o.piece_mask)) for o in objects)
